@@ -1,0 +1,1 @@
+"""The only package that talks to SUMO: session, plugin, batches and the command line."""

@@ -1,0 +1,58 @@
+"""The ``cutin-acc`` command line.
+
+Every sub-command lives in its own module under :mod:`runner.commands` and
+provides ``add_parser(subparsers)`` (which registers its parser and sets
+``func``). User errors (bad files, keys, values) print one line to stderr and
+exit with code 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from acc_controller.validation import ParameterError
+from runner.commands import analytic
+from sumo_scenarios.files import ScenarioError
+
+__all__ = ["main", "build_parser", "UserError"]
+
+#: The sub-command modules, in the order ``--help`` lists them.
+COMMANDS = (analytic,)
+
+
+class UserError(Exception):
+    """An error in what the user asked for; reported in one line, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The top-level parser with every sub-command."""
+    parser = argparse.ArgumentParser(
+        prog="cutin-acc",
+        description=(
+            "Safety of Adaptive Cruise Control under cut-ins: sensing delay, "
+            "anticipation, an exact analytic engine and a SUMO microsimulation."
+        ),
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in COMMANDS:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``cutin-acc`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (UserError, ScenarioError, ParameterError, FileNotFoundError) as exc:
+        print(f"cutin-acc {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"cutin-acc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""Options and output helpers shared by the sub-commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+from sumo_scenarios.files import example_names, load_scenario, parse_overrides
+from sumo_scenarios.scenario import Scenario
+
+__all__ = ["add_scenario_arguments", "scenario_from_args", "print_json"]
+
+
+def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    """``SCENARIO``, ``--set KEY=VALUE`` and ``--json``."""
+    parser.add_argument(
+        "scenario",
+        metavar="SCENARIO",
+        help=f"a scenario TOML file, or a shipped example: {', '.join(example_names())}",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=(
+            "override a dotted scenario key; VALUE is read as TOML, else as a string "
+            "(e.g. --set sensing.delay=0.3 --set response.mode=max-braking "
+            "--set response.max_braking=-3.5 --set 'cutin.accel=[[0.0,-2.0]]')"
+        ),
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """Load the scenario named on the command line with its ``--set`` overrides."""
+    return load_scenario(args.scenario, parse_overrides(args.overrides))
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def print_json(obj: dict) -> None:
+    """Print ``obj`` as one JSON object (non-finite floats become null)."""
+    json.dump(_clean(obj), sys.stdout, indent=2)
+    sys.stdout.write("\n")
