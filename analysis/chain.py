@@ -1,0 +1,277 @@
+"""Exact method of steps for one cut-in, with events: the general (per-case) solver.
+
+The follower's trajectory is built segment by segment. On each segment the
+follower obeys a constant-coefficient linear ODE whose state stacks the
+follower state ``y``, the state of the segment that holds ``t - θ`` (itself
+such a stack, down to the constant-speed history) and the scripted vehicle's
+``[p, v, a, 1]`` at ``t - θ``. Each segment is therefore solved exactly by one
+matrix exponential ``z(t) = expm(F (t - t_a)) z(t_a)``: the classic method of
+steps, written as an augmented block-triangular system. A segment ends where
+anything its right-hand side depends on changes: the end of the delayed
+segment (+θ), a breakpoint of the scripted vehicle's acceleration (+θ), the
+sensor's switch to the cut-in vehicle at ``θ - φ``, or an event.
+
+Events are exact: the follower's speed reaching 0 is located by root finding
+(the follower then stays stopped with zero acceleration), and a stopped
+follower restarts when its demand becomes positive again.
+
+This solver handles every case and is the reference of the vectorized
+engine in :mod:`analysis.superposition`; its cost grows with the number of
+segments, so use it for single runs and event cases.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import brentq
+
+from acc_controller.catalogue import ParameterCatalogue
+from analysis.model import feedback_rows, follower_matrices
+from analysis.tracks import Track
+
+__all__ = ["Segment", "ChainSolution", "solve_chain"]
+
+#: Sampling step (s) used to bracket events inside a segment before root finding.
+EVENT_SCAN_STEP = 0.01
+#: Root-finding tolerance (s) for events.
+EVENT_XTOL = 1e-13
+#: Times closer than this (s) to a segment or piece boundary count as on it.
+SNAP = 1e-11
+#: A speed below this (m/s) after a segment start counts as reversing.
+REVERSE_TOLERANCE = 1e-10
+
+_J_EXO = np.array(
+    [[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
+)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One exactly solved piece ``z(t) = expm(F (t - t_a)) z_a`` on ``[t_a, t_b]``.
+
+    The first three entries of ``z`` are always the follower state ``y``.
+    ``kind`` is ``history``, ``feedback``, ``max-braking`` or ``stopped``.
+    """
+
+    t_a: float
+    t_b: float
+    F: np.ndarray
+    z_a: np.ndarray
+    kind: str
+
+    def state(self, t: float) -> np.ndarray:
+        """The stacked state at ``t``."""
+        return expm(self.F * (t - self.t_a)) @ self.z_a
+
+    def follower(self, t: float) -> np.ndarray:
+        """``y(t) = [p_f, v_f, a_f]``."""
+        return self.state(t)[:3]
+
+
+@dataclass(frozen=True)
+class ChainSolution:
+    """The follower's exact trajectory as a list of segments."""
+
+    segments: tuple[Segment, ...]
+    t_start: float
+    t_end: float
+
+    def segment_at(self, t: float) -> Segment:
+        """The segment holding ``t`` (the later one at a boundary)."""
+        if t < self.t_start:
+            return self.segments[0]
+        for seg in reversed(self.segments[1:]):
+            if seg.t_a <= t:
+                return seg
+        return self.segments[0]
+
+    def follower(self, t: float) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` at ``t`` (history before the start)."""
+        return self.segment_at(t).follower(t)
+
+    def follower_on(self, times: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` at each of ``times``, shape ``(n, 3)``."""
+        times = np.asarray(times, dtype=float)
+        out = np.empty((times.size, 3))
+        for i, t in enumerate(times):
+            out[i] = self.follower(t)
+        return out
+
+
+def solve_chain(
+    catalogue: ParameterCatalogue,
+    follower_speed: float,
+    leader: Track,
+    cutin: Track,
+    *,
+    t_start: float,
+    t_end: float,
+    delay: float,
+    switch_time: float,
+    mode: str,
+    max_braking: float,
+) -> ChainSolution:
+    """Solve one cut-in exactly (one parameter set: ``len(catalogue) == 1``).
+
+    Parameters
+    ----------
+    catalogue : ParameterCatalogue
+        One parameter set.
+    follower_speed : float
+        v_f at ``t_start`` (m/s); the follower's front is at 0 then.
+    leader, cutin : Track
+        The scripted vehicles.
+    t_start, t_end : float
+        Horizon (s, paper time).
+    delay : float
+        θ (s).
+    switch_time : float
+        ``θ - φ`` (s): from then on the controller acts on the cut-in vehicle.
+    mode : {"linear", "max-braking"}
+    max_braking : float
+        u_b (m/s²).
+    """
+    if len(catalogue) != 1:
+        raise ValueError(f"solve_chain takes one parameter set, got {len(catalogue)}")
+    m3, b = follower_matrices(catalogue.lag)
+    m3, b = m3[0], b[0]
+    k_f, w_row = feedback_rows(catalogue)
+    k_f, w_row = k_f[0], w_row[0]
+    theta = float(delay)
+
+    history = Segment(
+        t_a=t_start,
+        t_b=t_start,
+        F=np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        z_a=np.array([0.0, follower_speed, 0.0]),
+        kind="history",
+    )
+    segments: list[Segment] = [history]
+
+    def lookup(t: float) -> Segment:
+        if t < t_start - SNAP:
+            return history
+        for seg in reversed(segments[1:]):
+            if seg.t_a <= t + SNAP:
+                return seg
+        return history
+
+    def track_for(t: float) -> Track:
+        return leader if t < switch_time else cutin
+
+    def exo_state(track: Track, r: float) -> np.ndarray:
+        p, v, a = track.state(np.array([r]), side=1, snap=SNAP)
+        return np.array([p[0], v[0], a[0], 1.0])
+
+    def next_exo_break(track: Track, r: float) -> float:
+        later = track.breakpoints[track.breakpoints > r + SNAP]
+        return float(later[0]) if later.size else np.inf
+
+    def demand(t: float) -> float:
+        """The controller's demand u(t) (m/s²) from the solution so far."""
+        if mode == "max-braking" and t >= switch_time:
+            return max_braking
+        r = t - theta
+        y = lookup(r).follower(r)
+        p, v, _ = track_for(t).state(np.array([r]), side=1)
+        return float(k_f @ y + w_row @ np.array([p[0], v[0], 0.0, 1.0]))
+
+    t = t_start
+    y = history.z_a.copy()
+    stopped = False
+    while t < t_end - SNAP:
+        ends = [t_end]
+        if stopped:
+            t_b = _restart_time(demand, t, t_end, switch_time, mode)
+            seg = Segment(t, t_b, np.zeros((3, 3)), np.array([y[0], 0.0, 0.0]), "stopped")
+            segments.append(seg)
+            y = np.array([y[0], 0.0, 0.0])
+            t = t_b
+            stopped = False
+            continue
+        if mode == "max-braking" and t >= switch_time:
+            F = np.zeros((4, 4))
+            F[:3, :3] = m3
+            F[:3, 3] = b * max_braking
+            z = np.concatenate([y, [1.0]])
+            kind = "max-braking"
+        else:
+            if t < switch_time:
+                ends.append(switch_time)
+            track = track_for(t)
+            if theta > 0:
+                r = t - theta
+                delayed = lookup(r)
+                z_delayed = delayed.state(r)
+                d_j = z_delayed.size
+                F = np.zeros((3 + d_j + 4, 3 + d_j + 4))
+                F[:3, :3] = m3
+                F[:3, 3:6] += np.outer(b, k_f)
+                F[:3, 3 + d_j :] = np.outer(b, w_row)
+                F[3 : 3 + d_j, 3 : 3 + d_j] = delayed.F
+                F[3 + d_j :, 3 + d_j :] = _J_EXO
+                z = np.concatenate([y, z_delayed, exo_state(track, r)])
+                delayed_end = delayed.t_b if delayed.kind != "history" else t_start
+                if delayed_end > r + SNAP:
+                    ends.append(delayed_end + theta)
+                ends.append(next_exo_break(track, r) + theta)
+            else:
+                F = np.zeros((7, 7))
+                F[:3, :3] = m3 + np.outer(b, k_f)
+                F[:3, 3:] = np.outer(b, w_row)
+                F[3:, 3:] = _J_EXO
+                z = np.concatenate([y, exo_state(track, t)])
+                ends.append(next_exo_break(track, t))
+            kind = "feedback"
+        t_b = min(e for e in ends if e > t + SNAP)
+        t_stop = _stop_time(F, z, t, t_b)
+        if t_stop is not None:
+            t_b = t_stop
+            stopped = True
+        seg = Segment(t, t_b, F, z, kind)
+        segments.append(seg)
+        y = seg.follower(t_b)
+        if stopped:
+            y = np.array([y[0], 0.0, 0.0])
+        t = t_b
+    return ChainSolution(tuple(segments), t_start, t_end)
+
+
+def _stop_time(F: np.ndarray, z: np.ndarray, t_a: float, t_b: float) -> float | None:
+    """First time in ``(t_a, t_b]`` at which the follower's speed falls to 0, or None."""
+    n = max(1, int(np.ceil((t_b - t_a) / EVENT_SCAN_STEP)))
+    h = (t_b - t_a) / n
+    step = expm(F * h)
+    zk = z.copy()
+    for k in range(1, n + 1):
+        z_next = step @ zk
+        if z_next[1] < -REVERSE_TOLERANCE:
+            t_lo, t_hi = t_a + (k - 1) * h, t_a + k * h
+
+            def speed(t: float) -> float:
+                return float((expm(F * (t - t_a)) @ z)[1])
+
+            if speed(t_lo) <= 0.0:
+                return t_lo
+            return brentq(speed, t_lo, t_hi, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
+        zk = z_next
+    return None
+
+
+def _restart_time(demand, t_a: float, t_end: float, switch_time: float, mode: str) -> float:
+    """First time after ``t_a`` at which a stopped follower's demand is positive (else t_end)."""
+    if mode == "max-braking" and t_a >= switch_time:
+        return t_end
+    n = max(1, int(np.ceil((t_end - t_a) / EVENT_SCAN_STEP)))
+    times = np.linspace(t_a, t_end, n + 1)
+    previous = times[0]
+    for t in times[1:]:
+        if demand(t) > 0.0:
+            if demand(previous) > 0.0:
+                return previous
+            return brentq(demand, previous, t, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
+        previous = t
+    return t_end

@@ -1,0 +1,276 @@
+"""The vectorized exact engine: M parameter sets × G initial conditions in one call.
+
+For one delay θ, the follower's solution is a superposition of the tabulated
+fundamental solution (:mod:`analysis.kernel`) shifted to the breakpoints of
+the known input ``f(t)`` (DESIGN.md §2 in absolute coordinates, see
+:mod:`analysis.model`):
+
+    f(r) = ks (p_j(r-θ) - l0) + kv v_j(r-θ) + [r - θ < t_start] k_f·y_hist(r-θ),
+
+with ``j`` the original leader before the switch time ``θ - φ`` and the cut-in
+vehicle after. ``f`` is piecewise quadratic; at each breakpoint ``β`` its jumps
+``Δf, Δf', Δf''`` weight the responses ``R_0, R_1, R_2`` (shifted by ``β``).
+Cases whose breakpoints coincide (the same manoeuvre timing; initial
+conditions differ) share the shifted kernels: their trajectories are one
+tensor contraction.
+
+The ``max-braking`` response uses the superposition up to the switch and the
+closed-form solution of ``a' = (u_b - a)/T_L`` after it, with the stop at zero
+speed located exactly. The linear response's follower stopping (rare) is
+flagged: :mod:`analysis.exact` hands such cases to the event-handling solver
+of :mod:`analysis.chain`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from acc_controller.catalogue import ParameterCatalogue
+from analysis.kernel import KernelTable
+from analysis.roots import bracketed_newton
+from analysis.tracks import Track, TrackBank
+
+__all__ = ["CaseGroup", "GroupSolution", "solve_group", "forcing_breakpoints"]
+
+
+@dataclass(frozen=True)
+class CaseGroup:
+    """G cases sharing time grid, sensing, response and manoeuvre timing.
+
+    Attributes
+    ----------
+    follower_speed : numpy.ndarray
+        v_f at start (m/s), shape ``(G,)``.
+    leader_spacing_deviation, cutin_spacing_deviation : numpy.ndarray
+        Δs at start (m), shape ``(G,)``.
+    leader, cutin : list of Track
+        Displacement tracks (position 0 at ``t_start``), one per case.
+    t_start, t_end, delay, switch_time, max_braking, length : float
+    mode : str
+    """
+
+    follower_speed: np.ndarray
+    leader_spacing_deviation: np.ndarray
+    cutin_spacing_deviation: np.ndarray
+    leader: list[Track]
+    cutin: list[Track]
+    t_start: float
+    t_end: float
+    delay: float
+    switch_time: float
+    mode: str
+    max_braking: float
+    length: float
+
+    @property
+    def size(self) -> int:
+        return int(self.follower_speed.shape[0])
+
+
+def forcing_breakpoints(
+    leader: Track, cutin: Track, *, t_start: float, t_end: float, delay: float, switch_time: float, mode: str
+) -> tuple[float, ...]:
+    """Times ``β >= t_start`` where the input ``f`` may not be smooth (sorted, unique)."""
+    last = min(t_end, switch_time) if mode == "max-braking" else t_end
+    candidates = [t_start]
+    if delay > 0:
+        candidates.append(t_start + delay)
+    if t_start < switch_time < last:
+        candidates.append(switch_time)
+    for track in (leader, cutin):
+        candidates.extend((track.breakpoints + delay).tolist())
+    kept = sorted({round(c, 12) for c in candidates if t_start <= c < last})
+    return tuple(kept)
+
+
+@dataclass(frozen=True)
+class GroupSolution:
+    """Superposition data of one group: evaluate the follower anywhere.
+
+    Attributes
+    ----------
+    breakpoints : numpy.ndarray
+        β, shape ``(B,)``.
+    coefficients : numpy.ndarray
+        ``[y0, c2, c1, c0]`` per breakpoint, shape ``(M, G, B, 6)``.
+    switch_state : numpy.ndarray or None
+        ``max-braking``: follower state at the switch, shape ``(M, G, 3)``.
+    stop_time : numpy.ndarray or None
+        ``max-braking``: time the follower stops after the switch (inf if not), ``(M, G)``.
+    """
+
+    kernel: KernelTable
+    group: CaseGroup
+    catalogue: ParameterCatalogue
+    breakpoints: np.ndarray
+    coefficients: np.ndarray
+    switch_state: np.ndarray | None
+    stop_time: np.ndarray | None
+
+    @property
+    def t_switch_effective(self) -> float:
+        return max(self.group.switch_time, self.group.t_start)
+
+    def _superposed_shared(self, times: np.ndarray) -> np.ndarray:
+        """Superposition at shared times: ``(M, G, n, 3)``."""
+        out = np.zeros(self.coefficients.shape[:2] + (times.size, 3))
+        for i, beta in enumerate(self.breakpoints):
+            kern = self.kernel.evaluate_shared(times - beta)  # (M, n, 3, 6)
+            out += np.einsum("mnrc,mgc->mgnr", kern, self.coefficients[:, :, i])
+        return out
+
+    def _superposed_at(self, times: np.ndarray) -> np.ndarray:
+        """Superposition at per-case times ``(M, G)``: ``(M, G, 3)``."""
+        s = times[..., None] - self.breakpoints  # (M, G, B)
+        sets = np.broadcast_to(np.arange(s.shape[0])[:, None, None], s.shape)
+        kern = self.kernel.evaluate(s, sets)  # (M, G, B, 3, 6)
+        return np.einsum("mgbrc,mgbc->mgr", kern, self.coefficients)
+
+    def _braking(self, times: np.ndarray) -> np.ndarray:
+        """Closed-form ``max-braking`` state after the switch, times ``(M, G, ...)``."""
+        y_sw = self.switch_state
+        extra = times.ndim - 2
+        expand = (slice(None), slice(None)) + (None,) * extra
+        p0, v0, a0 = (y_sw[..., k][expand] for k in range(3))
+        lag = self.catalogue.lag[(slice(None),) + (None,) * (times.ndim - 1)]
+        ub = self.group.max_braking
+        t_stop = self.stop_time[expand]
+        delta = np.minimum(times, t_stop) - self.t_switch_effective
+        p, v, a = _braking_state(p0, v0, a0, lag, ub, delta)
+        stopped = times >= t_stop
+        return np.stack(
+            [p, np.where(stopped, 0.0, v), np.where(stopped, 0.0, a)], axis=-1
+        )
+
+    def follower_shared(self, times: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` at shared times ``(n,)``: shape ``(M, G, n, 3)``."""
+        times = np.asarray(times, dtype=float)
+        if self.group.mode != "max-braking":
+            return self._superposed_shared(times)
+        t_sw = self.t_switch_effective
+        out = self._superposed_shared(np.minimum(times, t_sw))
+        after = times > t_sw
+        if after.any():
+            shape = out.shape[:2] + (int(after.sum()),)
+            t_after = np.broadcast_to(times[after], shape)
+            out[:, :, after] = self._braking(t_after)
+        return out
+
+    def follower_at(self, times: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` at per-case times ``(M, G)``: shape ``(M, G, 3)``."""
+        times = np.asarray(times, dtype=float)
+        if self.group.mode != "max-braking":
+            return self._superposed_at(times)
+        t_sw = self.t_switch_effective
+        before = self._superposed_at(np.minimum(times, t_sw))
+        after = self._braking(times)
+        return np.where((times > t_sw)[..., None], after, before)
+
+
+def _braking_state(p0, v0, a0, lag, ub, delta):
+    """State after ``delta`` s of demand ``ub`` through the lag, from ``(p0, v0, a0)``."""
+    e = np.exp(-delta / lag)
+    da = a0 - ub
+    a = ub + da * e
+    v = v0 + ub * delta + da * lag * (1.0 - e)
+    p = p0 + v0 * delta + 0.5 * ub * delta**2 + da * lag * (delta - lag * (1.0 - e))
+    return p, v, a
+
+
+def _case_quantities(group: CaseGroup, breakpoints: np.ndarray, side: int) -> dict[str, np.ndarray]:
+    """Param-independent pieces of ``f`` at each breakpoint (``side`` ±1): arrays ``(G, B)``."""
+    theta = group.delay
+    r = breakpoints - theta
+    use_cutin = breakpoints >= group.switch_time if side > 0 else breakpoints > group.switch_time
+    hist = breakpoints < group.t_start + theta if side > 0 else breakpoints <= group.t_start + theta
+    g = group.size
+    out = {k: np.zeros((g, breakpoints.size)) for k in ("ds", "p", "v", "a")}
+    for i in range(g):
+        pl, vl, al = group.leader[i].state(r, side=side, snap=1e-11)
+        pc, vc, ac = group.cutin[i].state(r, side=side, snap=1e-11)
+        out["ds"][i] = np.where(use_cutin, group.cutin_spacing_deviation[i], group.leader_spacing_deviation[i])
+        out["p"][i] = np.where(use_cutin, pc, pl)
+        out["v"][i] = np.where(use_cutin, vc, vl)
+        out["a"][i] = np.where(use_cutin, ac, al)
+    out["hist"] = np.broadcast_to(hist.astype(float), (g, breakpoints.size))
+    out["r"] = r
+    return out
+
+
+def _forcing(catalogue: ParameterCatalogue, group: CaseGroup, q: dict, v_f0: np.ndarray) -> np.ndarray:
+    """``[f, f', f'']`` from :func:`_case_quantities`: shape ``(M, G, B, 3)``."""
+    ks = catalogue.ks[:, None, None]
+    kv = catalogue.kv[:, None, None]
+    tau = catalogue.time_gap[:, None, None]
+    v0 = v_f0[None, :, None]
+    hist = q["hist"][None]
+    r = q["r"][None, None, :]
+    f0 = (
+        ks * (q["ds"][None] + v0 * tau + q["p"][None])
+        + kv * q["v"][None]
+        + hist * (-ks * v0 * (r - group.t_start) - (ks * tau + kv) * v0)
+    )
+    f1 = ks * q["v"][None] + kv * q["a"][None] + hist * (-ks * v0)
+    f2 = ks * q["a"][None] + 0.0 * v0
+    return np.stack(np.broadcast_arrays(f0, f1, f2), axis=-1)
+
+
+def solve_group(catalogue: ParameterCatalogue, kernel: KernelTable, group: CaseGroup) -> GroupSolution:
+    """Superposition data for every set of ``catalogue`` and every case of ``group``.
+
+    All cases of ``group`` must share :func:`forcing_breakpoints`.
+    """
+    breakpoints = np.array(
+        forcing_breakpoints(
+            group.leader[0],
+            group.cutin[0],
+            t_start=group.t_start,
+            t_end=group.t_end,
+            delay=group.delay,
+            switch_time=group.switch_time,
+            mode=group.mode,
+        )
+    )
+    v_f0 = group.follower_speed
+    right = _forcing(catalogue, group, _case_quantities(group, breakpoints, +1), v_f0)
+    left = _forcing(catalogue, group, _case_quantities(group, breakpoints, -1), v_f0)
+    jumps = right - left
+    jumps[:, :, 0] = right[:, :, 0]  # nothing acts before t_start
+    n_sets, n_cases = len(catalogue), group.size
+    coefficients = np.zeros((n_sets, n_cases, breakpoints.size, 6))
+    coefficients[:, :, 0, 1] = v_f0[None, :]  # y0 = [0, v_f0, 0]
+    coefficients[:, :, :, 3] = jumps[..., 2]  # R_2 weight: Δf''
+    coefficients[:, :, :, 4] = jumps[..., 1]  # R_1 weight: Δf'
+    coefficients[:, :, :, 5] = jumps[..., 0]  # R_0 weight: Δf
+    solution = GroupSolution(kernel, group, catalogue, breakpoints, coefficients, None, None)
+    if group.mode != "max-braking":
+        return solution
+    t_sw = max(group.switch_time, group.t_start)
+    y_sw = solution._superposed_at(np.full((n_sets, n_cases), t_sw))
+    stop = _braking_stop_time(y_sw, catalogue.lag, group.max_braking, t_sw)
+    return GroupSolution(kernel, group, catalogue, breakpoints, coefficients, y_sw, stop)
+
+
+def _braking_stop_time(y_sw: np.ndarray, lag: np.ndarray, ub: float, t_sw: float) -> np.ndarray:
+    """Exact time the follower's speed reaches 0 under constant demand ``ub < 0``: ``(M, G)``."""
+    p0, v0, a0 = y_sw[..., 0], y_sw[..., 1], y_sw[..., 2]
+    lag_b = np.broadcast_to(lag[:, None], v0.shape)
+    # v(δ) <= v0 + max(a0, 0)·δ + ub·δ + |a0 - ub|·lag: a safe upper bracket
+    hi = (v0 + np.abs(a0 - ub) * lag_b) / -ub + 2.0 * lag_b + 1.0
+    lo = np.zeros_like(v0)
+
+    def speed(delta):
+        _, v, a = _braking_state(p0, v0, a0, lag_b, ub, delta)
+        return v, a
+
+    # widen until v(hi) < 0 (guaranteed after a few doublings since ub < 0)
+    for _ in range(60):
+        v_hi, _ = speed(hi)
+        if (v_hi < 0).all():
+            break
+        hi = np.where(v_hi < 0, hi, 2 * hi)
+    delta = bracketed_newton(speed, lo, hi)
+    already = v0 <= 0
+    return np.where(already, t_sw, t_sw + delta)
