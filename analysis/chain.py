@@ -43,9 +43,7 @@ SNAP = 1e-11
 #: A speed below this (m/s) after a segment start counts as reversing.
 REVERSE_TOLERANCE = 1e-10
 
-_J_EXO = np.array(
-    [[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
-)
+_J_EXO = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
 
 
 @dataclass(frozen=True)

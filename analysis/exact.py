@@ -174,7 +174,9 @@ def _tracks(base: Scenario, conditions: InitialConditions) -> tuple[list[Track],
     leaders, cutins = [], []
     for g in range(len(conditions)):
         v0 = conditions.follower_speed[g]
-        leaders.append(build_track(0.0, v0 + conditions.leader_speed_difference[g], base.leader.accel, t0, t1))
+        leaders.append(
+            build_track(0.0, v0 + conditions.leader_speed_difference[g], base.leader.accel, t0, t1)
+        )
         cutins.append(build_track(0.0, v0 + conditions.cutin_speed_difference[g], base.cutin.accel, t0, t1))
     return leaders, cutins
 
@@ -369,9 +371,11 @@ def evaluate_catalogue(
     for idx, group in _group_cases(base, conditions):
         solution = solve_group(catalogue, kernel, group)
         bank = TrackBank.from_tracks(group.cutin)
-        spacing = group.cutin_spacing_deviation[None] + group.follower_speed[None] * catalogue.time_gap[
-            :, None
-        ] + catalogue.standstill[:, None]
+        spacing = (
+            group.cutin_spacing_deviation[None]
+            + group.follower_speed[None] * catalogue.time_gap[:, None]
+            + catalogue.standstill[:, None]
+        )
         c, t, m, tm = _gap_measures(solution, bank, spacing, group.length, group.t_end)
         events = _reverses(solution, group)
         for mi, gi in zip(*np.nonzero(events)):
@@ -420,9 +424,7 @@ def evaluate_many(scenarios: Sequence[Scenario]) -> list[CutInOutcome]:
                     for f in InitialConditions._fields()
                 )
             )
-            out = evaluate_catalogue(
-                base, catalogue.subset(np.array([k])), conditions, kernel=sub_kernel
-            )
+            out = evaluate_catalogue(base, catalogue.subset(np.array([k])), conditions, kernel=sub_kernel)
             for g, i in enumerate(members):
                 results[i] = out.outcome(0, g)
     return results  # type: ignore[return-value]

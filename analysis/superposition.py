@@ -140,9 +140,7 @@ class GroupSolution:
         delta = np.minimum(times, t_stop) - self.t_switch_effective
         p, v, a = _braking_state(p0, v0, a0, lag, ub, delta)
         stopped = times >= t_stop
-        return np.stack(
-            [p, np.where(stopped, 0.0, v), np.where(stopped, 0.0, a)], axis=-1
-        )
+        return np.stack([p, np.where(stopped, 0.0, v), np.where(stopped, 0.0, a)], axis=-1)
 
     def follower_shared(self, times: np.ndarray) -> np.ndarray:
         """``[p_f, v_f, a_f]`` at shared times ``(n,)``: shape ``(M, G, n, 3)``."""
@@ -190,7 +188,9 @@ def _case_quantities(group: CaseGroup, breakpoints: np.ndarray, side: int) -> di
     for i in range(g):
         pl, vl, al = group.leader[i].state(r, side=side, snap=1e-11)
         pc, vc, ac = group.cutin[i].state(r, side=side, snap=1e-11)
-        out["ds"][i] = np.where(use_cutin, group.cutin_spacing_deviation[i], group.leader_spacing_deviation[i])
+        out["ds"][i] = np.where(
+            use_cutin, group.cutin_spacing_deviation[i], group.leader_spacing_deviation[i]
+        )
         out["p"][i] = np.where(use_cutin, pc, pl)
         out["v"][i] = np.where(use_cutin, vc, vl)
         out["a"][i] = np.where(use_cutin, ac, al)
