@@ -29,6 +29,7 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from acc_controller.catalogue import ParameterCatalogue
+from analysis.blas import single_blas_thread
 from analysis.model import feedback_rows, follower_matrices
 from analysis.tracks import Track
 
@@ -43,9 +44,7 @@ SNAP = 1e-11
 #: A speed below this (m/s) after a segment start counts as reversing.
 REVERSE_TOLERANCE = 1e-10
 
-_J_EXO = np.array(
-    [[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]
-)
+_J_EXO = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
 
 
 @dataclass(frozen=True)
@@ -101,6 +100,7 @@ class ChainSolution:
         return out
 
 
+@single_blas_thread
 def solve_chain(
     catalogue: ParameterCatalogue,
     follower_speed: float,

@@ -25,11 +25,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
+from analysis.blas import single_blas_thread
 from analysis.chain import ChainSolution, solve_chain
 from analysis.kernel import KernelTable, build_kernel
 from analysis.outcome import CutInOutcome
 from analysis.roots import bracketed_newton
-from analysis.superposition import CaseGroup, GroupSolution, forcing_breakpoints, solve_group
+from analysis.superposition import CaseGroup, forcing_breakpoints, solve_group
 from analysis.tracks import Track, TrackBank, build_track
 from sumo_scenarios.scenario import Scenario
 
@@ -174,7 +175,9 @@ def _tracks(base: Scenario, conditions: InitialConditions) -> tuple[list[Track],
     leaders, cutins = [], []
     for g in range(len(conditions)):
         v0 = conditions.follower_speed[g]
-        leaders.append(build_track(0.0, v0 + conditions.leader_speed_difference[g], base.leader.accel, t0, t1))
+        leaders.append(
+            build_track(0.0, v0 + conditions.leader_speed_difference[g], base.leader.accel, t0, t1)
+        )
         cutins.append(build_track(0.0, v0 + conditions.cutin_speed_difference[g], base.cutin.accel, t0, t1))
     return leaders, cutins
 
@@ -193,7 +196,7 @@ def _group_cases(base: Scenario, conditions: InitialConditions) -> list[tuple[np
             switch_time=base.sensing.switch_time,
             mode=base.response.mode,
         )
-        by_signature[sig].append(g)
+        by_signature[tuple(round(b, 9) for b in sig)].append(g)
     groups = []
     for indices in by_signature.values():
         idx = np.array(indices)
@@ -225,84 +228,86 @@ def _scan_times(t_from: float, t_to: float) -> np.ndarray:
 
 
 class _ChainEvaluator:
-    """A :class:`ChainSolution` behind the (M=1, G=1) evaluation interface."""
+    """A :class:`ChainSolution` behind the evaluation interface of a group (M = G = 1)."""
 
     def __init__(self, solution: ChainSolution):
         self.solution = solution
+        self.superposition_end = solution.t_end
+
+    def scan(self) -> tuple[np.ndarray, np.ndarray]:
+        times = _scan_times(self.solution.t_start, self.solution.t_end)
+        return times, self.solution.follower_on(times)[None, None]
 
     def follower_shared(self, times: np.ndarray) -> np.ndarray:
         return self.solution.follower_on(times)[None, None]
 
-    def follower_at(self, times: np.ndarray) -> np.ndarray:
-        return self.solution.follower(float(times.reshape(-1)[0])).reshape(1, 1, 3)
+    def follower_flat(self, times: np.ndarray, m: np.ndarray, g: np.ndarray) -> np.ndarray:
+        return self.solution.follower_on(times)
 
 
-def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, length: float, t_end: float):
-    """Min gap, its time, collision and TTC over ``0 < t <= t_end`` for arrays ``(M, G)``.
+def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, length: float):
+    """Min gap, its time, collision and TTC over ``0 < t <= t_end``; arrays ``(M, G)``.
 
-    ``cutin_spacing`` is the cut-in vehicle's initial front-to-front spacing, ``(M, G)``.
+    Also returns whether the follower would reverse where the superposition
+    applies (such elements are re-solved with events). ``cutin_spacing`` is
+    the cut-in vehicle's initial front-to-front spacing, ``(M, G)``.
     """
-    times = _scan_times(0.0, t_end)
-    y = evaluator.follower_shared(times)  # (M, G, n, 3)
-    shape = y.shape[:2]
-    pc, vc, _ = cutin_bank.state(np.broadcast_to(times[:, None], (times.size, shape[1])))  # (n, G)
-    gap = cutin_spacing[:, :, None] + pc.T[None] - y[..., 0] - length
-    rel_speed = vc.T[None] - y[..., 1]
+    shape = cutin_spacing.shape
+    m_idx, g_idx = (a.ravel() for a in np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"))
+    spacing = cutin_spacing.ravel()
+    times_all, y_all = evaluator.scan()
+    y_all = y_all.reshape((-1,) + y_all.shape[2:])  # (K, n, 3)
+    moving = times_all <= evaluator.superposition_end + 1e-12
+    reverses = (y_all[:, moving, 1] < -REVERSE_TOLERANCE).any(axis=-1)
+    after = times_all > 0
+    y0 = evaluator.follower_flat(np.zeros(m_idx.size), m_idx, g_idx)
+    times = np.concatenate([[0.0], times_all[after]])
+    y = np.concatenate([y0[:, None, :], y_all[:, after]], axis=1)
+    pc, vc, _ = cutin_bank.state(np.broadcast_to(times[:, None], (times.size, cutin_bank.starts.shape[0])))
+    gap = spacing[:, None] + pc.T[g_idx] - y[..., 0] - length
+    rel_speed = vc.T[g_idx] - y[..., 1]
 
-    def gap_and_slope(t):
-        yy = evaluator.follower_at(t)
-        p, v, _ = cutin_bank.state(t)
-        return cutin_spacing + p - yy[..., 0] - length, v - yy[..., 1]
+    def gap_and_slope(t, idx):
+        yy = evaluator.follower_flat(t, m_idx[idx], g_idx[idx])
+        p, v, _ = cutin_bank.state_of(t, g_idx[idx])
+        return spacing[idx] + p - yy[:, 0] - length, v - yy[:, 1]
 
-    def slope_and_curvature(t):
-        yy = evaluator.follower_at(t)
-        _, v, a = cutin_bank.state(t)
-        return v - yy[..., 1], a - yy[..., 2]
+    def slope_and_curvature(t, idx):
+        yy = evaluator.follower_flat(t, m_idx[idx], g_idx[idx])
+        _, v, a = cutin_bank.state_of(t, g_idx[idx])
+        return v - yy[:, 1], a - yy[:, 2]
 
-    # Minimum: refine the stationary point next to the sampled minimum.
-    k = np.argmin(gap, axis=-1)
+    # Minimum: the stationary point next to the sampled minimum.
     n = times.size
-    k_lo = np.clip(k - 1, 0, n - 1)
-    k_hi = np.clip(k + 1, 0, n - 1)
-    s_lo = np.take_along_axis(rel_speed, k_lo[..., None], -1)[..., 0]
-    s_hi = np.take_along_axis(rel_speed, k_hi[..., None], -1)[..., 0]
-    interior = (s_lo < 0) & (s_hi > 0)
+    k = np.argmin(gap, axis=-1)
+    rows = np.arange(k.size)
+    k_lo, k_hi = np.clip(k - 1, 0, n - 1), np.clip(k + 1, 0, n - 1)
+    interior = (rel_speed[rows, k_lo] < 0) & (rel_speed[rows, k_hi] > 0)
     lo = np.where(interior, times[k_lo], times[k])
     hi = np.where(interior, times[k_hi], times[k])
     t_min = bracketed_newton(slope_and_curvature, lo, hi)
-    g_min, _ = gap_and_slope(t_min)
-    sampled = np.take_along_axis(gap, k[..., None], -1)[..., 0]
-    better = g_min < sampled
-    t_min = np.where(better, t_min, times[k])
-    g_min = np.where(better, g_min, sampled)
+    sampled = gap[rows, k]
+    g_min = sampled.copy()
+    if interior.any():
+        sel = np.flatnonzero(interior)
+        g_ref, _ = gap_and_slope(t_min[sel], sel)
+        better = g_ref < sampled[sel]
+        g_min[sel] = np.where(better, g_ref, sampled[sel])
+        t_min[sel] = np.where(better, t_min[sel], times[k[sel]])
+    t_min = np.where(interior, t_min, times[k])
     # Collision: the first crossing of zero.
     below = gap <= 0
     crossed = below.any(axis=-1)
     first = np.argmax(below, axis=-1)
     collision = crossed | (g_min <= 0)
+    at_start = crossed & (first == 0)
     c_hi = np.where(crossed, times[first], t_min)
     c_lo = np.where(crossed, times[np.maximum(first - 1, 0)], times[np.maximum(k - 1, 0)])
-    at_start = crossed & (first == 0)
-    c_lo = np.where(collision, c_lo, 0.0)
-    c_hi = np.where(collision, c_hi, 0.0)
+    c_lo = np.where(collision & ~at_start, c_lo, 0.0)
+    c_hi = np.where(collision & ~at_start, c_hi, 0.0)
     ttc = bracketed_newton(gap_and_slope, c_lo, c_hi)
-    ttc = np.where(at_start, 0.0, ttc)
-    ttc = np.where(collision, ttc, np.nan)
-    return collision, ttc, g_min, t_min
-
-
-def _reverses(evaluator, group: CaseGroup) -> np.ndarray:
-    """Whether the follower's speed would go negative where the superposition applies: ``(M, G)``."""
-    last = group.t_end
-    if group.mode == "max-braking":
-        last = min(group.t_end, max(group.switch_time, group.t_start))
-    times = _scan_times(group.t_start, max(last, group.t_start + SCAN_STEP))
-    if group.mode == "max-braking":
-        times = times[times <= last]
-        if times.size == 0:
-            return np.zeros(evaluator.coefficients.shape[:2], dtype=bool)
-    speed = evaluator.follower_shared(times)[..., 1]
-    return (speed < -REVERSE_TOLERANCE).any(axis=-1)
+    ttc = np.where(collision, np.where(at_start, 0.0, ttc), np.nan)
+    return tuple(a.reshape(shape) for a in (collision, ttc, g_min, t_min, reverses))
 
 
 def _solve_event_case(params: ParameterCatalogue, base: Scenario, group: CaseGroup, g: int) -> ChainSolution:
@@ -329,6 +334,7 @@ def _solve_event_case(params: ParameterCatalogue, base: Scenario, group: CaseGro
 # --------------------------------------------------------------------------- public API
 
 
+@single_blas_thread
 def evaluate_catalogue(
     base: Scenario,
     catalogue: ParameterCatalogue,
@@ -369,19 +375,20 @@ def evaluate_catalogue(
     for idx, group in _group_cases(base, conditions):
         solution = solve_group(catalogue, kernel, group)
         bank = TrackBank.from_tracks(group.cutin)
-        spacing = group.cutin_spacing_deviation[None] + group.follower_speed[None] * catalogue.time_gap[
-            :, None
-        ] + catalogue.standstill[:, None]
-        c, t, m, tm = _gap_measures(solution, bank, spacing, group.length, group.t_end)
-        events = _reverses(solution, group)
+        spacing = (
+            group.cutin_spacing_deviation[None]
+            + group.follower_speed[None] * catalogue.time_gap[:, None]
+            + catalogue.standstill[:, None]
+        )
+        c, t, m, tm, events = _gap_measures(solution, bank, spacing, group.length)
         for mi, gi in zip(*np.nonzero(events)):
             params = catalogue.subset(np.array([mi]))
             chain = _solve_event_case(params, base, group, gi)
             sub_bank = TrackBank.from_tracks([group.cutin[gi]])
             out = _gap_measures(
-                _ChainEvaluator(chain), sub_bank, spacing[mi : mi + 1, gi : gi + 1], group.length, group.t_end
+                _ChainEvaluator(chain), sub_bank, spacing[mi : mi + 1, gi : gi + 1], group.length
             )
-            c[mi, gi], t[mi, gi], m[mi, gi], tm[mi, gi] = (o[0, 0] for o in out)
+            c[mi, gi], t[mi, gi], m[mi, gi], tm[mi, gi] = (o[0, 0] for o in out[:4])
         collision[:, idx], ttc[:, idx], min_gap[:, idx], t_min_gap[:, idx] = c, t, m, tm
         used_events[:, idx] = events
     return CatalogueOutcomes(collision, ttc, min_gap, t_min_gap, used_events)
@@ -392,6 +399,7 @@ def evaluate(scenario: Scenario) -> CutInOutcome:
     return evaluate_catalogue(scenario, ParameterCatalogue.from_params(scenario.controller)).outcome(0, 0)
 
 
+@single_blas_thread
 def evaluate_many(scenarios: Sequence[Scenario]) -> list[CutInOutcome]:
     """Outcomes of many scenarios, grouped by shared settings and vectorized.
 
@@ -420,14 +428,13 @@ def evaluate_many(scenarios: Sequence[Scenario]) -> list[CutInOutcome]:
                     for f in InitialConditions._fields()
                 )
             )
-            out = evaluate_catalogue(
-                base, catalogue.subset(np.array([k])), conditions, kernel=sub_kernel
-            )
+            out = evaluate_catalogue(base, catalogue.subset(np.array([k])), conditions, kernel=sub_kernel)
             for g, i in enumerate(members):
                 results[i] = out.outcome(0, g)
     return results  # type: ignore[return-value]
 
 
+@single_blas_thread
 def solve(scenario: Scenario, times: np.ndarray | None = None) -> AnalyticSolution:
     """Exact trajectories of one scenario on ``times`` (default: its time grid)."""
     times = scenario.time.times() if times is None else np.asarray(times, dtype=float)
@@ -436,15 +443,16 @@ def solve(scenario: Scenario, times: np.ndarray | None = None) -> AnalyticSoluti
     kernel = build_kernel(catalogue, scenario.sensing.delay, scenario.time.end - scenario.time.start)
     ((_, group),) = _group_cases(scenario, conditions)
     solution = solve_group(catalogue, kernel, group)
+    outcomes = evaluate_catalogue(scenario, catalogue, conditions, kernel=kernel)
     evaluator = solution
-    if _reverses(solution, group)[0, 0]:
+    if outcomes.used_events[0, 0]:
         evaluator = _ChainEvaluator(_solve_event_case(catalogue, scenario, group, 0))
     y = evaluator.follower_shared(times)[0, 0]
     s_l = scenario.initial_spacing("leader")
     s_c = scenario.initial_spacing("cutin")
     pl, vl, _ = group.leader[0].state(times)
     pc, vc, _ = group.cutin[0].state(times)
-    outcome = evaluate(scenario)
+    outcome = outcomes.outcome(0, 0)
     return AnalyticSolution(
         t=times,
         follower_position=y[:, 0],

@@ -36,14 +36,24 @@ import numpy as np
 from scipy.linalg import expm
 
 from acc_controller.catalogue import ParameterCatalogue
+from analysis.blas import single_blas_thread
 from analysis.model import feedback_rows, follower_matrices
 
-__all__ = ["KernelTable", "build_kernel", "MAX_SUBSTEP", "TAYLOR_ORDER", "CHAIN_BLOCKS"]
+__all__ = [
+    "KernelTable",
+    "build_kernel",
+    "tabulate_fundamental",
+    "MAX_SUBSTEP",
+    "TAYLOR_ORDER",
+    "CHAIN_BLOCKS",
+]
 
 #: Largest anchor spacing h (s).
 MAX_SUBSTEP = 0.02
-#: Taylor order of the stored series at each anchor.
-TAYLOR_ORDER = 14
+#: Taylor order of the stored series at each anchor. The truncation error of
+#: the series over one sub-step is about ``(‖T‖h)^11/11!``; with ``‖T‖ <= 15``
+#: (lags down to 0.2 s, gains of the catalogue) and ``h = 0.02`` that is < 5e-15.
+TAYLOR_ORDER = 10
 #: Number of Toeplitz blocks Φ_0..Φ_{CHAIN_BLOCKS-1} kept per sub-step.
 CHAIN_BLOCKS = 16
 
@@ -75,7 +85,9 @@ class KernelTable:
     def n_sets(self) -> int:
         return self.coef.shape[0]
 
-    def evaluate(self, s: np.ndarray, set_index: np.ndarray | None = None) -> np.ndarray:
+    def evaluate(
+        self, s: np.ndarray, set_index: np.ndarray | None = None, rows: slice = slice(0, 3)
+    ) -> np.ndarray:
         """``Ŷ(s)[:3]`` (zero for ``s < 0``).
 
         Parameters
@@ -96,11 +108,16 @@ class KernelTable:
         n_anchor = self.coef.shape[1]
         a = np.clip(np.floor(s / self.step + 1e-9).astype(int), 0, n_anchor - 1)
         delta = np.where(s >= 0, s - a * self.step, 0.0)
-        c = self.coef[set_index, a]  # (..., n+1, 3, 6)
+        c = self.coef[set_index, a, :, rows]  # (..., n+1, r, 6)
         out = c[..., -1, :, :]
         for n in range(c.shape[-3] - 2, -1, -1):
             out = out * delta[..., None, None] + c[..., n, :, :]
         return np.where((s >= 0)[..., None, None], out, 0.0)
+
+    def at_offset(self, fraction: float, rows: slice = slice(0, 3)) -> np.ndarray:
+        """``Ŷ((a + fraction)·h)`` at every anchor a, shape ``(M, A, rows, 6)``; ``0 <= fraction < 1``."""
+        powers = (fraction * self.step) ** np.arange(self.coef.shape[2])
+        return np.tensordot(self.coef[:, :, :, rows, :], powers, axes=([2], [0]))
 
     def evaluate_shared(self, s: np.ndarray) -> np.ndarray:
         """``Ŷ(s)[:3]`` at the same ``s`` (shape ``(n,)``) for every set: ``(M, n, 3, 6)``."""
@@ -128,6 +145,7 @@ def _augmented(catalogue: ParameterCatalogue) -> tuple[np.ndarray, np.ndarray]:
     return m_hat, n_hat
 
 
+@single_blas_thread
 def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) -> KernelTable:
     """Tabulate ``Ŷ`` on ``[0, horizon]`` for every set of ``catalogue`` at delay θ.
 
@@ -140,7 +158,34 @@ def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) ->
         Largest ``s`` needed (s): ``t_end - t_start``.
     """
     m_hat, n_hat = _augmented(catalogue)
-    n_sets = len(catalogue)
+    coef, h = tabulate_fundamental(m_hat, n_hat, delay, horizon, rows=slice(0, 3))
+    return KernelTable(coef=coef, step=h, delay=float(delay), horizon=float(horizon))
+
+
+def tabulate_fundamental(
+    m_hat: np.ndarray, n_hat: np.ndarray, delay: float, horizon: float, rows: slice = slice(None)
+) -> tuple[np.ndarray, float]:
+    """Taylor tables of the fundamental matrix of ``x' = M̂ x + N̂ x(s - θ)`` (zero history, ``x(0) = I``).
+
+    Parameters
+    ----------
+    m_hat, n_hat : numpy.ndarray
+        Shape ``(M, d, d)``.
+    delay : float
+        θ (s), ``>= 0``.
+    horizon : float
+        Largest ``s`` (s).
+    rows : slice
+        Rows of the fundamental matrix to keep.
+
+    Returns
+    -------
+    coef : numpy.ndarray
+        ``X^(n)(a·h)/n!``, shape ``(M, A, TAYLOR_ORDER + 1, rows, d)``.
+    step : float
+        Anchor spacing h (s); θ is a whole number of steps.
+    """
+    n_sets, d = m_hat.shape[0], m_hat.shape[-1]
     if delay > 0:
         n_sub = int(np.ceil(delay / MAX_SUBSTEP - 1e-9))
         h = delay / n_sub
@@ -148,33 +193,31 @@ def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) ->
         n_sub = 1
         h = MAX_SUBSTEP
     n_anchor = int(np.ceil(horizon / h - 1e-9)) + 2
-    values = np.empty((n_sets, n_anchor, 6, 6))
-    eye = np.broadcast_to(np.eye(6), (n_sets, 6, 6))
+    values = np.empty((n_sets, n_anchor, d, d))
+    eye = np.broadcast_to(np.eye(d), (n_sets, d, d))
+    values[:, 0] = eye
     if delay > 0:
         n_blocks = min(CHAIN_BLOCKS, n_anchor // n_sub + 2)
-        big = np.zeros((n_sets, 6 * n_blocks, 6 * n_blocks))
+        big = np.zeros((n_sets, d * n_blocks, d * n_blocks))
         for k in range(n_blocks):
-            big[:, 6 * k : 6 * k + 6, 6 * k : 6 * k + 6] = m_hat
+            big[:, d * k : d * k + d, d * k : d * k + d] = m_hat
             if k:
-                big[:, 6 * k : 6 * k + 6, 6 * k - 6 : 6 * k] = n_hat
-        first_column = expm(big * h)[:, :, :6]
-        phi = first_column.reshape(n_sets, n_blocks, 6, 6)  # Φ_m(h)
+                big[:, d * k : d * k + d, d * k - d : d * k] = n_hat
+        phi = expm(big * h)[:, :, :d].reshape(n_sets, n_blocks, d, d)  # Φ_m(h)
+        # Φ as one (d, d·blocks) row per set, so each step is one matmul.
+        phi_row = phi.transpose(0, 2, 1, 3).reshape(n_sets, d, d * n_blocks)
         # Anchor a = k·n_sub + j holds z_k(j h); z_k((j+1)h) = Σ_m Φ_m(h) z_{k-m}(j h).
-        values[:, 0] = eye
         for a in range(1, n_anchor):
-            # the previous anchor of this level and those of the m lower levels at the same σ
-            prev = a - 1
-            lower = prev - n_sub * np.arange(n_blocks)
-            valid = lower >= 0
-            terms = np.einsum("smij,smjk->sik", phi[:, valid], values[:, lower[valid]])
-            values[:, a] = terms
+            lower = (a - 1) - n_sub * np.arange(n_blocks)
+            valid = int(np.count_nonzero(lower >= 0))
+            stacked = values[:, lower[:valid]].reshape(n_sets, d * valid, d)
+            values[:, a] = phi_row[:, :, : d * valid] @ stacked
     else:
         step = expm((m_hat + n_hat) * h)
-        values[:, 0] = eye
         for a in range(1, n_anchor):
             values[:, a] = step @ values[:, a - 1]
     # Taylor coefficients from the delay equation, exactly.
-    derivs = np.empty((n_sets, n_anchor, TAYLOR_ORDER + 1, 6, 6))
+    derivs = np.empty((n_sets, n_anchor, TAYLOR_ORDER + 1, d, d))
     derivs[:, :, 0] = values
     for n in range(1, TAYLOR_ORDER + 1):
         prev = derivs[:, :, n - 1]
@@ -185,5 +228,5 @@ def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) ->
         else:
             derivs[:, :, n] = (m_hat + n_hat)[:, None] @ prev
     scale = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
-    coef = derivs[:, :, :, :3, :] * scale[None, None, :, None, None]
-    return KernelTable(coef=np.ascontiguousarray(coef), step=h, delay=float(delay), horizon=float(horizon))
+    coef = derivs[:, :, :, rows, :] * scale[None, None, :, None, None]
+    return np.ascontiguousarray(coef), h

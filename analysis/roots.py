@@ -18,51 +18,59 @@ ROOT_XTOL = 1e-11
 
 
 def bracketed_newton(
-    func: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    func: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
     lo: np.ndarray,
     hi: np.ndarray,
     *,
     xtol: float = ROOT_XTOL,
-    max_iter: int = 100,
+    max_iter: int = 200,
 ) -> np.ndarray:
     """Roots of ``func`` in ``[lo, hi]`` where ``func(lo)`` and ``func(hi)`` differ in sign.
 
     Parameters
     ----------
     func : callable
-        ``func(x) -> (f, df)`` for an array ``x`` of the brackets' shape.
+        ``func(x, index) -> (f, df)``: values and derivatives at ``x`` for the
+        elements ``index`` (an integer array into the brackets, shape ``(K,)``);
+        only elements still iterating are evaluated.
     lo, hi : numpy.ndarray
-        Brackets; elements with ``lo == hi`` are returned as they are.
+        Brackets, shape ``(K,)``; elements with ``lo == hi`` are returned as they are.
 
     Returns
     -------
     numpy.ndarray
         The roots, within ``xtol`` (bisection guarantees it; Newton speeds it).
     """
-    lo = np.array(lo, dtype=float)
-    hi = np.array(hi, dtype=float)
-    f_lo, _ = func(lo)
-    f_hi, _ = func(hi)
+    lo = np.array(lo, dtype=float).ravel()
+    hi = np.array(hi, dtype=float).ravel()
+    x = lo.copy()
+    active = np.flatnonzero(hi - lo > xtol)
+    if active.size == 0:
+        return x
+    f_lo, _ = func(lo[active], active)
+    f_hi, _ = func(hi[active], active)
+    a_lo, a_hi = lo[active], hi[active]
     sign_lo = np.sign(f_lo)
-    x = np.where(
-        np.abs(f_hi - f_lo) > 0, lo - f_lo * (hi - lo) / np.where(f_hi != f_lo, f_hi - f_lo, 1.0), lo
-    )
-    x = np.clip(x, lo, hi)
-    x = np.where(f_lo == 0, lo, np.where(f_hi == 0, hi, x))
-    done = (f_lo == 0) | (f_hi == 0) | (hi - lo <= xtol)
+    denom = np.where(f_hi != f_lo, f_hi - f_lo, 1.0)
+    xa = np.clip(a_lo - f_lo * (a_hi - a_lo) / denom, a_lo, a_hi)
+    xa = np.where(f_lo == 0, a_lo, np.where(f_hi == 0, a_hi, xa))
+    x[active] = xa
+    keep = (f_lo != 0) & (f_hi != 0)
+    active, sign_lo = active[keep], sign_lo[keep]
+    lo_a, hi_a = a_lo[keep], a_hi[keep]
     for _ in range(max_iter):
-        if done.all():
+        if active.size == 0:
             break
-        f, df = func(x)
+        xa = x[active]
+        f, df = func(xa, active)
         same = np.sign(f) == sign_lo
-        lo = np.where(~done & same, x, lo)
-        hi = np.where(~done & ~same, x, hi)
-        exact = f == 0
-        newton = x - f / np.where(df != 0, df, np.inf)
-        inside = (newton > lo) & (newton < hi) & np.isfinite(newton)
-        step_small = np.abs(newton - x) <= 0.5 * xtol
-        x_new = np.where(inside, newton, 0.5 * (lo + hi))
-        newly_done = ~done & (exact | (hi - lo <= xtol) | (inside & step_small))
-        x = np.where(done | exact, x, x_new)
-        done = done | newly_done
+        lo_a = np.where(same, xa, lo_a)
+        hi_a = np.where(same, hi_a, xa)
+        newton = xa - f / np.where(df != 0, df, np.inf)
+        inside = (newton > lo_a) & (newton < hi_a) & np.isfinite(newton)
+        x_new = np.where(inside, newton, 0.5 * (lo_a + hi_a))
+        converged = (f == 0) | (hi_a - lo_a <= xtol) | (inside & (np.abs(newton - xa) <= 0.5 * xtol))
+        x[active] = np.where(f == 0, xa, x_new)
+        keep = ~converged
+        active, sign_lo, lo_a, hi_a = active[keep], sign_lo[keep], lo_a[keep], hi_a[keep]
     return x

@@ -30,9 +30,12 @@ import numpy as np
 from acc_controller.catalogue import ParameterCatalogue
 from analysis.kernel import KernelTable
 from analysis.roots import bracketed_newton
-from analysis.tracks import Track, TrackBank
+from analysis.tracks import Track
 
 __all__ = ["CaseGroup", "GroupSolution", "solve_group", "forcing_breakpoints"]
+
+#: Times closer than this (s) count as the same breakpoint.
+SNAP = 1e-11
 
 
 @dataclass(frozen=True)
@@ -81,7 +84,10 @@ def forcing_breakpoints(
         candidates.append(switch_time)
     for track in (leader, cutin):
         candidates.extend((track.breakpoints + delay).tolist())
-    kept = sorted({round(c, 12) for c in candidates if t_start <= c < last})
+    kept: list[float] = [t_start]
+    for c in sorted(c for c in candidates if t_start < c < last - SNAP):
+        if not kept or c - kept[-1] > SNAP:
+            kept.append(float(c))
     return tuple(kept)
 
 
@@ -113,60 +119,113 @@ class GroupSolution:
     def t_switch_effective(self) -> float:
         return max(self.group.switch_time, self.group.t_start)
 
+    @property
+    def superposition_end(self) -> float:
+        """Last time (s) the superposition holds: the switch under ``max-braking``, else the end."""
+        if self.group.mode == "max-braking":
+            return min(self.group.t_end, self.t_switch_effective)
+        return self.group.t_end
+
+    # -- superposition ------------------------------------------------------------------
+
     def _superposed_shared(self, times: np.ndarray) -> np.ndarray:
-        """Superposition at shared times: ``(M, G, n, 3)``."""
-        out = np.zeros(self.coefficients.shape[:2] + (times.size, 3))
-        for i, beta in enumerate(self.breakpoints):
-            kern = self.kernel.evaluate_shared(times - beta)  # (M, n, 3, 6)
-            out += np.einsum("mnrc,mgc->mgnr", kern, self.coefficients[:, :, i])
-        return out
+        """Superposition at shared times ``(n,)``: ``(M, G, n, 3)`` (any times)."""
+        n_sets, n_cases, n_b, _ = self.coefficients.shape
+        kern = np.stack(
+            [self.kernel.evaluate_shared(times - beta) for beta in self.breakpoints], axis=-2
+        )  # (M, n, 3, B, 6)
+        return self._contract(kern)
 
-    def _superposed_at(self, times: np.ndarray) -> np.ndarray:
-        """Superposition at per-case times ``(M, G)``: ``(M, G, 3)``."""
-        s = times[..., None] - self.breakpoints  # (M, G, B)
-        sets = np.broadcast_to(np.arange(s.shape[0])[:, None, None], s.shape)
-        kern = self.kernel.evaluate(s, sets)  # (M, G, B, 3, 6)
-        return np.einsum("mgbrc,mgbc->mgr", kern, self.coefficients)
+    def _contract(self, kern: np.ndarray) -> np.ndarray:
+        """``Σ_b kern[..., b, :] · coefficients[:, g, b]`` for kern ``(M, n, r, B, 6)``: ``(M, G, n, r)``."""
+        n_sets, n, rows = kern.shape[:3]
+        n_cases = self.coefficients.shape[1]
+        lhs = self.coefficients.reshape(n_sets, n_cases, -1)  # (M, G, B·6)
+        rhs = kern.reshape(n_sets, n * rows, -1).transpose(0, 2, 1)  # (M, B·6, n·r)
+        return (lhs @ rhs).reshape(n_sets, n_cases, n, rows)
 
-    def _braking(self, times: np.ndarray) -> np.ndarray:
-        """Closed-form ``max-braking`` state after the switch, times ``(M, G, ...)``."""
-        y_sw = self.switch_state
-        extra = times.ndim - 2
-        expand = (slice(None), slice(None)) + (None,) * extra
+    def scan(self) -> tuple[np.ndarray, np.ndarray]:
+        """The follower on the kernel's anchor grid from ``t_start``: ``(times, y (M, G, n, 3))``.
+
+        Every ``t_k - β_i`` has the same fractional anchor offset for all k, so
+        the kernel is summed once per breakpoint and gathered: no per-point series.
+        """
+        h = self.kernel.step
+        g = self.group
+        n = int(np.floor((g.t_end - g.t_start) / h + 1e-9)) + 1
+        times = g.t_start + h * np.arange(n)
+        if times[-1] < g.t_end - 1e-12:
+            times = np.append(times, g.t_end)
+        n_full = int(np.floor((g.t_end - g.t_start) / h + 1e-9)) + 1
+        grid_times = times[:n_full]
+        parts = []
+        for beta in self.breakpoints:
+            u = (g.t_start - beta) / h
+            base = int(np.floor(u + 1e-9))
+            frac = max(u - base, 0.0)
+            table = self.kernel.at_offset(frac)  # (M, A, 3, 6)
+            anchors = np.arange(n_full) + base
+            valid = (anchors >= 0) & (anchors < table.shape[1])
+            part = np.zeros((table.shape[0], n_full, 3, 6))
+            part[:, valid] = table[:, anchors[valid]]
+            parts.append(part)
+        y = self._contract(np.stack(parts, axis=-2))
+        if times.size > n_full:
+            y = np.concatenate([y, self._superposed_shared(times[n_full:])], axis=2)
+        if g.mode == "max-braking":
+            after = times > self.t_switch_effective
+            if after.any():
+                t_after = np.broadcast_to(times[after], y.shape[:2] + (int(after.sum()),))
+                y[:, :, after] = self._braking(t_after, slice(None), slice(None))
+        return times, y
+
+    def _superposed_flat(self, times: np.ndarray, m: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Superposition at element times ``(K,)`` of sets ``m`` and cases ``g``: ``(K, 3)``."""
+        s = times[:, None] - self.breakpoints[None, :]  # (K, B)
+        kern = self.kernel.evaluate(s, np.broadcast_to(m[:, None], s.shape))  # (K, B, 3, 6)
+        coef = self.coefficients[m, g]  # (K, B, 6)
+        return np.matmul(
+            kern.transpose(0, 2, 1, 3).reshape(len(times), 3, -1), coef.reshape(len(times), -1, 1)
+        )[..., 0]
+
+    # -- max-braking after the switch ---------------------------------------------------
+
+    def _braking(self, times: np.ndarray, m, g) -> np.ndarray:
+        """Closed-form state after the switch at ``times`` (shape of ``switch_state[m, g]`` + extra)."""
+        y_sw = self.switch_state[m, g]
+        stop = self.stop_time[m, g]
+        lag = np.broadcast_to(self.catalogue.lag[:, None], self.stop_time.shape)[m, g]
+        extra = times.ndim - stop.ndim
+        expand = (Ellipsis,) + (None,) * extra
         p0, v0, a0 = (y_sw[..., k][expand] for k in range(3))
-        lag = self.catalogue.lag[(slice(None),) + (None,) * (times.ndim - 1)]
-        ub = self.group.max_braking
-        t_stop = self.stop_time[expand]
+        t_stop = stop[expand]
         delta = np.minimum(times, t_stop) - self.t_switch_effective
-        p, v, a = _braking_state(p0, v0, a0, lag, ub, delta)
+        p, v, a = _braking_state(p0, v0, a0, lag[expand], self.group.max_braking, delta)
         stopped = times >= t_stop
-        return np.stack(
-            [p, np.where(stopped, 0.0, v), np.where(stopped, 0.0, a)], axis=-1
-        )
+        return np.stack([p, np.where(stopped, 0.0, v), np.where(stopped, 0.0, a)], axis=-1)
+
+    # -- public evaluation ----------------------------------------------------------------
 
     def follower_shared(self, times: np.ndarray) -> np.ndarray:
         """``[p_f, v_f, a_f]`` at shared times ``(n,)``: shape ``(M, G, n, 3)``."""
         times = np.asarray(times, dtype=float)
-        if self.group.mode != "max-braking":
-            return self._superposed_shared(times)
-        t_sw = self.t_switch_effective
-        out = self._superposed_shared(np.minimum(times, t_sw))
-        after = times > t_sw
-        if after.any():
-            shape = out.shape[:2] + (int(after.sum()),)
-            t_after = np.broadcast_to(times[after], shape)
-            out[:, :, after] = self._braking(t_after)
+        out = self._superposed_shared(np.minimum(times, self.superposition_end))
+        if self.group.mode == "max-braking":
+            after = times > self.t_switch_effective
+            if after.any():
+                t_after = np.broadcast_to(times[after], out.shape[:2] + (int(after.sum()),))
+                out[:, :, after] = self._braking(t_after, slice(None), slice(None))
         return out
 
-    def follower_at(self, times: np.ndarray) -> np.ndarray:
-        """``[p_f, v_f, a_f]`` at per-case times ``(M, G)``: shape ``(M, G, 3)``."""
+    def follower_flat(self, times: np.ndarray, m: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` of elements (set ``m``, case ``g``) at ``times``, all ``(K,)``: ``(K, 3)``."""
         times = np.asarray(times, dtype=float)
-        if self.group.mode != "max-braking":
-            return self._superposed_at(times)
-        t_sw = self.t_switch_effective
-        before = self._superposed_at(np.minimum(times, t_sw))
-        after = self._braking(times)
-        return np.where((times > t_sw)[..., None], after, before)
+        out = self._superposed_flat(np.minimum(times, self.superposition_end), m, g)
+        if self.group.mode == "max-braking":
+            after = times > self.t_switch_effective
+            if after.any():
+                out[after] = self._braking(times[after], m[after], g[after])
+        return out
 
 
 def _braking_state(p0, v0, a0, lag, ub, delta):
@@ -183,14 +242,21 @@ def _case_quantities(group: CaseGroup, breakpoints: np.ndarray, side: int) -> di
     """Param-independent pieces of ``f`` at each breakpoint (``side`` ±1): arrays ``(G, B)``."""
     theta = group.delay
     r = breakpoints - theta
-    use_cutin = breakpoints >= group.switch_time if side > 0 else breakpoints > group.switch_time
-    hist = breakpoints < group.t_start + theta if side > 0 else breakpoints <= group.t_start + theta
+    t_sw, t_hist = group.switch_time, group.t_start + theta
+    if side > 0:
+        use_cutin = breakpoints >= t_sw - SNAP
+        hist = breakpoints < t_hist - SNAP
+    else:
+        use_cutin = breakpoints > t_sw + SNAP
+        hist = breakpoints <= t_hist + SNAP
     g = group.size
     out = {k: np.zeros((g, breakpoints.size)) for k in ("ds", "p", "v", "a")}
     for i in range(g):
-        pl, vl, al = group.leader[i].state(r, side=side, snap=1e-11)
-        pc, vc, ac = group.cutin[i].state(r, side=side, snap=1e-11)
-        out["ds"][i] = np.where(use_cutin, group.cutin_spacing_deviation[i], group.leader_spacing_deviation[i])
+        pl, vl, al = group.leader[i].state(r, side=side, snap=SNAP)
+        pc, vc, ac = group.cutin[i].state(r, side=side, snap=SNAP)
+        out["ds"][i] = np.where(
+            use_cutin, group.cutin_spacing_deviation[i], group.leader_spacing_deviation[i]
+        )
         out["p"][i] = np.where(use_cutin, pc, pl)
         out["v"][i] = np.where(use_cutin, vc, vl)
         out["a"][i] = np.where(use_cutin, ac, al)
@@ -248,29 +314,33 @@ def solve_group(catalogue: ParameterCatalogue, kernel: KernelTable, group: CaseG
     if group.mode != "max-braking":
         return solution
     t_sw = max(group.switch_time, group.t_start)
-    y_sw = solution._superposed_at(np.full((n_sets, n_cases), t_sw))
+    m, g = np.meshgrid(np.arange(n_sets), np.arange(n_cases), indexing="ij")
+    y_sw = solution._superposed_flat(np.full(m.size, t_sw), m.ravel(), g.ravel()).reshape(n_sets, n_cases, 3)
     stop = _braking_stop_time(y_sw, catalogue.lag, group.max_braking, t_sw)
     return GroupSolution(kernel, group, catalogue, breakpoints, coefficients, y_sw, stop)
 
 
 def _braking_stop_time(y_sw: np.ndarray, lag: np.ndarray, ub: float, t_sw: float) -> np.ndarray:
-    """Exact time the follower's speed reaches 0 under constant demand ``ub < 0``: ``(M, G)``."""
-    p0, v0, a0 = y_sw[..., 0], y_sw[..., 1], y_sw[..., 2]
-    lag_b = np.broadcast_to(lag[:, None], v0.shape)
-    # v(δ) <= v0 + max(a0, 0)·δ + ub·δ + |a0 - ub|·lag: a safe upper bracket
-    hi = (v0 + np.abs(a0 - ub) * lag_b) / -ub + 2.0 * lag_b + 1.0
+    """Exact time the follower's speed reaches 0 under constant demand ``ub < 0``: ``(M, G)``.
+
+    ``v(δ)`` is concave when ``a0 > ub`` and decreasing when ``a0 <= ub``, so it
+    has exactly one downward zero crossing after the switch.
+    """
+    shape = y_sw.shape[:2]
+    p0, v0, a0 = (y_sw[..., k].ravel() for k in range(3))
+    lag_b = np.broadcast_to(lag[:, None], shape).ravel()
+    hi = (np.maximum(v0, 0.0) + np.abs(a0 - ub) * lag_b) / -ub + 2.0 * lag_b + 1.0
     lo = np.zeros_like(v0)
 
-    def speed(delta):
-        _, v, a = _braking_state(p0, v0, a0, lag_b, ub, delta)
+    def speed(delta, idx):
+        _, v, a = _braking_state(p0[idx], v0[idx], a0[idx], lag_b[idx], ub, delta)
         return v, a
 
-    # widen until v(hi) < 0 (guaranteed after a few doublings since ub < 0)
+    all_idx = np.arange(v0.size)
     for _ in range(60):
-        v_hi, _ = speed(hi)
+        v_hi, _ = speed(hi, all_idx)
         if (v_hi < 0).all():
             break
         hi = np.where(v_hi < 0, hi, 2 * hi)
     delta = bracketed_newton(speed, lo, hi)
-    already = v0 <= 0
-    return np.where(already, t_sw, t_sw + delta)
+    return np.where(v0 <= 0, t_sw, t_sw + delta).reshape(shape)

@@ -186,3 +186,13 @@ class TrackBank:
         dt = t - t0
         a = self.accels[g, i]
         return self.positions[g, i] + self.speeds[g, i] * dt + 0.5 * a * dt**2, self.speeds[g, i] + a * dt, a
+
+    def state_of(self, t: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, speed and acceleration of tracks ``g`` at times ``t`` (both ``(K,)``)."""
+        t = np.asarray(t, dtype=float)
+        starts = self.starts[g]
+        i = np.maximum(np.sum(starts <= t[:, None], axis=-1) - 1, 0)
+        t0 = np.where(i == 0, self.t_ref, starts[np.arange(t.size), i])
+        dt = t - t0
+        a = self.accels[g, i]
+        return self.positions[g, i] + self.speeds[g, i] * dt + 0.5 * a * dt**2, self.speeds[g, i] + a * dt, a

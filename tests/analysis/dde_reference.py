@@ -1,10 +1,12 @@
 """An independent reference for the follower's delay equation: scipy's solve_ivp.
 
-Method of steps with a general-purpose Runge-Kutta integrator (DOP853 at
-rtol = atol = 1e-12): the horizon is cut at every time where the right-hand
-side is not smooth (multiples of the delay after each breakpoint), each piece
-is integrated with ``dense_output``, and the delayed state is read from the
-dense output of earlier pieces. It shares no code with the engine except the
+Method of steps with a general-purpose Runge-Kutta integrator (DOP853, tight
+tolerances): the horizon is cut at every time where the right-hand side is not
+smooth (the breakpoints and their multiples of the delay), each piece is
+integrated with ``dense_output``, and the delayed state is read from the dense
+output of earlier pieces. A stop (speed reaching 0) is a terminal event; the
+stopped follower restarts when its demand, scanned on a fine grid and refined
+with brentq, becomes positive. It shares no code with the engine except the
 scripted vehicles' closed-form tracks.
 """
 
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from analysis.tracks import Track
 
@@ -31,7 +34,7 @@ def solve_reference(
     rtol: float = 1e-12,
     atol: float = 1e-12,
 ):
-    """Return a function ``t -> [p_f, v_f, a_f]`` (no standstill handling)."""
+    """Return a function ``t -> [p_f, v_f, a_f]``."""
     ks, kv, ka = params.ks, params.kv, params.ka
     tau, l0, lag = params.time_gap, params.standstill, params.lag
     theta = delay
@@ -40,12 +43,12 @@ def solve_reference(
     def follower(t: float) -> np.ndarray:
         if t <= t_start:
             return np.array([follower_speed * (t - t_start), follower_speed, 0.0])
-        for a, b, sol in pieces:
+        for a, b, sol in reversed(pieces):
             if a <= t <= b + 1e-12:
-                return sol(min(t, b))
+                return np.asarray(sol(min(t, b)), dtype=float)
         raise RuntimeError(f"no piece holds t = {t}")
 
-    def demand(t: float, y_now: np.ndarray) -> float:
+    def demand(t: float, y_now: np.ndarray | None = None) -> float:
         if mode == "max-braking" and t >= switch_time:
             return max_braking
         track = leader if t < switch_time else cutin
@@ -54,35 +57,65 @@ def solve_reference(
         p, v, _ = track.state(np.array([r]))
         return ks * (p[0] - y[0] - tau * y[1] - l0) + kv * (v[0] - y[1]) + ka * y[2]
 
-    def rhs(t, y):
-        u = demand(t, y)
-        return [y[1], y[2], (u - y[2]) / lag]
+    cuts: set[float] = set()
 
-    base = [t_start, t_end, switch_time]
-    for track in (leader, cutin):
-        base.extend(track.breakpoints.tolist())
-    cuts = set()
-    for b0 in base:
+    def add_cuts(t0: float) -> None:
         k = 0
         while True:
-            t = b0 + k * theta
+            t = t0 + k * theta
             if t >= t_end or (theta == 0 and k > 0):
                 break
             if t > t_start:
                 cuts.add(round(t, 12))
             k += 1
-    cuts = sorted(c for c in cuts if t_start < c < t_end) + [t_end]
+
+    for b0 in [t_start, switch_time, *leader.breakpoints, *cutin.breakpoints]:
+        add_cuts(b0)
+    cuts.add(t_end)
+
+    def stop_event(t, y):
+        return y[1]
+
+    stop_event.terminal = True
+    stop_event.direction = -1
+
     y = np.array([0.0, follower_speed, 0.0])
     a = t_start
-    for b in cuts:
-        if b - a < 1e-12:
-            continue
-        mid = 0.5 * (a + b)
-        # evaluate the delayed term from the right-hand piece: the rhs is smooth inside (a, b)
+    while a < t_end - 1e-12:
+        b = min(c for c in cuts if c > a + 1e-12)
+        mid_a, mid_b = a, b
+
+        def rhs(t, yy, lo=mid_a, hi=mid_b):
+            # the right-hand side is smooth inside (lo, hi): read its formula there
+            u = demand(min(max(t, lo + 1e-13), hi - 1e-13), yy)
+            return [yy[1], yy[2], (u - yy[2]) / lag]
+
         sol = solve_ivp(
-            lambda t, yy, mid=mid: rhs(min(max(t, a + 1e-13), b - 1e-13), yy),
-            (a, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
+            rhs, (a, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True, events=stop_event
         )
+        if sol.status == 1:  # stopped
+            t_s = float(sol.t_events[0][0])
+            pieces.append((a, t_s, sol.sol))
+            p_s = float(sol.sol(t_s)[0])
+            stopped = np.array([p_s, 0.0, 0.0])
+            # restart: first time the demand is positive again
+            grid = np.arange(t_s + 1e-3, t_end + 1e-3, 1e-3)
+            t_r = t_end
+            pieces.append((t_s, t_end, lambda t, s=stopped: s))
+            for lo, hi in zip(grid[:-1], grid[1:]):
+                if demand(hi, stopped) > 0:
+                    t_r = (
+                        lo
+                        if demand(lo, stopped) > 0
+                        else brentq(lambda t: demand(t, stopped), lo, hi, xtol=1e-14)
+                    )
+                    break
+            pieces[-1] = (t_s, min(t_r, t_end), lambda t, s=stopped: s)
+            add_cuts(t_s)
+            add_cuts(t_r)
+            y = stopped
+            a = min(t_r, t_end)
+            continue
         pieces.append((a, b, sol.sol))
         y = sol.y[:, -1]
         a = b
