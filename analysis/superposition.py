@@ -157,7 +157,6 @@ class GroupSolution:
         if times[-1] < g.t_end - 1e-12:
             times = np.append(times, g.t_end)
         n_full = int(np.floor((g.t_end - g.t_start) / h + 1e-9)) + 1
-        grid_times = times[:n_full]
         parts = []
         for beta in self.breakpoints:
             u = (g.t_start - beta) / h

@@ -4,9 +4,26 @@ from __future__ import annotations
 
 import argparse
 
+from analysis.exact import evaluate
+from analysis.outcome import CutInOutcome
+from analysis.stochastic import StochasticMeasures, stochastic_measures
 from runner.commands.common import add_scenario_arguments, print_json, scenario_from_args
+from sumo_scenarios.files import load_catalogue
+from sumo_scenarios.scenario import Scenario
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "run", "add_params_argument", "format_outcome", "describe_scenario"]
+
+
+def add_params_argument(parser: argparse.ArgumentParser) -> None:
+    """``--params [CSV]``: a parameter catalogue (the shipped one when no file is given)."""
+    parser.add_argument(
+        "--params",
+        metavar="CSV",
+        nargs="?",
+        const="default",
+        help="a parameter catalogue CSV with header ks,kv,ka,lag,time_gap,standstill; "
+        "'--params' alone uses the shipped default catalogue (334 sets)",
+    )
 
 
 def add_parser(subparsers) -> None:
@@ -15,32 +32,64 @@ def add_parser(subparsers) -> None:
         "analytic",
         help="exact analytic solution of one cut-in (or stochastic measures over a catalogue)",
         description=(
-            "Solve the follower's delay differential equation exactly (method of steps "
-            "with matrix exponentials) and report collision, time to collision (TTC) and "
-            "minimum gap after the cut-in. With --params, report the stochastic measures "
-            "E[1/TTC], the CDF of 1/TTC and the collision probability over a catalogue."
+            "Solve the ACC follower's delay differential equation exactly (method of steps with "
+            "matrix exponentials) and report collision, time to collision (TTC, s after the cut-in) "
+            "and the minimum gap after the cut-in. With --params, report the stochastic measures "
+            "over a parameter catalogue: collision probability, E[1/TTC] and the CDF of 1/TTC."
         ),
+        epilog="example: cutin-acc analytic aggressive --set sensing.anticipation=0.6 --json",
     )
     add_scenario_arguments(parser)
-    parser.add_argument(
-        "--params",
-        metavar="CSV",
-        nargs="?",
-        const="default",
-        help="a parameter catalogue CSV (ks,kv,ka,lag,time_gap,standstill); "
-        "'--params' alone uses the shipped default catalogue",
-    )
+    add_params_argument(parser)
     parser.set_defaults(func=run)
+
+
+def describe_scenario(s: Scenario) -> str:
+    """A one-paragraph description of the case."""
+    return (
+        f"scenario {s.name}: follower {s.follower_speed:g} m/s; cut-in Δs={s.cutin.spacing_deviation:g} m, "
+        f"Δv={s.cutin.speed_difference:g} m/s; leader Δs={s.leader.spacing_deviation:g} m, "
+        f"Δv={s.leader.speed_difference:g} m/s\n"
+        f"sensing delay θ={s.sensing.delay:g} s, anticipation φ={s.sensing.anticipation:g} s, "
+        f"response {s.response.mode}"
+        + (f" (u_b={s.response.max_braking:g} m/s²)" if s.response.mode == "max-braking" else "")
+    )
+
+
+def format_outcome(s: Scenario, outcome: CutInOutcome) -> str:
+    """The outcome as readable lines."""
+    ttc = "none" if outcome.ttc is None else f"{outcome.ttc:.4f} s after the cut-in"
+    return "\n".join(
+        [
+            describe_scenario(s),
+            f"engine      {outcome.engine}",
+            f"collision   {'yes' if outcome.collision else 'no'}",
+            f"TTC         {ttc}",
+            f"min gap     {outcome.min_gap:.4f} m at t = {outcome.t_min_gap:.4f} s",
+        ]
+    )
+
+
+def format_stochastic(s: Scenario, m: StochasticMeasures) -> str:
+    """The catalogue measures as readable lines."""
+    data = m.to_json()
+    lines = [
+        describe_scenario(s),
+        f"parameter sets            {m.n_sets}",
+        f"prediction accuracy p     {m.prediction_accuracy:g}",
+        f"collision probability     {m.collision_probability:.4f}",
+        f"  with anticipation       {data['collision_probability_anticipated']:.4f}",
+        f"  without anticipation    {data['collision_probability_unanticipated']:.4f}",
+        f"E[1/TTC]                  {m.mean_inverse_ttc:.4f} 1/s",
+        "CDF of 1/TTC:  gamma (1/s)   C(gamma)",
+    ]
+    for g, c in zip(data["cdf"]["gamma"][::4], data["cdf"]["value"][::4]):
+        lines.append(f"               {g:10.4f}   {c:.4f}")
+    return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``analytic``."""
-    from analysis.exact import evaluate
-    from analysis.report_text import format_outcome, format_stochastic
-    from analysis.stochastic import stochastic_measures
-
-    from sumo_scenarios.files import load_catalogue
-
     scenario = scenario_from_args(args)
     if args.params is None:
         outcome = evaluate(scenario)

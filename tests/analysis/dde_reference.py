@@ -107,7 +107,7 @@ def solve_reference(
                     t_r = (
                         lo
                         if demand(lo, stopped) > 0
-                        else brentq(lambda t: demand(t, stopped), lo, hi, xtol=1e-14)
+                        else brentq(lambda t, s=stopped: demand(t, s), lo, hi, xtol=1e-14)
                     )
                     break
             pieces[-1] = (t_s, min(t_r, t_end), lambda t, s=stopped: s)
