@@ -30,7 +30,7 @@ from analysis.chain import ChainSolution, solve_chain
 from analysis.kernel import KernelTable, build_kernel
 from analysis.outcome import CutInOutcome
 from analysis.roots import bracketed_newton
-from analysis.superposition import CaseGroup, forcing_breakpoints, solve_group
+from analysis.superposition import CaseGroup, GroupSolution, forcing_breakpoints, solve_group
 from analysis.tracks import Track, TrackBank, build_track
 from sumo_scenarios.scenario import Scenario
 
@@ -42,6 +42,7 @@ __all__ = [
     "evaluate",
     "evaluate_many",
     "evaluate_catalogue",
+    "evaluate_configurations",
     "SCAN_STEP",
 ]
 
@@ -245,12 +246,41 @@ class _ChainEvaluator:
         return self.solution.follower_on(times)
 
 
+class _IntervalState:
+    """The follower on per-element scan intervals ``[t0, t0 + width]``, evaluated at offsets δ."""
+
+    def __init__(self, evaluator, t0: np.ndarray, j: np.ndarray | None, m: np.ndarray, g: np.ndarray):
+        self.evaluator, self.t0, self.m, self.g = evaluator, t0, m, g
+        self.poly = None
+        self.braking = np.zeros(t0.size, dtype=bool)
+        if j is not None and isinstance(evaluator, GroupSolution) and evaluator.anchor_offsets() is not None:
+            self.poly = evaluator.interval_polynomials(j, m, g)
+            if evaluator.group.mode == "max-braking":
+                self.braking = t0 >= evaluator.t_switch_effective - 1e-12
+
+    def __call__(self, delta: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        t = self.t0[idx] + delta
+        if self.poly is None:
+            return self.evaluator.follower_flat(t, self.m[idx], self.g[idx])
+        poly = self.poly[idx]
+        y = poly[:, -1]
+        for n in range(poly.shape[1] - 2, -1, -1):
+            y = y * delta[:, None] + poly[:, n]
+        brake = self.braking[idx]
+        if brake.any():
+            y[brake] = self.evaluator._braking(t[brake], self.m[idx][brake], self.g[idx][brake])
+        return y
+
+
 def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, length: float):
     """Min gap, its time, collision and TTC over ``0 < t <= t_end``; arrays ``(M, G)``.
 
-    Also returns whether the follower would reverse where the superposition
-    applies (such elements are re-solved with events). ``cutin_spacing`` is
-    the cut-in vehicle's initial front-to-front spacing, ``(M, G)``.
+    The follower is sampled on the scan grid; the minimum (a zero of the closing
+    speed) and the first zero of the gap are then located by bracketed Newton
+    iterations inside one scan interval, on the exact solution. Also returns
+    whether the follower would reverse where the superposition applies (such
+    elements are re-solved with events). ``cutin_spacing`` is the cut-in
+    vehicle's initial front-to-front spacing, ``(M, G)``.
     """
     shape = cutin_spacing.shape
     m_idx, g_idx = (a.ravel() for a in np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"))
@@ -259,54 +289,72 @@ def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, l
     y_all = y_all.reshape((-1,) + y_all.shape[2:])  # (K, n, 3)
     moving = times_all <= evaluator.superposition_end + 1e-12
     reverses = (y_all[:, moving, 1] < -REVERSE_TOLERANCE).any(axis=-1)
-    after = times_all > 0
-    y0 = evaluator.follower_flat(np.zeros(m_idx.size), m_idx, g_idx)
-    times = np.concatenate([[0.0], times_all[after]])
-    y = np.concatenate([y0[:, None, :], y_all[:, after]], axis=1)
-    pc, vc, _ = cutin_bank.state(np.broadcast_to(times[:, None], (times.size, cutin_bank.starts.shape[0])))
+    zero = np.flatnonzero(np.abs(times_all) < 1e-9)
+    if zero.size:  # t = 0 is a scan point: scan intervals are anchor intervals
+        first_scan = int(zero[0])
+        times, y = times_all[first_scan:], y_all[:, first_scan:]
+    else:
+        first_scan = None
+        after = times_all > 0
+        y0 = evaluator.follower_flat(np.zeros(m_idx.size), m_idx, g_idx)
+        times = np.concatenate([[0.0], times_all[after]])
+        y = np.concatenate([y0[:, None, :], y_all[:, after]], axis=1)
+    n = times.size
+    pc, vc, _ = cutin_bank.state(np.broadcast_to(times[:, None], (n, cutin_bank.starts.shape[0])))
     gap = spacing[:, None] + pc.T[g_idx] - y[..., 0] - length
     rel_speed = vc.T[g_idx] - y[..., 1]
+    rows = np.arange(m_idx.size)
 
-    def gap_and_slope(t, idx):
-        yy = evaluator.follower_flat(t, m_idx[idx], g_idx[idx])
-        p, v, _ = cutin_bank.state_of(t, g_idx[idx])
-        return spacing[idx] + p - yy[:, 0] - length, v - yy[:, 1]
+    def local(q: np.ndarray) -> _IntervalState:
+        j = None if first_scan is None else q + first_scan
+        return _IntervalState(evaluator, times[q], j, m_idx, g_idx)
 
-    def slope_and_curvature(t, idx):
-        yy = evaluator.follower_flat(t, m_idx[idx], g_idx[idx])
-        _, v, a = cutin_bank.state_of(t, g_idx[idx])
-        return v - yy[:, 1], a - yy[:, 2]
+    def gap_functions(state: _IntervalState):
+        def gap_and_slope(delta, idx):
+            yy = state(delta, idx)
+            p, v, _ = cutin_bank.state_of(state.t0[idx] + delta, g_idx[idx])
+            return spacing[idx] + p - yy[:, 0] - length, v - yy[:, 1]
 
-    # Minimum: the stationary point next to the sampled minimum.
-    n = times.size
+        def slope_and_curvature(delta, idx):
+            yy = state(delta, idx)
+            _, v, a = cutin_bank.state_of(state.t0[idx] + delta, g_idx[idx])
+            return v - yy[:, 1], a - yy[:, 2]
+
+        return gap_and_slope, slope_and_curvature
+
+    # Minimum: the zero of the closing speed in the scan interval next to the sampled minimum.
     k = np.argmin(gap, axis=-1)
-    rows = np.arange(k.size)
-    k_lo, k_hi = np.clip(k - 1, 0, n - 1), np.clip(k + 1, 0, n - 1)
-    interior = (rel_speed[rows, k_lo] < 0) & (rel_speed[rows, k_hi] > 0)
-    lo = np.where(interior, times[k_lo], times[k])
-    hi = np.where(interior, times[k_hi], times[k])
-    t_min = bracketed_newton(slope_and_curvature, lo, hi)
-    sampled = gap[rows, k]
-    g_min = sampled.copy()
+    before = (k > 0) & (rel_speed[rows, k] > 0) & (rel_speed[rows, np.maximum(k - 1, 0)] < 0)
+    after_k = (k < n - 1) & (rel_speed[rows, k] < 0) & (rel_speed[rows, np.minimum(k + 1, n - 1)] > 0)
+    interior = before | after_k
+    q = np.where(before, k - 1, k).clip(0, n - 2)
+    state = local(q)
+    gap_and_slope, slope_and_curvature = gap_functions(state)
+    width = np.where(interior, times[q + 1] - times[q], 0.0)
+    delta = bracketed_newton(slope_and_curvature, np.zeros(k.size), width)
+    t_min = np.where(interior, times[q] + delta, times[k])
+    g_min = gap[rows, k].copy()
     if interior.any():
         sel = np.flatnonzero(interior)
-        g_ref, _ = gap_and_slope(t_min[sel], sel)
-        better = g_ref < sampled[sel]
-        g_min[sel] = np.where(better, g_ref, sampled[sel])
+        g_ref, _ = gap_and_slope(delta[sel], sel)
+        better = g_ref < g_min[sel]
+        g_min[sel] = np.where(better, g_ref, g_min[sel])
         t_min[sel] = np.where(better, t_min[sel], times[k[sel]])
-    t_min = np.where(interior, t_min, times[k])
-    # Collision: the first crossing of zero.
+    # Collision: the first zero of the gap.
     below = gap <= 0
     crossed = below.any(axis=-1)
     first = np.argmax(below, axis=-1)
     collision = crossed | (g_min <= 0)
     at_start = crossed & (first == 0)
-    c_hi = np.where(crossed, times[first], t_min)
-    c_lo = np.where(crossed, times[np.maximum(first - 1, 0)], times[np.maximum(k - 1, 0)])
-    c_lo = np.where(collision & ~at_start, c_lo, 0.0)
-    c_hi = np.where(collision & ~at_start, c_hi, 0.0)
-    ttc = bracketed_newton(gap_and_slope, c_lo, c_hi)
-    ttc = np.where(collision, np.where(at_start, 0.0, ttc), np.nan)
+    # bracket: the scan interval of the first sampled crossing, or (a dip between
+    # samples) from the minimum's interval start to the minimum
+    q_c = np.where(crossed, np.maximum(first - 1, 0), q)
+    hi = np.where(crossed, times[q_c + 1] - times[q_c], t_min - times[q_c])
+    hi = np.where(collision & ~at_start, hi, 0.0)
+    state_c = local(q_c)
+    gap_c, _ = gap_functions(state_c)
+    delta_c = bracketed_newton(gap_c, np.zeros(k.size), hi)
+    ttc = np.where(collision, np.where(at_start, 0.0, times[q_c] + delta_c), np.nan)
     return tuple(a.reshape(shape) for a in (collision, ttc, g_min, t_min, reverses))
 
 
@@ -392,6 +440,35 @@ def evaluate_catalogue(
         collision[:, idx], ttc[:, idx], min_gap[:, idx], t_min_gap[:, idx] = c, t, m, tm
         used_events[:, idx] = events
     return CatalogueOutcomes(collision, ttc, min_gap, t_min_gap, used_events)
+
+
+@single_blas_thread
+def evaluate_configurations(
+    base: Scenario,
+    catalogue: ParameterCatalogue,
+    conditions: InitialConditions | None,
+    sensings: Sequence,
+) -> list[CatalogueOutcomes]:
+    """:func:`evaluate_catalogue` for several sensing configurations, one kernel per distinct delay.
+
+    Parameters
+    ----------
+    sensings : sequence of SensingParams
+        The (θ, φ, p) configurations; configurations with the same θ share the
+        tabulated fundamental solution.
+    """
+    horizon = base.time.end - base.time.start
+    kernels: dict[float, KernelTable] = {}
+    results = []
+    for sensing in sensings:
+        if sensing.delay not in kernels:
+            kernels[sensing.delay] = build_kernel(catalogue, sensing.delay, horizon)
+        results.append(
+            evaluate_catalogue(
+                replace(base, sensing=sensing), catalogue, conditions, kernel=kernels[sensing.delay]
+            )
+        )
+    return results
 
 
 def evaluate(scenario: Scenario) -> CutInOutcome:

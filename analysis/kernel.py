@@ -114,10 +114,16 @@ class KernelTable:
             out = out * delta[..., None, None] + c[..., n, :, :]
         return np.where((s >= 0)[..., None, None], out, 0.0)
 
-    def at_offset(self, fraction: float, rows: slice = slice(0, 3)) -> np.ndarray:
-        """``Ŷ((a + fraction)·h)`` at every anchor a, shape ``(M, A, rows, 6)``; ``0 <= fraction < 1``."""
-        powers = (fraction * self.step) ** np.arange(self.coef.shape[2])
-        return np.tensordot(self.coef[:, :, :, rows, :], powers, axes=([2], [0]))
+    def at_offset(self, fraction: float) -> np.ndarray:
+        """``Ŷ((a + fraction)·h)[:3]`` at every anchor a, shape ``(M, A, 3, 6)``; ``0 <= fraction < 1``."""
+        if fraction == 0.0:
+            return self.coef[:, :, 0]
+        delta = fraction * self.step
+        out = self.coef[:, :, -1].copy()
+        for n in range(self.coef.shape[2] - 2, -1, -1):
+            out *= delta
+            out += self.coef[:, :, n]
+        return out
 
     def evaluate_shared(self, s: np.ndarray) -> np.ndarray:
         """``Ŷ(s)[:3]`` at the same ``s`` (shape ``(n,)``) for every set: ``(M, n, 3, 6)``."""
@@ -204,29 +210,50 @@ def tabulate_fundamental(
             if k:
                 big[:, d * k : d * k + d, d * k - d : d * k] = n_hat
         phi = expm(big * h)[:, :, :d].reshape(n_sets, n_blocks, d, d)  # Φ_m(h)
-        # Φ as one (d, d·blocks) row per set, so each step is one matmul.
-        phi_row = phi.transpose(0, 2, 1, 3).reshape(n_sets, d, d * n_blocks)
-        # Anchor a = k·n_sub + j holds z_k(j h); z_k((j+1)h) = Σ_m Φ_m(h) z_{k-m}(j h).
-        for a in range(1, n_anchor):
-            lower = (a - 1) - n_sub * np.arange(n_blocks)
-            valid = int(np.count_nonzero(lower >= 0))
-            stacked = values[:, lower[:valid]].reshape(n_sets, d * valid, d)
-            values[:, a] = phi_row[:, :, : d * valid] @ stacked
+        # Level by level: with F_k(i) = Σ_{m>=1} Φ_m(h) z_{k-m}(i h) known from lower levels,
+        # z_k(j h) = P_j z_k(0) + Σ_{i<j} P_{j-1-i} F_k(i), P_j = Φ_0(h)^j: two products per level.
+        powers = [eye]
+        for _ in range(n_sub):
+            powers.append(phi[:, 0] @ powers[-1])
+        p_stack = np.concatenate(powers[1:], axis=1)  # (M, n_sub·d, d): P_1..P_n
+        conv = np.zeros((n_sets, n_sub * d, n_sub * d))
+        for j in range(1, n_sub + 1):
+            for i in range(j):
+                conv[:, (j - 1) * d : j * d, i * d : (i + 1) * d] = powers[j - 1 - i]
+        phi_lower = phi[:, 1:].transpose(0, 2, 1, 3).reshape(n_sets, d, d * (n_blocks - 1))
+        n_levels = int(np.ceil((n_anchor - 1) / n_sub))
+        for k in range(n_levels):
+            first = k * n_sub
+            depth = min(k, n_blocks - 1)
+            forcing = np.zeros((n_sets, n_sub, d, d))
+            if depth:
+                # lower[:, m-1, i] = z_{k-m}(i h), m = 1..depth
+                idx = (first - n_sub * np.arange(1, depth + 1))[:, None] + np.arange(n_sub)[None, :]
+                lower = values[:, idx]  # (M, depth, n_sub, d, d)
+                stacked = lower.transpose(0, 1, 3, 2, 4).reshape(n_sets, depth * d, n_sub * d)
+                forcing = (phi_lower[:, :, : depth * d] @ stacked).reshape(n_sets, d, n_sub, d)
+                forcing = forcing.transpose(0, 2, 1, 3)
+            level = p_stack @ values[:, first] + conv @ forcing.reshape(n_sets, n_sub * d, d)
+            last = min(first + n_sub, n_anchor - 1)
+            values[:, first + 1 : last + 1] = level.reshape(n_sets, n_sub, d, d)[:, : last - first]
     else:
         step = expm((m_hat + n_hat) * h)
         for a in range(1, n_anchor):
             values[:, a] = step @ values[:, a - 1]
-    # Taylor coefficients from the delay equation, exactly.
-    derivs = np.empty((n_sets, n_anchor, TAYLOR_ORDER + 1, d, d))
-    derivs[:, :, 0] = values
-    for n in range(1, TAYLOR_ORDER + 1):
-        prev = derivs[:, :, n - 1]
+    # Taylor coefficients from the delay equation, exactly. Layout (M, n, row, anchor, col)
+    # so that each product with M̂ or N̂ is one (d×d)·(d×A·d) matrix product per set.
+    current = values.transpose(0, 2, 1, 3).reshape(n_sets, d, n_anchor * d)
+    orders = [current]
+    m_plus_n = m_hat + n_hat
+    for _ in range(TAYLOR_ORDER):
         if delay > 0:
-            shifted = np.zeros_like(prev)
-            shifted[:, n_sub:] = prev[:, :-n_sub]
-            derivs[:, :, n] = m_hat[:, None] @ prev + n_hat[:, None] @ shifted
+            shifted = np.zeros_like(current)
+            shifted[:, :, n_sub * d :] = current[:, :, : -n_sub * d]
+            current = m_hat @ current + n_hat @ shifted
         else:
-            derivs[:, :, n] = (m_hat + n_hat)[:, None] @ prev
+            current = m_plus_n @ current
+        orders.append(current)
+    derivs = np.stack(orders, axis=1).reshape(n_sets, TAYLOR_ORDER + 1, d, n_anchor, d)
     scale = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
-    coef = derivs[:, :, :, rows, :] * scale[None, None, :, None, None]
+    coef = derivs[:, :, rows].transpose(0, 3, 1, 2, 4) * scale[None, None, :, None, None]
     return np.ascontiguousarray(coef), h

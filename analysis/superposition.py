@@ -160,8 +160,9 @@ class GroupSolution:
         parts = []
         for beta in self.breakpoints:
             u = (g.t_start - beta) / h
-            base = int(np.floor(u + 1e-9))
-            frac = max(u - base, 0.0)
+            base = int(np.floor(u + 1e-7))
+            frac = u - base
+            frac = 0.0 if abs(frac) < 1e-7 else max(frac, 0.0)
             table = self.kernel.at_offset(frac)  # (M, A, 3, 6)
             anchors = np.arange(n_full) + base
             valid = (anchors >= 0) & (anchors < table.shape[1])
@@ -186,6 +187,39 @@ class GroupSolution:
         return np.matmul(
             kern.transpose(0, 2, 1, 3).reshape(len(times), 3, -1), coef.reshape(len(times), -1, 1)
         )[..., 0]
+
+    def anchor_offsets(self) -> np.ndarray | None:
+        """``(β_i - t_start)/h`` as integers when every breakpoint is on the anchor grid, else None."""
+        u = (self.breakpoints - self.group.t_start) / self.kernel.step
+        offsets = np.rint(u)
+        if np.all(np.abs(u - offsets) < 1e-7):
+            return offsets.astype(int)
+        return None
+
+    def interval_polynomials(self, j: np.ndarray, m: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """Polynomials of the superposed state on scan intervals ``[t_j, t_j + h]``.
+
+        Only for breakpoints on the anchor grid (:meth:`anchor_offsets`): then
+        each shifted kernel is a single Taylor series over the whole interval and
+        ``y(t_j + δ) = Σ_n P_n δ^n`` exactly (up to the series' round-off).
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``(K, TAYLOR_ORDER + 1, 3)``.
+        """
+        offsets = self.anchor_offsets()
+        coef = self.kernel.coef
+        n_terms = coef.shape[2]
+        out = np.zeros((j.size, n_terms * 3, 1))
+        for i, offset in enumerate(offsets):
+            anchors = j - offset
+            valid = np.flatnonzero(anchors >= 0)
+            if valid.size == 0:
+                continue
+            series = coef[m[valid], anchors[valid]].reshape(valid.size, n_terms * 3, 6)
+            out[valid] += series @ self.coefficients[m[valid], g[valid], i][:, :, None]
+        return out.reshape(j.size, n_terms, 3)
 
     # -- max-braking after the switch ---------------------------------------------------
 
