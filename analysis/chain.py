@@ -29,6 +29,7 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from acc_controller.catalogue import ParameterCatalogue
+from analysis.blas import single_blas_thread
 from analysis.model import feedback_rows, follower_matrices
 from analysis.tracks import Track
 
@@ -99,6 +100,7 @@ class ChainSolution:
         return out
 
 
+@single_blas_thread
 def solve_chain(
     catalogue: ParameterCatalogue,
     follower_speed: float,

@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
+from analysis.blas import single_blas_thread
 from analysis.chain import ChainSolution, solve_chain
 from analysis.kernel import KernelTable, build_kernel
 from analysis.outcome import CutInOutcome
@@ -41,6 +42,7 @@ __all__ = [
     "evaluate",
     "evaluate_many",
     "evaluate_catalogue",
+    "evaluate_configurations",
     "SCAN_STEP",
 ]
 
@@ -195,7 +197,7 @@ def _group_cases(base: Scenario, conditions: InitialConditions) -> list[tuple[np
             switch_time=base.sensing.switch_time,
             mode=base.response.mode,
         )
-        by_signature[sig].append(g)
+        by_signature[tuple(round(b, 9) for b in sig)].append(g)
     groups = []
     for indices in by_signature.values():
         idx = np.array(indices)
@@ -227,84 +229,133 @@ def _scan_times(t_from: float, t_to: float) -> np.ndarray:
 
 
 class _ChainEvaluator:
-    """A :class:`ChainSolution` behind the (M=1, G=1) evaluation interface."""
+    """A :class:`ChainSolution` behind the evaluation interface of a group (M = G = 1)."""
 
     def __init__(self, solution: ChainSolution):
         self.solution = solution
+        self.superposition_end = solution.t_end
+
+    def scan(self) -> tuple[np.ndarray, np.ndarray]:
+        times = _scan_times(self.solution.t_start, self.solution.t_end)
+        return times, self.solution.follower_on(times)[None, None]
 
     def follower_shared(self, times: np.ndarray) -> np.ndarray:
         return self.solution.follower_on(times)[None, None]
 
-    def follower_at(self, times: np.ndarray) -> np.ndarray:
-        return self.solution.follower(float(times.reshape(-1)[0])).reshape(1, 1, 3)
+    def follower_flat(self, times: np.ndarray, m: np.ndarray, g: np.ndarray) -> np.ndarray:
+        return self.solution.follower_on(times)
 
 
-def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, length: float, t_end: float):
-    """Min gap, its time, collision and TTC over ``0 < t <= t_end`` for arrays ``(M, G)``.
+class _IntervalState:
+    """The follower on per-element scan intervals ``[t0, t0 + width]``, evaluated at offsets δ."""
 
-    ``cutin_spacing`` is the cut-in vehicle's initial front-to-front spacing, ``(M, G)``.
+    def __init__(self, evaluator, t0: np.ndarray, j: np.ndarray | None, m: np.ndarray, g: np.ndarray):
+        self.evaluator, self.t0, self.m, self.g = evaluator, t0, m, g
+        self.poly = None
+        self.braking = np.zeros(t0.size, dtype=bool)
+        if j is not None and isinstance(evaluator, GroupSolution) and evaluator.anchor_offsets() is not None:
+            self.poly = evaluator.interval_polynomials(j, m, g)
+            if evaluator.group.mode == "max-braking":
+                self.braking = t0 >= evaluator.t_switch_effective - 1e-12
+
+    def __call__(self, delta: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        t = self.t0[idx] + delta
+        if self.poly is None:
+            return self.evaluator.follower_flat(t, self.m[idx], self.g[idx])
+        poly = self.poly[idx]
+        y = poly[:, -1]
+        for n in range(poly.shape[1] - 2, -1, -1):
+            y = y * delta[:, None] + poly[:, n]
+        brake = self.braking[idx]
+        if brake.any():
+            y[brake] = self.evaluator._braking(t[brake], self.m[idx][brake], self.g[idx][brake])
+        return y
+
+
+def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, length: float):
+    """Min gap, its time, collision and TTC over ``0 < t <= t_end``; arrays ``(M, G)``.
+
+    The follower is sampled on the scan grid; the minimum (a zero of the closing
+    speed) and the first zero of the gap are then located by bracketed Newton
+    iterations inside one scan interval, on the exact solution. Also returns
+    whether the follower would reverse where the superposition applies (such
+    elements are re-solved with events). ``cutin_spacing`` is the cut-in
+    vehicle's initial front-to-front spacing, ``(M, G)``.
     """
-    times = _scan_times(0.0, t_end)
-    y = evaluator.follower_shared(times)  # (M, G, n, 3)
-    shape = y.shape[:2]
-    pc, vc, _ = cutin_bank.state(np.broadcast_to(times[:, None], (times.size, shape[1])))  # (n, G)
-    gap = cutin_spacing[:, :, None] + pc.T[None] - y[..., 0] - length
-    rel_speed = vc.T[None] - y[..., 1]
-
-    def gap_and_slope(t):
-        yy = evaluator.follower_at(t)
-        p, v, _ = cutin_bank.state(t)
-        return cutin_spacing + p - yy[..., 0] - length, v - yy[..., 1]
-
-    def slope_and_curvature(t):
-        yy = evaluator.follower_at(t)
-        _, v, a = cutin_bank.state(t)
-        return v - yy[..., 1], a - yy[..., 2]
-
-    # Minimum: refine the stationary point next to the sampled minimum.
-    k = np.argmin(gap, axis=-1)
+    shape = cutin_spacing.shape
+    m_idx, g_idx = (a.ravel() for a in np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij"))
+    spacing = cutin_spacing.ravel()
+    times_all, y_all = evaluator.scan()
+    y_all = y_all.reshape((-1,) + y_all.shape[2:])  # (K, n, 3)
+    moving = times_all <= evaluator.superposition_end + 1e-12
+    reverses = (y_all[:, moving, 1] < -REVERSE_TOLERANCE).any(axis=-1)
+    zero = np.flatnonzero(np.abs(times_all) < 1e-9)
+    if zero.size:  # t = 0 is a scan point: scan intervals are anchor intervals
+        first_scan = int(zero[0])
+        times, y = times_all[first_scan:], y_all[:, first_scan:]
+    else:
+        first_scan = None
+        after = times_all > 0
+        y0 = evaluator.follower_flat(np.zeros(m_idx.size), m_idx, g_idx)
+        times = np.concatenate([[0.0], times_all[after]])
+        y = np.concatenate([y0[:, None, :], y_all[:, after]], axis=1)
     n = times.size
-    k_lo = np.clip(k - 1, 0, n - 1)
-    k_hi = np.clip(k + 1, 0, n - 1)
-    s_lo = np.take_along_axis(rel_speed, k_lo[..., None], -1)[..., 0]
-    s_hi = np.take_along_axis(rel_speed, k_hi[..., None], -1)[..., 0]
-    interior = (s_lo < 0) & (s_hi > 0)
-    lo = np.where(interior, times[k_lo], times[k])
-    hi = np.where(interior, times[k_hi], times[k])
-    t_min = bracketed_newton(slope_and_curvature, lo, hi)
-    g_min, _ = gap_and_slope(t_min)
-    sampled = np.take_along_axis(gap, k[..., None], -1)[..., 0]
-    better = g_min < sampled
-    t_min = np.where(better, t_min, times[k])
-    g_min = np.where(better, g_min, sampled)
-    # Collision: the first crossing of zero.
+    pc, vc, _ = cutin_bank.state(np.broadcast_to(times[:, None], (n, cutin_bank.starts.shape[0])))
+    gap = spacing[:, None] + pc.T[g_idx] - y[..., 0] - length
+    rel_speed = vc.T[g_idx] - y[..., 1]
+    rows = np.arange(m_idx.size)
+
+    def local(q: np.ndarray) -> _IntervalState:
+        j = None if first_scan is None else q + first_scan
+        return _IntervalState(evaluator, times[q], j, m_idx, g_idx)
+
+    def gap_functions(state: _IntervalState):
+        def gap_and_slope(delta, idx):
+            yy = state(delta, idx)
+            p, v, _ = cutin_bank.state_of(state.t0[idx] + delta, g_idx[idx])
+            return spacing[idx] + p - yy[:, 0] - length, v - yy[:, 1]
+
+        def slope_and_curvature(delta, idx):
+            yy = state(delta, idx)
+            _, v, a = cutin_bank.state_of(state.t0[idx] + delta, g_idx[idx])
+            return v - yy[:, 1], a - yy[:, 2]
+
+        return gap_and_slope, slope_and_curvature
+
+    # Minimum: the zero of the closing speed in the scan interval next to the sampled minimum.
+    k = np.argmin(gap, axis=-1)
+    before = (k > 0) & (rel_speed[rows, k] > 0) & (rel_speed[rows, np.maximum(k - 1, 0)] < 0)
+    after_k = (k < n - 1) & (rel_speed[rows, k] < 0) & (rel_speed[rows, np.minimum(k + 1, n - 1)] > 0)
+    interior = before | after_k
+    q = np.where(before, k - 1, k).clip(0, n - 2)
+    state = local(q)
+    gap_and_slope, slope_and_curvature = gap_functions(state)
+    width = np.where(interior, times[q + 1] - times[q], 0.0)
+    delta = bracketed_newton(slope_and_curvature, np.zeros(k.size), width)
+    t_min = np.where(interior, times[q] + delta, times[k])
+    g_min = gap[rows, k].copy()
+    if interior.any():
+        sel = np.flatnonzero(interior)
+        g_ref, _ = gap_and_slope(delta[sel], sel)
+        better = g_ref < g_min[sel]
+        g_min[sel] = np.where(better, g_ref, g_min[sel])
+        t_min[sel] = np.where(better, t_min[sel], times[k[sel]])
+    # Collision: the first zero of the gap.
     below = gap <= 0
     crossed = below.any(axis=-1)
     first = np.argmax(below, axis=-1)
     collision = crossed | (g_min <= 0)
-    c_hi = np.where(crossed, times[first], t_min)
-    c_lo = np.where(crossed, times[np.maximum(first - 1, 0)], times[np.maximum(k - 1, 0)])
     at_start = crossed & (first == 0)
-    c_lo = np.where(collision, c_lo, 0.0)
-    c_hi = np.where(collision, c_hi, 0.0)
-    ttc = bracketed_newton(gap_and_slope, c_lo, c_hi)
-    ttc = np.where(at_start, 0.0, ttc)
-    ttc = np.where(collision, ttc, np.nan)
-    return collision, ttc, g_min, t_min
-
-
-def _reverses(evaluator, group: CaseGroup) -> np.ndarray:
-    """Whether the follower's speed would go negative where the superposition applies: ``(M, G)``."""
-    last = group.t_end
-    if group.mode == "max-braking":
-        last = min(group.t_end, max(group.switch_time, group.t_start))
-    times = _scan_times(group.t_start, max(last, group.t_start + SCAN_STEP))
-    if group.mode == "max-braking":
-        times = times[times <= last]
-        if times.size == 0:
-            return np.zeros(evaluator.coefficients.shape[:2], dtype=bool)
-    speed = evaluator.follower_shared(times)[..., 1]
-    return (speed < -REVERSE_TOLERANCE).any(axis=-1)
+    # bracket: the scan interval of the first sampled crossing, or (a dip between
+    # samples) from the minimum's interval start to the minimum
+    q_c = np.where(crossed, np.maximum(first - 1, 0), q)
+    hi = np.where(crossed, times[q_c + 1] - times[q_c], t_min - times[q_c])
+    hi = np.where(collision & ~at_start, hi, 0.0)
+    state_c = local(q_c)
+    gap_c, _ = gap_functions(state_c)
+    delta_c = bracketed_newton(gap_c, np.zeros(k.size), hi)
+    ttc = np.where(collision, np.where(at_start, 0.0, times[q_c] + delta_c), np.nan)
+    return tuple(a.reshape(shape) for a in (collision, ttc, g_min, t_min, reverses))
 
 
 def _solve_event_case(params: ParameterCatalogue, base: Scenario, group: CaseGroup, g: int) -> ChainSolution:
@@ -331,6 +382,7 @@ def _solve_event_case(params: ParameterCatalogue, base: Scenario, group: CaseGro
 # --------------------------------------------------------------------------- public API
 
 
+@single_blas_thread
 def evaluate_catalogue(
     base: Scenario,
     catalogue: ParameterCatalogue,
@@ -376,19 +428,47 @@ def evaluate_catalogue(
             + group.follower_speed[None] * catalogue.time_gap[:, None]
             + catalogue.standstill[:, None]
         )
-        c, t, m, tm = _gap_measures(solution, bank, spacing, group.length, group.t_end)
-        events = _reverses(solution, group)
+        c, t, m, tm, events = _gap_measures(solution, bank, spacing, group.length)
         for mi, gi in zip(*np.nonzero(events)):
             params = catalogue.subset(np.array([mi]))
             chain = _solve_event_case(params, base, group, gi)
             sub_bank = TrackBank.from_tracks([group.cutin[gi]])
             out = _gap_measures(
-                _ChainEvaluator(chain), sub_bank, spacing[mi : mi + 1, gi : gi + 1], group.length, group.t_end
+                _ChainEvaluator(chain), sub_bank, spacing[mi : mi + 1, gi : gi + 1], group.length
             )
-            c[mi, gi], t[mi, gi], m[mi, gi], tm[mi, gi] = (o[0, 0] for o in out)
+            c[mi, gi], t[mi, gi], m[mi, gi], tm[mi, gi] = (o[0, 0] for o in out[:4])
         collision[:, idx], ttc[:, idx], min_gap[:, idx], t_min_gap[:, idx] = c, t, m, tm
         used_events[:, idx] = events
     return CatalogueOutcomes(collision, ttc, min_gap, t_min_gap, used_events)
+
+
+@single_blas_thread
+def evaluate_configurations(
+    base: Scenario,
+    catalogue: ParameterCatalogue,
+    conditions: InitialConditions | None,
+    sensings: Sequence,
+) -> list[CatalogueOutcomes]:
+    """:func:`evaluate_catalogue` for several sensing configurations, one kernel per distinct delay.
+
+    Parameters
+    ----------
+    sensings : sequence of SensingParams
+        The (θ, φ, p) configurations; configurations with the same θ share the
+        tabulated fundamental solution.
+    """
+    horizon = base.time.end - base.time.start
+    kernels: dict[float, KernelTable] = {}
+    results = []
+    for sensing in sensings:
+        if sensing.delay not in kernels:
+            kernels[sensing.delay] = build_kernel(catalogue, sensing.delay, horizon)
+        results.append(
+            evaluate_catalogue(
+                replace(base, sensing=sensing), catalogue, conditions, kernel=kernels[sensing.delay]
+            )
+        )
+    return results
 
 
 def evaluate(scenario: Scenario) -> CutInOutcome:
@@ -396,6 +476,7 @@ def evaluate(scenario: Scenario) -> CutInOutcome:
     return evaluate_catalogue(scenario, ParameterCatalogue.from_params(scenario.controller)).outcome(0, 0)
 
 
+@single_blas_thread
 def evaluate_many(scenarios: Sequence[Scenario]) -> list[CutInOutcome]:
     """Outcomes of many scenarios, grouped by shared settings and vectorized.
 
@@ -430,6 +511,7 @@ def evaluate_many(scenarios: Sequence[Scenario]) -> list[CutInOutcome]:
     return results  # type: ignore[return-value]
 
 
+@single_blas_thread
 def solve(scenario: Scenario, times: np.ndarray | None = None) -> AnalyticSolution:
     """Exact trajectories of one scenario on ``times`` (default: its time grid)."""
     times = scenario.time.times() if times is None else np.asarray(times, dtype=float)
@@ -438,15 +520,16 @@ def solve(scenario: Scenario, times: np.ndarray | None = None) -> AnalyticSoluti
     kernel = build_kernel(catalogue, scenario.sensing.delay, scenario.time.end - scenario.time.start)
     ((_, group),) = _group_cases(scenario, conditions)
     solution = solve_group(catalogue, kernel, group)
+    outcomes = evaluate_catalogue(scenario, catalogue, conditions, kernel=kernel)
     evaluator = solution
-    if _reverses(solution, group)[0, 0]:
+    if outcomes.used_events[0, 0]:
         evaluator = _ChainEvaluator(_solve_event_case(catalogue, scenario, group, 0))
     y = evaluator.follower_shared(times)[0, 0]
     s_l = scenario.initial_spacing("leader")
     s_c = scenario.initial_spacing("cutin")
     pl, vl, _ = group.leader[0].state(times)
     pc, vc, _ = group.cutin[0].state(times)
-    outcome = evaluate(scenario)
+    outcome = outcomes.outcome(0, 0)
     return AnalyticSolution(
         t=times,
         follower_position=y[:, 0],

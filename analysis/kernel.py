@@ -36,14 +36,24 @@ import numpy as np
 from scipy.linalg import expm
 
 from acc_controller.catalogue import ParameterCatalogue
+from analysis.blas import single_blas_thread
 from analysis.model import feedback_rows, follower_matrices
 
-__all__ = ["KernelTable", "build_kernel", "MAX_SUBSTEP", "TAYLOR_ORDER", "CHAIN_BLOCKS"]
+__all__ = [
+    "KernelTable",
+    "build_kernel",
+    "tabulate_fundamental",
+    "MAX_SUBSTEP",
+    "TAYLOR_ORDER",
+    "CHAIN_BLOCKS",
+]
 
 #: Largest anchor spacing h (s).
 MAX_SUBSTEP = 0.02
-#: Taylor order of the stored series at each anchor.
-TAYLOR_ORDER = 14
+#: Taylor order of the stored series at each anchor. The truncation error of
+#: the series over one sub-step is about ``(‖T‖h)^11/11!``; with ``‖T‖ <= 15``
+#: (lags down to 0.2 s, gains of the catalogue) and ``h = 0.02`` that is < 5e-15.
+TAYLOR_ORDER = 10
 #: Number of Toeplitz blocks Φ_0..Φ_{CHAIN_BLOCKS-1} kept per sub-step.
 CHAIN_BLOCKS = 16
 
@@ -75,7 +85,9 @@ class KernelTable:
     def n_sets(self) -> int:
         return self.coef.shape[0]
 
-    def evaluate(self, s: np.ndarray, set_index: np.ndarray | None = None) -> np.ndarray:
+    def evaluate(
+        self, s: np.ndarray, set_index: np.ndarray | None = None, rows: slice = slice(0, 3)
+    ) -> np.ndarray:
         """``Ŷ(s)[:3]`` (zero for ``s < 0``).
 
         Parameters
@@ -96,11 +108,22 @@ class KernelTable:
         n_anchor = self.coef.shape[1]
         a = np.clip(np.floor(s / self.step + 1e-9).astype(int), 0, n_anchor - 1)
         delta = np.where(s >= 0, s - a * self.step, 0.0)
-        c = self.coef[set_index, a]  # (..., n+1, 3, 6)
+        c = self.coef[set_index, a, :, rows]  # (..., n+1, r, 6)
         out = c[..., -1, :, :]
         for n in range(c.shape[-3] - 2, -1, -1):
             out = out * delta[..., None, None] + c[..., n, :, :]
         return np.where((s >= 0)[..., None, None], out, 0.0)
+
+    def at_offset(self, fraction: float) -> np.ndarray:
+        """``Ŷ((a + fraction)·h)[:3]`` at every anchor a, shape ``(M, A, 3, 6)``; ``0 <= fraction < 1``."""
+        if fraction == 0.0:
+            return self.coef[:, :, 0]
+        delta = fraction * self.step
+        out = self.coef[:, :, -1].copy()
+        for n in range(self.coef.shape[2] - 2, -1, -1):
+            out *= delta
+            out += self.coef[:, :, n]
+        return out
 
     def evaluate_shared(self, s: np.ndarray) -> np.ndarray:
         """``Ŷ(s)[:3]`` at the same ``s`` (shape ``(n,)``) for every set: ``(M, n, 3, 6)``."""
@@ -128,6 +151,7 @@ def _augmented(catalogue: ParameterCatalogue) -> tuple[np.ndarray, np.ndarray]:
     return m_hat, n_hat
 
 
+@single_blas_thread
 def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) -> KernelTable:
     """Tabulate ``Ŷ`` on ``[0, horizon]`` for every set of ``catalogue`` at delay θ.
 
@@ -140,7 +164,34 @@ def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) ->
         Largest ``s`` needed (s): ``t_end - t_start``.
     """
     m_hat, n_hat = _augmented(catalogue)
-    n_sets = len(catalogue)
+    coef, h = tabulate_fundamental(m_hat, n_hat, delay, horizon, rows=slice(0, 3))
+    return KernelTable(coef=coef, step=h, delay=float(delay), horizon=float(horizon))
+
+
+def tabulate_fundamental(
+    m_hat: np.ndarray, n_hat: np.ndarray, delay: float, horizon: float, rows: slice = slice(None)
+) -> tuple[np.ndarray, float]:
+    """Taylor tables of the fundamental matrix of ``x' = M̂ x + N̂ x(s - θ)`` (zero history, ``x(0) = I``).
+
+    Parameters
+    ----------
+    m_hat, n_hat : numpy.ndarray
+        Shape ``(M, d, d)``.
+    delay : float
+        θ (s), ``>= 0``.
+    horizon : float
+        Largest ``s`` (s).
+    rows : slice
+        Rows of the fundamental matrix to keep.
+
+    Returns
+    -------
+    coef : numpy.ndarray
+        ``X^(n)(a·h)/n!``, shape ``(M, A, TAYLOR_ORDER + 1, rows, d)``.
+    step : float
+        Anchor spacing h (s); θ is a whole number of steps.
+    """
+    n_sets, d = m_hat.shape[0], m_hat.shape[-1]
     if delay > 0:
         n_sub = int(np.ceil(delay / MAX_SUBSTEP - 1e-9))
         h = delay / n_sub
@@ -148,42 +199,61 @@ def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) ->
         n_sub = 1
         h = MAX_SUBSTEP
     n_anchor = int(np.ceil(horizon / h - 1e-9)) + 2
-    values = np.empty((n_sets, n_anchor, 6, 6))
-    eye = np.broadcast_to(np.eye(6), (n_sets, 6, 6))
+    values = np.empty((n_sets, n_anchor, d, d))
+    eye = np.broadcast_to(np.eye(d), (n_sets, d, d))
+    values[:, 0] = eye
     if delay > 0:
         n_blocks = min(CHAIN_BLOCKS, n_anchor // n_sub + 2)
-        big = np.zeros((n_sets, 6 * n_blocks, 6 * n_blocks))
+        big = np.zeros((n_sets, d * n_blocks, d * n_blocks))
         for k in range(n_blocks):
-            big[:, 6 * k : 6 * k + 6, 6 * k : 6 * k + 6] = m_hat
+            big[:, d * k : d * k + d, d * k : d * k + d] = m_hat
             if k:
-                big[:, 6 * k : 6 * k + 6, 6 * k - 6 : 6 * k] = n_hat
-        first_column = expm(big * h)[:, :, :6]
-        phi = first_column.reshape(n_sets, n_blocks, 6, 6)  # Φ_m(h)
-        # Anchor a = k·n_sub + j holds z_k(j h); z_k((j+1)h) = Σ_m Φ_m(h) z_{k-m}(j h).
-        values[:, 0] = eye
-        for a in range(1, n_anchor):
-            # the previous anchor of this level and those of the m lower levels at the same σ
-            prev = a - 1
-            lower = prev - n_sub * np.arange(n_blocks)
-            valid = lower >= 0
-            terms = np.einsum("smij,smjk->sik", phi[:, valid], values[:, lower[valid]])
-            values[:, a] = terms
+                big[:, d * k : d * k + d, d * k - d : d * k] = n_hat
+        phi = expm(big * h)[:, :, :d].reshape(n_sets, n_blocks, d, d)  # Φ_m(h)
+        # Level by level: with F_k(i) = Σ_{m>=1} Φ_m(h) z_{k-m}(i h) known from lower levels,
+        # z_k(j h) = P_j z_k(0) + Σ_{i<j} P_{j-1-i} F_k(i), P_j = Φ_0(h)^j: two products per level.
+        powers = [eye]
+        for _ in range(n_sub):
+            powers.append(phi[:, 0] @ powers[-1])
+        p_stack = np.concatenate(powers[1:], axis=1)  # (M, n_sub·d, d): P_1..P_n
+        conv = np.zeros((n_sets, n_sub * d, n_sub * d))
+        for j in range(1, n_sub + 1):
+            for i in range(j):
+                conv[:, (j - 1) * d : j * d, i * d : (i + 1) * d] = powers[j - 1 - i]
+        phi_lower = phi[:, 1:].transpose(0, 2, 1, 3).reshape(n_sets, d, d * (n_blocks - 1))
+        n_levels = int(np.ceil((n_anchor - 1) / n_sub))
+        for k in range(n_levels):
+            first = k * n_sub
+            depth = min(k, n_blocks - 1)
+            forcing = np.zeros((n_sets, n_sub, d, d))
+            if depth:
+                # lower[:, m-1, i] = z_{k-m}(i h), m = 1..depth
+                idx = (first - n_sub * np.arange(1, depth + 1))[:, None] + np.arange(n_sub)[None, :]
+                lower = values[:, idx]  # (M, depth, n_sub, d, d)
+                stacked = lower.transpose(0, 1, 3, 2, 4).reshape(n_sets, depth * d, n_sub * d)
+                forcing = (phi_lower[:, :, : depth * d] @ stacked).reshape(n_sets, d, n_sub, d)
+                forcing = forcing.transpose(0, 2, 1, 3)
+            level = p_stack @ values[:, first] + conv @ forcing.reshape(n_sets, n_sub * d, d)
+            last = min(first + n_sub, n_anchor - 1)
+            values[:, first + 1 : last + 1] = level.reshape(n_sets, n_sub, d, d)[:, : last - first]
     else:
         step = expm((m_hat + n_hat) * h)
-        values[:, 0] = eye
         for a in range(1, n_anchor):
             values[:, a] = step @ values[:, a - 1]
-    # Taylor coefficients from the delay equation, exactly.
-    derivs = np.empty((n_sets, n_anchor, TAYLOR_ORDER + 1, 6, 6))
-    derivs[:, :, 0] = values
-    for n in range(1, TAYLOR_ORDER + 1):
-        prev = derivs[:, :, n - 1]
+    # Taylor coefficients from the delay equation, exactly. Layout (M, n, row, anchor, col)
+    # so that each product with M̂ or N̂ is one (d×d)·(d×A·d) matrix product per set.
+    current = values.transpose(0, 2, 1, 3).reshape(n_sets, d, n_anchor * d)
+    orders = [current]
+    m_plus_n = m_hat + n_hat
+    for _ in range(TAYLOR_ORDER):
         if delay > 0:
-            shifted = np.zeros_like(prev)
-            shifted[:, n_sub:] = prev[:, :-n_sub]
-            derivs[:, :, n] = m_hat[:, None] @ prev + n_hat[:, None] @ shifted
+            shifted = np.zeros_like(current)
+            shifted[:, :, n_sub * d :] = current[:, :, : -n_sub * d]
+            current = m_hat @ current + n_hat @ shifted
         else:
-            derivs[:, :, n] = (m_hat + n_hat)[:, None] @ prev
+            current = m_plus_n @ current
+        orders.append(current)
+    derivs = np.stack(orders, axis=1).reshape(n_sets, TAYLOR_ORDER + 1, d, n_anchor, d)
     scale = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
-    coef = derivs[:, :, :, :3, :] * scale[None, None, :, None, None]
-    return KernelTable(coef=np.ascontiguousarray(coef), step=h, delay=float(delay), horizon=float(horizon))
+    coef = derivs[:, :, rows].transpose(0, 3, 1, 2, 4) * scale[None, None, :, None, None]
+    return np.ascontiguousarray(coef), h
