@@ -201,8 +201,10 @@ def _w_over_mu(mu: np.ndarray, branch: int) -> np.ndarray:
     Off the principal branch ``W_k(0) = -∞`` and the value is NaN at μ = 0.
     """
     mu = np.asarray(mu, dtype=complex)
+    shape = mu.shape
+    mu = mu.reshape(-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        out = _scalar_lambertw(mu, branch) / mu
+        out = np.asarray(_scalar_lambertw(mu, branch) / mu)
     if branch == 0:
         small = np.abs(mu) < 1e-4
         # W_0(x)/x = sum_n (-n)^(n-1) x^(n-1) / n!  (Corless et al. 1996, eq. 3.1)
@@ -210,7 +212,7 @@ def _w_over_mu(mu: np.ndarray, branch: int) -> np.ndarray:
         out[small] = 1 - m + 1.5 * m**2 - (8.0 / 3.0) * m**3 + (125.0 / 24.0) * m**4 - 10.8 * m**5
     else:
         out[mu == 0] = np.nan
-    return out
+    return out.reshape(shape)
 
 
 def rank_one_lambertw(b: np.ndarray, q: np.ndarray, branch: int = 0) -> np.ndarray:
@@ -495,6 +497,39 @@ def _zero_delay(A, Ad, branch, method="zero-delay"):
     )
 
 
+def _continuation(A, b, k, delay, branch, steps, residual_tol, max_iter):
+    """Follow the branch-k solutions from ``delay/steps`` to ``delay`` in equal steps.
+
+    Vectorized over the sets; a set whose solve fails at some step drops out.
+    Returns ``(q, iterations)`` with NaN rows for the sets that dropped out.
+    """
+    n_sets, n = b.shape
+    q = np.full((n_sets, n), np.nan + 0j)
+    iterations = np.zeros(n_sets, dtype=int)
+    alive = np.arange(n_sets)
+    q_prev = None
+    for j in range(1, steps + 1):
+        sol = solve_branch_rank_one(
+            A[alive],
+            b[alive],
+            k[alive],
+            delay * j / steps,
+            branch,
+            q0=q_prev,
+            residual_tol=residual_tol,
+            max_iter=max_iter,
+            continuation_steps=0,
+        )
+        iterations[alive] += sol.iterations
+        keep = sol.success
+        alive = alive[keep]
+        if alive.size == 0:
+            return q, iterations
+        q_prev = np.einsum("mi,mij->mj", k[alive], sol.Q[keep])
+    q[alive] = q_prev
+    return q, iterations
+
+
 def solve_branch_rank_one(
     A: np.ndarray,
     b: np.ndarray,
@@ -505,7 +540,7 @@ def solve_branch_rank_one(
     q0: np.ndarray | None = None,
     residual_tol: float = RESIDUAL_TOL,
     max_iter: int = 60,
-    continuation_steps: int = 16,
+    continuation_steps: int = 64,
 ) -> BranchSolution:
     """``Q_k``, ``S_k`` of ``x' = A x + b kᵀ x(t-θ)`` by the rank-one closed form.
 
@@ -607,27 +642,13 @@ def solve_branch_rank_one(
         if todo.size == 0:
             break
     if todo.size and q0 is None and continuation_steps > 0:
-        q_step, alive = None, np.ones(todo.size, dtype=bool)
-        for j in range(1, continuation_steps + 1):
-            sub = solve_branch_rank_one(
-                A[todo],
-                b[todo],
-                k[todo],
-                delay * j / continuation_steps,
-                branch,
-                q0=q_step,
-                residual_tol=residual_tol,
-                max_iter=max_iter,
-                continuation_steps=0,
-            )
-            iterations[todo] += sub.iterations
-            alive &= sub.success
-            if not alive.any():
-                break
-            q_step = np.where(alive[:, None], np.einsum("mi,mij->mj", k[todo], sub.Q), k[todo])
-        if alive.any():
-            q[todo[alive]] = q_step[alive]
-            used[todo[alive]] = f"continuation in θ ({continuation_steps} steps)"
+        q_c, it_c = _continuation(
+            A[todo], b[todo], k[todo], delay, branch, continuation_steps, residual_tol, max_iter
+        )
+        iterations[todo] += it_c
+        ok = np.isfinite(q_c).all(axis=-1)
+        q[todo[ok]] = q_c[ok]
+        used[todo[ok]] = f"continuation in θ ({continuation_steps} steps)"
     with np.errstate(invalid="ignore", over="ignore"):
         S = S_of(q)
     Q = k[:, :, None] * q[:, None, :] / kk[:, None, None]

@@ -233,25 +233,32 @@ def _newton_scalar(value_fn, s0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _det_value(A, Ad, delay):
-    """Step function for Newton on det Δ(s) for stacks: returns value_fn(s) like quasi_polynomial."""
+    """Newton data for ``det Δ(s)``, in the form of :func:`analysis.acc_dde.quasi_polynomial`.
+
+    The step ``f/f' = 1/trace(Δ⁻¹Δ')``; the "value" is ``σ_min(Δ(s))`` and the
+    scale ``|s| + ‖A‖₂ + ‖Ad‖₂ |e^{-sθ}|``, so value/scale is a relative residual.
+    """
     n = A.shape[-1]
     ident = np.eye(n)
+    norm_a = np.linalg.norm(A, ord=2, axis=(-2, -1))[:, None]
+    norm_ad = np.linalg.norm(Ad, ord=2, axis=(-2, -1))[:, None]
 
     def value_fn(s):
         with np.errstate(over="ignore", invalid="ignore"):
-            e = np.exp(-s * delay)[..., None, None]
+            ez = np.exp(-s * delay)
+            e = ez[..., None, None]
             Dl = s[..., None, None] * ident - A[:, None] - Ad[:, None] * e
             dD = ident + delay * Ad[:, None] * e
             finite = np.isfinite(Dl).all(axis=(-2, -1))
             Dl = np.where(finite[..., None, None], Dl, ident)
             sv = np.linalg.svd(Dl, compute_uv=False)
-            singular = sv[..., -1] <= 1e-15 * sv[..., 0]
+            singular = sv[..., -1] <= 1e-15 * np.maximum(sv[..., 0], 1e-300)
             safe = np.where(singular[..., None, None], ident, Dl)
             tr = np.trace(np.linalg.solve(safe, dD), axis1=-2, axis2=-1)
-        # Newton step f/f' = 1/tr(Δ⁻¹Δ'); report "value" σ_min and "scale" σ_max.
+            scale = np.abs(s) + norm_a + norm_ad * np.abs(ez)
         value = np.where(finite, sv[..., -1] + 0j, np.nan)
         deriv = np.where(finite & ~singular, value * tr, np.inf)
-        return value, deriv, np.where(finite, sv[..., 0], np.nan)
+        return value, deriv, scale
 
     return value_fn
 

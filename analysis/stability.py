@@ -307,7 +307,11 @@ def stability_spectral(catalogue: ParameterCatalogue, delay: float) -> SpectralS
 
 
 def stability_lambertw(
-    catalogue: ParameterCatalogue, delay: float, branches: tuple[int, ...] = DEFAULT_BRANCHES
+    catalogue: ParameterCatalogue,
+    delay: float,
+    branches: tuple[int, ...] = DEFAULT_BRANCHES,
+    *,
+    continuation_steps: int = 64,
 ) -> LambertWStability:
     """Stability of every set at ``delay`` by the Lambert W rule over ``branches``.
 
@@ -315,6 +319,9 @@ def stability_lambertw(
     ``S_k`` over the branches that solved (residual checked); a set where a
     branch failed is marked incomplete and its note names the branch and why.
     At θ = 0 only the principal branch exists (``S_0 = A + BK``).
+    ``continuation_steps = 0`` leaves out the delay continuation of
+    :func:`~analysis.lambertw.solve_branch_rank_one` (Newton from the
+    commuting and identity starts only, as usually done in the literature).
 
     Examples
     --------
@@ -328,7 +335,10 @@ def stability_lambertw(
     if delay == 0:
         branches = (0,)
     system = delay_system(catalogue)
-    solutions = tuple(solve_branch_rank_one(system.A, system.B, system.K, delay, k) for k in branches)
+    solutions = tuple(
+        solve_branch_rank_one(system.A, system.B, system.K, delay, k, continuation_steps=continuation_steps)
+        for k in branches
+    )
     eig = np.concatenate([s.eigenvalues for s in solutions], axis=-1)
     sigma, root = _rightmost(eig)
     owner = np.full(len(catalogue), -999)
@@ -448,9 +458,12 @@ def _explain(i: int, sp: SpectralStability, lw: LambertWStability, lag: np.ndarr
     verdict = bool(sp.stable[i]) != bool(lw.stable[i])
     match = _roots_match(sp.rightmost_real[i], lw.rightmost_real[i])
     if not verdict and match:
+        solved = "; ".join(
+            f"S_{s.branch} holds {_fmt_roots(s.eigenvalues[i])}" for s in lw.solutions if s.success[i]
+        )
         return (
             "lambertw incomplete",
-            f"{lw.note[i]}; the solved branches still hold the rightmost root ({held})",
+            f"{lw.note[i]}; the solved branches still hold the rightmost root: {solved}",
         )
     kind = "verdict" if verdict else "rightmost root"
     lines = [f"spectral rightmost root {_fmt(s_root)} is in no S_k, k in {list(lw.branches)} ({held})"]
@@ -490,7 +503,11 @@ def _roots_match(a: float, b: float) -> bool:
 
 
 def compare_at(
-    catalogue: ParameterCatalogue, delay: float, branches: tuple[int, ...] = DEFAULT_BRANCHES
+    catalogue: ParameterCatalogue,
+    delay: float,
+    branches: tuple[int, ...] = DEFAULT_BRANCHES,
+    *,
+    continuation_steps: int = 64,
 ) -> tuple[SpectralStability, LambertWStability, AgreementRow]:
     """Both methods at one delay: ``(spectral, lambertw, AgreementRow)``.
 
@@ -499,7 +516,7 @@ def compare_at(
     when a Lambert W branch failed.
     """
     sp = stability_spectral(catalogue, delay)
-    lw = stability_lambertw(catalogue, delay, branches)
+    lw = stability_lambertw(catalogue, delay, branches, continuation_steps=continuation_steps)
     verdict = sp.stable == lw.stable
     match = np.array([_roots_match(a, b) for a, b in zip(sp.rightmost_real, lw.rightmost_real)])
     both = np.isfinite(sp.rightmost_real) & np.isfinite(lw.rightmost_real)

@@ -1,0 +1,232 @@
+"""``cutin-acc stability``: stability of a parameter catalogue under a sensing delay."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from runner.commands.common import print_json
+
+__all__ = ["add_parser", "run"]
+
+#: Delays (s) of the plotted curves: 0 to max(0.6, 2θ), this many points.
+PLOT_POINTS = 31
+
+
+def add_parser(subparsers) -> None:
+    """Register ``stability``."""
+    parser = subparsers.add_parser(
+        "stability",
+        help="stability and delay margin of every parameter set at a sensing delay",
+        description=(
+            "Decide for every controller parameter set whether the follower's delay equation "
+            "x' = A x + BK x(t - θ) is asymptotically stable at the given delay, by the matrix "
+            "Lambert W rule (rightmost eigenvalue of S_k over branches k = 0, ±1; residual of "
+            "every branch checked) and/or by Chebyshev collocation of the infinitesimal "
+            "generator refined by Newton (with a completeness bound). With --method both (the "
+            "default) every set where the two differ is listed with the reason. Also reports "
+            "each set's delay margin: the largest delay up to which it stays stable "
+            "(null in JSON when it is stable for every delay)."
+        ),
+    )
+    parser.add_argument("--delay", type=float, required=True, metavar="S", help="sensing delay θ (s), >= 0")
+    parser.add_argument(
+        "--params",
+        metavar="CSV",
+        default=None,
+        help="parameter catalogue CSV (ks,kv,ka,lag,time_gap,standstill); default: the shipped catalogue",
+    )
+    parser.add_argument(
+        "--method",
+        choices=("lambertw", "spectral", "both"),
+        default="both",
+        help="lambertw, spectral, or both compared set by set (default)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--plot",
+        metavar="PNG",
+        default=None,
+        help="save a figure: rightmost real part against delay, stable/unstable parameter "
+        "sets at --delay, and the delay margins",
+    )
+    parser.set_defaults(func=run)
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None
+
+
+def _root(z) -> dict | None:
+    z = complex(z)
+    return {"re": z.real, "im": z.imag} if np.isfinite(z) else None
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``stability``."""
+    from acc_controller.validation import ParameterError
+    from analysis.lambertw import require_delay
+    from analysis.stability import (
+        compare_at,
+        delay_margin,
+        require_stable_without_delay,
+        stability_lambertw,
+        stability_spectral,
+    )
+    from runner.cli import UserError
+    from sumo_scenarios.files import load_catalogue
+
+    delay = require_delay(args.delay)
+    catalogue = load_catalogue(args.params)
+    source = args.params or "default catalogue"
+    try:
+        require_stable_without_delay(catalogue)
+    except ParameterError as exc:
+        raise UserError(f"{source}: {exc}") from None
+    margin = delay_margin(catalogue)
+
+    row = None
+    sp = lw = None
+    if args.method == "both":
+        sp, lw, row = compare_at(catalogue, delay)
+        main = sp
+    elif args.method == "spectral":
+        sp = main = stability_spectral(catalogue, delay)
+    else:
+        lw = main = stability_lambertw(catalogue, delay)
+
+    sets = []
+    for i in range(len(catalogue)):
+        entry = {
+            "index": i,
+            "stable": bool(main.stable[i]),
+            "rightmost_real": _num(main.rightmost_real[i]),
+            "rightmost_root": _root(main.rightmost_root[i]),
+            "delay_margin": _num(margin.margin[i]),
+            "crossing_frequency": _num(margin.crossing_frequency[i]),
+        }
+        if sp is not None:
+            entry["spectral"] = {
+                "stable": bool(sp.stable[i]),
+                "rightmost_real": _num(sp.rightmost_real[i]),
+                "n_right_half_plane": int(sp.n_right_half_plane[i]),
+                "complete": bool(sp.complete[i]),
+            }
+        if lw is not None:
+            entry["lambertw"] = {
+                "stable": bool(lw.stable[i]),
+                "rightmost_real": _num(lw.rightmost_real[i]),
+                "branch": int(lw.branch_of_rightmost[i]) if lw.branch_of_rightmost[i] != -999 else None,
+                "max_residual": _num(lw.max_residual[i]),
+                "complete": bool(lw.complete[i]),
+                "note": lw.note[i],
+            }
+        if row is not None:
+            entry["agree"] = bool(sp.stable[i] == lw.stable[i])
+        sets.append(entry)
+
+    out = {
+        "delay": delay,
+        "method": args.method,
+        "params": source,
+        "n_sets": len(catalogue),
+        "n_stable": main.n_stable,
+    }
+    if row is not None:
+        out.update(
+            {
+                "n_stable_spectral": row.n_stable_spectral,
+                "n_stable_lambertw": row.n_stable_lambertw,
+                "n_verdict_agree": row.n_verdict_agree,
+                "n_root_agree": row.n_root_agree,
+                "max_abscissa_difference": row.max_abscissa_difference,
+                "max_lambertw_residual": row.max_residual,
+                "disagreements": [d.to_json() for d in row.disagreements],
+            }
+        )
+    elif lw is not None:
+        out["max_lambertw_residual"] = (
+            _num(np.nanmax(lw.max_residual)) if np.isfinite(lw.max_residual).any() else None
+        )
+        out["n_lambertw_incomplete"] = int((~lw.complete).sum())
+    finite = margin.margin[np.isfinite(margin.margin)]
+    out["delay_margin_min"] = _num(finite.min()) if finite.size else None
+    out["delay_margin_median"] = _num(np.median(margin.margin))
+    out["sets"] = sets
+
+    if args.plot:
+        _plot(args.plot, catalogue, delay, main.stable, margin.margin)
+
+    if args.json:
+        print_json(out)
+    else:
+        print(_table(out, catalogue, row))
+    return 0
+
+
+def _plot(path, catalogue, delay, stable, margin) -> None:
+    from analysis.figures_stability import stability_figure
+    from analysis.stability import rightmost_real_curve
+
+    delays = np.linspace(0.0, max(0.6, 2.0 * delay), PLOT_POINTS)
+    print(f"cutin-acc stability: spectral abscissa at {delays.size} delays for the plot...", file=sys.stderr)
+    curves = rightmost_real_curve(catalogue, delays)
+    fig = stability_figure(catalogue, delay, delays, curves, stable, margin)
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as exc:
+        from runner.cli import UserError
+
+        raise UserError(f"cannot write plot {path}: {exc}") from None
+    print(f"cutin-acc stability: figure written to {path}", file=sys.stderr)
+
+
+def _fmt(x, spec=".4f") -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def _table(out: dict, catalogue, row) -> str:
+    lines = [
+        f"stability at delay θ = {out['delay']:g} s over {out['n_sets']} parameter sets ({out['params']}), "
+        f"method {out['method']}",
+    ]
+    if row is not None:
+        lines.append(
+            f"stable: {out['n_stable_spectral']} (spectral), {out['n_stable_lambertw']} (Lambert W); "
+            f"verdicts agree on {row.n_verdict_agree}, rightmost roots on {row.n_root_agree} "
+            f"(max |Δσ| {row.max_abscissa_difference:.1e} 1/s); max Lambert W residual {row.max_residual:.1e}"
+        )
+    else:
+        lines.append(f"stable: {out['n_stable']} of {out['n_sets']}")
+    lines.append(
+        f"delay margin: min {_fmt(out['delay_margin_min'], '.3f')} s, median {_fmt(out['delay_margin_median'], '.3f')} s"
+    )
+    header = f"{'set':>4} {'ks':>7} {'kv':>7} {'ka':>7} {'lag':>6} {'tau':>6} {'stable':>6} {'rightmost':>10} {'margin':>7}"
+    if row is not None or out["method"] == "lambertw":
+        header += f" {'LW stable':>9} {'LW branch':>9} {'LW resid':>9}"
+    lines += ["", header]
+    for s in out["sets"]:
+        i = s["index"]
+        line = (
+            f"{i:>4} {catalogue.ks[i]:>7.3f} {catalogue.kv[i]:>7.3f} {catalogue.ka[i]:>7.3f} "
+            f"{catalogue.lag[i]:>6.3f} {catalogue.time_gap[i]:>6.3f} {'yes' if s['stable'] else 'NO':>6} "
+            f"{_fmt(s['rightmost_real']):>10} {_fmt(s['delay_margin'], '.3f') if s['delay_margin'] is not None else 'inf':>7}"
+        )
+        if "lambertw" in s and (row is not None or out["method"] == "lambertw"):
+            lw = s["lambertw"]
+            branch = "-" if lw["branch"] is None else str(lw["branch"])
+            resid = "-" if lw["max_residual"] is None else f"{lw['max_residual']:.1e}"
+            line += f" {'yes' if lw['stable'] else 'NO':>9} {branch:>9} {resid:>9}"
+        lines.append(line)
+    if row is not None:
+        lines.append("")
+        if row.disagreements:
+            lines.append(f"sets where the methods differ ({len(row.disagreements)}):")
+            for d in row.disagreements:
+                lines.append(f"  set {d.set_index} [{d.kind}]: {d.explanation}")
+        else:
+            lines.append("the two methods agree on every set")
+    return "\n".join(lines)
