@@ -101,7 +101,7 @@ def quasi_polynomial(
     >>> from acc_controller.parameters import EXAMPLE_CONTROLLER
     >>> cat = ParameterCatalogue.from_params(EXAMPLE_CONTROLLER)
     >>> p, _, _ = quasi_polynomial(cat, np.array([[1.0 + 0j]]), 0.0)
-    >>> round(p[0, 0].real, 4)  # 0.37 + (1 + 1.31) + (0.71 + 1.18·0.26) + 0.26
+    >>> round(float(p[0, 0].real), 4)  # 0.37 + (1 + 1.31) + (0.71 + 1.18·0.26) + 0.26
     3.9568
     """
     s = np.asarray(s, dtype=complex)

@@ -185,7 +185,7 @@ def series_solution(
     >>> from sumo_scenarios.files import load_scenario
     >>> sol = series_solution(load_scenario("table1"), np.array([1.0, 3.0]), n_terms=20)
     >>> np.round(sol.spacing, 3).tolist()
-    [26.213, 20.829]
+    [23.072, 18.056]
     """
     if scenario.response.mode != "linear":
         raise ParameterError(

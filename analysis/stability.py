@@ -418,7 +418,7 @@ def delay_margin(catalogue: ParameterCatalogue) -> DelayMargin:
     >>> from acc_controller.parameters import EXAMPLE_CONTROLLER
     >>> m = delay_margin(ParameterCatalogue.from_params(EXAMPLE_CONTROLLER))
     >>> round(float(m.margin[0]), 4), round(float(m.crossing_frequency[0]), 4)
-    (0.7398, 1.2418)
+    (0.8769, 2.3871)
     """
     require_stable_without_delay(catalogue)
     lag, ka, ks = catalogue.lag, catalogue.ka, catalogue.ks

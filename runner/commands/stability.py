@@ -11,7 +11,7 @@ from runner.commands.common import print_json
 
 __all__ = ["add_parser", "run"]
 
-#: Delays (s) of the plotted curves: 0 to max(0.6, 2θ), this many points.
+#: Delays (s) of the plotted curves: 0 to max(1.2 s, 2θ), this many points.
 PLOT_POINTS = 31
 
 
@@ -171,7 +171,7 @@ def _plot(path, catalogue, delay, stable, margin) -> None:
     from analysis.figures_stability import stability_figure
     from analysis.stability import rightmost_real_curve
 
-    delays = np.linspace(0.0, max(0.6, 2.0 * delay), PLOT_POINTS)
+    delays = np.linspace(0.0, max(1.2, 2.0 * delay), PLOT_POINTS)
     print(f"cutin-acc stability: spectral abscissa at {delays.size} delays for the plot...", file=sys.stderr)
     curves = rightmost_real_curve(catalogue, delays)
     fig = stability_figure(catalogue, delay, delays, curves, stable, margin)

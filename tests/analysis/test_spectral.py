@@ -123,7 +123,7 @@ def test_nodes_are_raised_for_long_delays():
     roots = acc_characteristic_roots(cat, 3.0)
     assert roots.complete[0] and roots.n_nodes[0] > 16
     rhp = right_half_plane_roots(cat, 3.0)[0]
-    # unstable at 3 s (delay margin 0.74 s): a conjugate pair at least
+    # unstable at 3 s (delay margin 0.88 s): a conjugate pair at least
     assert len(rhp) >= 2 and np.all(rhp.real > 0)
     assert _distance(rhp, np.conj(rhp)) <= 1e-10
 

@@ -149,3 +149,15 @@ def test_lambertw_reports_which_branch_holds_the_rightmost_root(catalogue):
     lw = stability_lambertw(catalogue.subset(np.arange(10)), 0.3)
     assert set(lw.branch_of_rightmost) <= {0, 1, -1}
     assert lw.complete.all() and np.all(lw.max_residual <= RESIDUAL_TOL)
+
+
+@pytest.mark.parametrize(
+    "module",
+    ["analysis.lambertw", "analysis.spectral", "analysis.stability", "analysis.series", "analysis.acc_dde"],
+)
+def test_docstring_examples_run(module):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
+    assert result.failed == 0 and result.attempted > 0
