@@ -48,6 +48,9 @@ __all__ = [
 
 #: Scan step (s) bracketing minima, crossings and stops before root finding.
 SCAN_STEP = 0.01
+#: Parameter sets per kernel table: larger catalogues are processed in chunks,
+#: which bounds memory (~0.5 MB of Taylor tables per set and second of horizon).
+SETS_PER_CHUNK = 64
 #: A follower speed below this (m/s) means the linear model would reverse.
 REVERSE_TOLERANCE = 1e-9
 
@@ -412,6 +415,12 @@ def evaluate_catalogue(
     """
     conditions = InitialConditions.of(base) if conditions is None else conditions
     horizon = base.time.end - base.time.start
+    if kernel is None and len(catalogue) > SETS_PER_CHUNK:
+        parts = [
+            evaluate_catalogue(base, catalogue.subset(slice(i, i + SETS_PER_CHUNK)), conditions)
+            for i in range(0, len(catalogue), SETS_PER_CHUNK)
+        ]
+        return _concatenate(parts)
     if kernel is None:
         kernel = build_kernel(catalogue, base.sensing.delay, horizon)
     n_sets, n_cases = len(catalogue), len(conditions)
@@ -458,17 +467,33 @@ def evaluate_configurations(
         tabulated fundamental solution.
     """
     horizon = base.time.end - base.time.start
-    kernels: dict[float, KernelTable] = {}
-    results = []
-    for sensing in sensings:
-        if sensing.delay not in kernels:
-            kernels[sensing.delay] = build_kernel(catalogue, sensing.delay, horizon)
-        results.append(
-            evaluate_catalogue(
-                replace(base, sensing=sensing), catalogue, conditions, kernel=kernels[sensing.delay]
+    chunks: list[list[CatalogueOutcomes]] = []
+    for i in range(0, len(catalogue), SETS_PER_CHUNK):
+        chunk = catalogue.subset(slice(i, i + SETS_PER_CHUNK))
+        kernels: dict[float, KernelTable] = {}
+        results = []
+        for sensing in sensings:
+            if sensing.delay not in kernels:
+                kernels[sensing.delay] = build_kernel(chunk, sensing.delay, horizon)
+            results.append(
+                evaluate_catalogue(
+                    replace(base, sensing=sensing), chunk, conditions, kernel=kernels[sensing.delay]
+                )
             )
+        chunks.append(results)
+    return [_concatenate([c[k] for c in chunks]) for k in range(len(sensings))]
+
+
+def _concatenate(parts: list[CatalogueOutcomes]) -> CatalogueOutcomes:
+    """Stack outcomes of consecutive chunks of parameter sets."""
+    if len(parts) == 1:
+        return parts[0]
+    return CatalogueOutcomes(
+        *(
+            np.concatenate([getattr(p, f) for p in parts], axis=0)
+            for f in CatalogueOutcomes.__dataclass_fields__
         )
-    return results
+    )
 
 
 def evaluate(scenario: Scenario) -> CutInOutcome:
@@ -482,7 +507,9 @@ def evaluate_many(scenarios: Sequence[Scenario]) -> list[CutInOutcome]:
 
     Scenarios that share time grid, sensing, response, vehicle and manoeuvre
     profiles are solved together: one kernel table for their distinct
-    parameter sets, one contraction per set for their initial conditions.
+    parameter sets, then either one call over the product of distinct sets and
+    distinct initial conditions (when the pairs fill most of it) or one call
+    per distinct initial condition over the sets that use it.
     """
     results: list[CutInOutcome | None] = [None] * len(scenarios)
     by_settings: dict[tuple, list[int]] = defaultdict(list)
@@ -490,25 +517,54 @@ def evaluate_many(scenarios: Sequence[Scenario]) -> list[CutInOutcome]:
         by_settings[_settings_key(s)].append(i)
     for indices in by_settings.values():
         base = scenarios[indices[0]]
-        controllers = sorted({scenarios[i].controller for i in indices}, key=repr)
-        position = {c: k for k, c in enumerate(controllers)}
+        controllers = list(dict.fromkeys(scenarios[i].controller for i in indices))
+        ctrl_pos = {c: k for k, c in enumerate(controllers)}
+        conds = list(dict.fromkeys(_condition_key(scenarios[i]) for i in indices))
+        cond_pos = {c: k for k, c in enumerate(conds)}
         catalogue = ParameterCatalogue.from_params(controllers)
-        kernel = build_kernel(catalogue, base.sensing.delay, base.time.end - base.time.start)
-        by_controller: dict[int, list[int]] = defaultdict(list)
-        for i in indices:
-            by_controller[position[scenarios[i].controller]].append(i)
-        for k, members in by_controller.items():
-            sub_kernel = KernelTable(kernel.coef[k : k + 1], kernel.step, kernel.delay, kernel.horizon)
-            conditions = InitialConditions(
-                *(
-                    np.array([getattr(InitialConditions.of(scenarios[i]), f)[0] for i in members])
-                    for f in InitialConditions._fields()
+        pairs = [
+            (ctrl_pos[scenarios[i].controller], cond_pos[_condition_key(scenarios[i])], i) for i in indices
+        ]
+        if len(controllers) * len(conds) <= 2 * len(pairs):
+            out = evaluate_catalogue(base, catalogue, _conditions_of(conds))
+            for m, g, i in pairs:
+                results[i] = out.outcome(m, g)
+        elif len(controllers) <= len(conds):
+            # one call per parameter set over its initial conditions
+            by_set: dict[int, list[tuple[int, int]]] = defaultdict(list)
+            for m, g, i in pairs:
+                by_set[m].append((g, i))
+            for m, members in by_set.items():
+                out = evaluate_catalogue(
+                    base, catalogue.subset(np.array([m])), _conditions_of([conds[g] for g, _ in members])
                 )
-            )
-            out = evaluate_catalogue(base, catalogue.subset(np.array([k])), conditions, kernel=sub_kernel)
-            for g, i in enumerate(members):
-                results[i] = out.outcome(0, g)
+                for col, (_, i) in enumerate(members):
+                    results[i] = out.outcome(0, col)
+        else:
+            # one call per initial condition over the parameter sets that use it
+            by_condition: dict[int, list[tuple[int, int]]] = defaultdict(list)
+            for m, g, i in pairs:
+                by_condition[g].append((m, i))
+            for g, members in by_condition.items():
+                sets = np.array([m for m, _ in members])
+                out = evaluate_catalogue(base, catalogue.subset(sets), _conditions_of([conds[g]]))
+                for row, (_, i) in enumerate(members):
+                    results[i] = out.outcome(row, 0)
     return results  # type: ignore[return-value]
+
+
+def _condition_key(s: Scenario) -> tuple[float, ...]:
+    return (
+        s.follower_speed,
+        s.leader.spacing_deviation,
+        s.leader.speed_difference,
+        s.cutin.spacing_deviation,
+        s.cutin.speed_difference,
+    )
+
+
+def _conditions_of(keys: list[tuple[float, ...]]) -> InitialConditions:
+    return InitialConditions(*(np.array(column) for column in zip(*keys)))
 
 
 @single_blas_thread

@@ -54,8 +54,9 @@ MAX_SUBSTEP = 0.02
 #: the series over one sub-step is about ``(‖T‖h)^11/11!``; with ``‖T‖ <= 15``
 #: (lags down to 0.2 s, gains of the catalogue) and ``h = 0.02`` that is < 5e-15.
 TAYLOR_ORDER = 10
-#: Number of Toeplitz blocks Φ_0..Φ_{CHAIN_BLOCKS-1} kept per sub-step.
-CHAIN_BLOCKS = 16
+#: Most Toeplitz blocks Φ_0..Φ_{CHAIN_BLOCKS-1} kept per sub-step (fewer when
+#: ``(‖N̂‖h)^m/m!`` is already below 1e-17, see ``_blocks_needed``).
+CHAIN_BLOCKS = 24
 
 _J = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
@@ -164,8 +165,46 @@ def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) ->
         Largest ``s`` needed (s): ``t_end - t_start``.
     """
     m_hat, n_hat = _augmented(catalogue)
-    coef, h = tabulate_fundamental(m_hat, n_hat, delay, horizon, rows=slice(0, 3))
+    values, h, n_sub = _anchor_values(m_hat, n_hat, delay, horizon)
+    k_f, _ = feedback_rows(catalogue)
+    coef = _follower_taylor(values, catalogue.lag, k_f, h, n_sub if delay > 0 else 0)
     return KernelTable(coef=coef, step=h, delay=float(delay), horizon=float(horizon))
+
+
+def _follower_taylor(
+    values: np.ndarray, lag: np.ndarray, k_f: np.ndarray, h: float, shift: int
+) -> np.ndarray:
+    """Taylor coefficients of the follower rows of ``Ŷ`` from the structure of ``M̂`` and ``N̂``.
+
+    Rows 3-5 of ``Ŷ`` are the generator's known polynomials (``q2 = s²/2, s, 1``
+    in columns 3, 4, 5), so the delay equation for the follower rows reads
+    ``p' = v, v' = a, a' = (q2 - a + k_f·y(s - θ))/T_L``: each derivative order
+    is a few element-wise operations (``shift`` = anchors per delay, 0 for θ = 0).
+    """
+    n_sets, n_anchor = values.shape[:2]
+    coef = np.empty((n_sets, n_anchor, TAYLOR_ORDER + 1, 3, 6))
+    current = values[:, :, :3, :].copy()  # (M, A, 3, 6): y rows, derivative order 0
+    s = h * np.arange(n_anchor)
+    # q2 row and its derivatives at the anchors, per column: (A, 6) per order
+    q2 = np.zeros((TAYLOR_ORDER + 1, n_anchor, 6))
+    q2[0, :, 3], q2[0, :, 4], q2[0, :, 5] = 0.5 * s**2, s, 1.0
+    q2[1, :, 3], q2[1, :, 4] = s, 1.0
+    q2[2, :, 3] = 1.0
+    inv_lag = (1.0 / lag)[:, None, None]
+    coef[:, :, 0] = current
+    for n in range(1, TAYLOR_ORDER + 1):
+        prev = current
+        delayed = np.zeros_like(prev[:, :, 0])
+        if shift:
+            delayed[:, shift:] = np.einsum("mi,maic->mac", k_f, prev[:, :-shift])
+        else:
+            delayed = np.einsum("mi,maic->mac", k_f, prev)
+        current = np.empty_like(prev)
+        current[:, :, 0] = prev[:, :, 1]
+        current[:, :, 1] = prev[:, :, 2]
+        current[:, :, 2] = (q2[n - 1][None] - prev[:, :, 2] + delayed) * inv_lag
+        coef[:, :, n] = current / factorial(n)
+    return coef
 
 
 def tabulate_fundamental(
@@ -191,6 +230,31 @@ def tabulate_fundamental(
     step : float
         Anchor spacing h (s); θ is a whole number of steps.
     """
+    values, h, n_sub = _anchor_values(m_hat, n_hat, delay, horizon)
+    n_sets, n_anchor, d = values.shape[0], values.shape[1], values.shape[-1]
+    # Taylor coefficients from the delay equation, exactly. Layout (M, row, anchor·col)
+    # so that each product with M̂ or N̂ is one (d×d)·(d×A·d) matrix product per set.
+    current = values.transpose(0, 2, 1, 3).reshape(n_sets, d, n_anchor * d)
+    orders = [current]
+    m_plus_n = m_hat + n_hat
+    for _ in range(TAYLOR_ORDER):
+        if delay > 0:
+            shifted = np.zeros_like(current)
+            shifted[:, :, n_sub * d :] = current[:, :, : -n_sub * d]
+            current = m_hat @ current + n_hat @ shifted
+        else:
+            current = m_plus_n @ current
+        orders.append(current)
+    derivs = np.stack(orders, axis=1).reshape(n_sets, TAYLOR_ORDER + 1, d, n_anchor, d)
+    scale = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
+    coef = derivs[:, :, rows].transpose(0, 3, 1, 2, 4) * scale[None, None, :, None, None]
+    return np.ascontiguousarray(coef), h
+
+
+def _anchor_values(
+    m_hat: np.ndarray, n_hat: np.ndarray, delay: float, horizon: float
+) -> tuple[np.ndarray, float, int]:
+    """The fundamental matrix at the anchors ``a·h``: ``(values (M, A, d, d), h, anchors per delay)``."""
     n_sets, d = m_hat.shape[0], m_hat.shape[-1]
     if delay > 0:
         n_sub = int(np.ceil(delay / MAX_SUBSTEP - 1e-9))
@@ -203,7 +267,7 @@ def tabulate_fundamental(
     eye = np.broadcast_to(np.eye(d), (n_sets, d, d))
     values[:, 0] = eye
     if delay > 0:
-        n_blocks = min(CHAIN_BLOCKS, n_anchor // n_sub + 2)
+        n_blocks = min(_blocks_needed(n_hat, h), n_anchor // n_sub + 2)
         big = np.zeros((n_sets, d * n_blocks, d * n_blocks))
         for k in range(n_blocks):
             big[:, d * k : d * k + d, d * k : d * k + d] = m_hat
@@ -240,20 +304,14 @@ def tabulate_fundamental(
         step = expm((m_hat + n_hat) * h)
         for a in range(1, n_anchor):
             values[:, a] = step @ values[:, a - 1]
-    # Taylor coefficients from the delay equation, exactly. Layout (M, n, row, anchor, col)
-    # so that each product with M̂ or N̂ is one (d×d)·(d×A·d) matrix product per set.
-    current = values.transpose(0, 2, 1, 3).reshape(n_sets, d, n_anchor * d)
-    orders = [current]
-    m_plus_n = m_hat + n_hat
-    for _ in range(TAYLOR_ORDER):
-        if delay > 0:
-            shifted = np.zeros_like(current)
-            shifted[:, :, n_sub * d :] = current[:, :, : -n_sub * d]
-            current = m_hat @ current + n_hat @ shifted
-        else:
-            current = m_plus_n @ current
-        orders.append(current)
-    derivs = np.stack(orders, axis=1).reshape(n_sets, TAYLOR_ORDER + 1, d, n_anchor, d)
-    scale = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
-    coef = derivs[:, :, rows].transpose(0, 3, 1, 2, 4) * scale[None, None, :, None, None]
-    return np.ascontiguousarray(coef), h
+    return values, h, n_sub
+
+
+def _blocks_needed(n_hat: np.ndarray, h: float) -> int:
+    """Toeplitz blocks to keep: the smallest m with ``(‖N̂‖h)^m/m! < 1e-17`` (at least 2)."""
+    nu = float(np.abs(n_hat).sum(axis=-2).max()) * h
+    m, term = 1, nu
+    while term >= 1e-17 and m < CHAIN_BLOCKS:
+        m += 1
+        term *= nu / m
+    return max(m + 1, 2)
