@@ -1,0 +1,72 @@
+"""Analytic engine against SUMO: agreement at a fine step, convergence order, verdicts, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from analysis.exact import InitialConditions
+from runner.cli import main
+from runner.compare import PREDICTED_ORDER, compare_scenario, convergence_study, ensemble_comparison
+from sumo_scenarios.files import load_catalogue, load_scenario
+
+
+@pytest.mark.parametrize("mode", ["linear", "max-braking"])
+@pytest.mark.parametrize("delay", [0.0, 0.3])
+@pytest.mark.parametrize("anticipation", [0.0, 0.3, 0.6])
+def test_fine_step_spacing_matches_the_exact_solution(mode, delay, anticipation):
+    """Table 1 manoeuvre, example parameters, step 0.01 s: max spacing difference <= 0.05 m.
+
+    Reference: the exact analytic engine (itself checked against solve_ivp to 1e-9 m).
+    """
+    s = load_scenario(
+        "table1",
+        {
+            "time.step": 0.01,
+            "response.mode": mode,
+            "sensing.delay": delay,
+            "sensing.anticipation": anticipation,
+        },
+    )
+    c = compare_scenario(s)
+    assert c.figures.max_spacing_difference <= 0.05
+    assert c.figures.verdicts_agree
+
+
+def test_observed_order_matches_the_zero_order_hold():
+    """Aggressive case: the spacing error falls with the order the discretisation predicts (±0.3)."""
+    study = convergence_study(load_scenario("aggressive"))
+    assert abs(study.observed_order - PREDICTED_ORDER) <= 0.3
+    errors = [r.figures.max_spacing_difference for r in study.runs]
+    assert errors == sorted(errors, reverse=True)
+
+
+def test_small_ensemble_verdicts_agree_outside_the_band():
+    base = load_scenario("aggressive", {"response.mode": "max-braking", "response.max_braking": -3.5})
+    catalogue = load_catalogue().subset(slice(0, 3))
+    conditions = InitialConditions(20.0, 5.0, 5.0, np.array([-5.0, -2.5, 0.0]), np.array([-5.0, -2.5, 0.0]))
+    result = ensemble_comparison(base, catalogue, conditions, band=0.5)
+    assert len(result.cases) == 9
+    outside = result.confusion(near_boundary=False)
+    assert outside.analytic_only == 0 and outside.sumo_only == 0
+
+
+def test_cli_json_keys(capsys, tmp_path):
+    code = main(["compare", "table1", "--json", "--out", str(tmp_path)])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0
+    for key in (
+        "analytic",
+        "sumo",
+        "max_spacing_difference",
+        "time_of_max_difference",
+        "min_gap_difference",
+        "ttc_difference",
+        "verdicts_agree",
+    ):
+        assert key in data
+    assert data["ttc_difference"] is None
+    assert (tmp_path / "compare.png").stat().st_size > 0
+    assert (tmp_path / "compare.csv").stat().st_size > 0
