@@ -48,9 +48,7 @@ class ParameterCatalogue:
         for name in CATALOGUE_COLUMNS:
             value = np.atleast_1d(np.asarray(getattr(self, name), dtype=float))
             if value.ndim != 1:
-                raise ParameterError(
-                    f"catalogue column {name} must be 1-D, got shape {value.shape}"
-                )
+                raise ParameterError(f"catalogue column {name} must be 1-D, got shape {value.shape}")
             arrays[name] = value
         sizes = {a.shape[0] for a in arrays.values()}
         if len(sizes) != 1:
@@ -91,8 +89,7 @@ class ParameterCatalogue:
             raise ParameterError(f"catalogue is missing column(s) {', '.join(missing)}")
         if extra:
             raise ParameterError(
-                f"catalogue has unknown column(s) {', '.join(extra)}; "
-                f"expected {', '.join(CATALOGUE_COLUMNS)}"
+                f"catalogue has unknown column(s) {', '.join(extra)}; expected {', '.join(CATALOGUE_COLUMNS)}"
             )
         return cls(**{c: columns[c] for c in CATALOGUE_COLUMNS})
 

@@ -72,9 +72,7 @@ class ControllerParams:
         for name in ("ks", "kv", "ka"):
             object.__setattr__(self, name, require_real(name, getattr(self, name)))
         object.__setattr__(self, "time_gap", require_nonnegative("time_gap", self.time_gap, "s"))
-        object.__setattr__(
-            self, "standstill", require_nonnegative("standstill", self.standstill, "m")
-        )
+        object.__setattr__(self, "standstill", require_nonnegative("standstill", self.standstill, "m"))
         object.__setattr__(self, "lag", require_positive("lag", self.lag, "s"))
 
     @property
@@ -106,9 +104,7 @@ class SensingParams:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "delay", require_nonnegative("delay", self.delay, "s"))
-        object.__setattr__(
-            self, "anticipation", require_nonnegative("anticipation", self.anticipation, "s")
-        )
+        object.__setattr__(self, "anticipation", require_nonnegative("anticipation", self.anticipation, "s"))
         object.__setattr__(
             self,
             "prediction_accuracy",
@@ -139,9 +135,7 @@ class ResponseParams:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "mode", require_choice("mode", self.mode, RESPONSE_MODES))
-        object.__setattr__(
-            self, "max_braking", require_negative("max_braking", self.max_braking, "m/s²")
-        )
+        object.__setattr__(self, "max_braking", require_negative("max_braking", self.max_braking, "m/s²"))
 
 
 @dataclass(frozen=True)
@@ -162,6 +156,4 @@ class VehicleParams:
 
 
 #: The study's example parameter set.
-EXAMPLE_CONTROLLER = ControllerParams(
-    ks=0.26, kv=0.71, ka=-1.31, time_gap=1.18, standstill=7.64, lag=0.37
-)
+EXAMPLE_CONTROLLER = ControllerParams(ks=0.26, kv=0.71, ka=-1.31, time_gap=1.18, standstill=7.64, lag=0.37)

@@ -280,9 +280,7 @@ def parse_catalogue_csv(text: str) -> ParameterCatalogue:
     """Parse catalogue CSV text (header row, then one parameter set per row)."""
     rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
     if not rows:
-        raise ScenarioError(
-            f"catalogue is empty; expected a header {','.join(CATALOGUE_COLUMNS)} and rows"
-        )
+        raise ScenarioError(f"catalogue is empty; expected a header {','.join(CATALOGUE_COLUMNS)} and rows")
     header = [h.strip() for h in rows[0]]
     if sorted(header) != sorted(CATALOGUE_COLUMNS) or len(header) != len(CATALOGUE_COLUMNS):
         raise ScenarioError(
@@ -293,9 +291,7 @@ def parse_catalogue_csv(text: str) -> ParameterCatalogue:
     values: dict[str, list[float]] = {h: [] for h in header}
     for line, row in enumerate(rows[1:], start=2):
         if len(row) != len(header):
-            raise ScenarioError(
-                f"catalogue line {line}: expected {len(header)} values, got {len(row)}"
-            )
+            raise ScenarioError(f"catalogue line {line}: expected {len(header)} values, got {len(row)}")
         for h, cell in zip(header, row):
             try:
                 number = float(cell)
@@ -304,9 +300,7 @@ def parse_catalogue_csv(text: str) -> ParameterCatalogue:
                     f"catalogue line {line}: {h} must be a number, got {cell.strip()!r}"
                 ) from None
             if not math.isfinite(number):
-                raise ScenarioError(
-                    f"catalogue line {line}: {h} must be finite, got {cell.strip()!r}"
-                )
+                raise ScenarioError(f"catalogue line {line}: {h} must be finite, got {cell.strip()!r}")
             values[h].append(number)
     try:
         return ParameterCatalogue.from_columns(values)

@@ -114,18 +114,14 @@ class Manoeuvre:
         object.__setattr__(
             self, "spacing_deviation", require_real("spacing_deviation", self.spacing_deviation)
         )
-        object.__setattr__(
-            self, "speed_difference", require_real("speed_difference", self.speed_difference)
-        )
+        object.__setattr__(self, "speed_difference", require_real("speed_difference", self.speed_difference))
         object.__setattr__(self, "accel", accel_profile("accel", self.accel))
         if self.lane_change != "instant":
             if isinstance(self.lane_change, str):
                 raise ParameterError(
                     f"lane_change must be 'instant' or a duration in s, got {self.lane_change!r}"
                 )
-            object.__setattr__(
-                self, "lane_change", require_positive("lane_change", self.lane_change, "s")
-            )
+            object.__setattr__(self, "lane_change", require_positive("lane_change", self.lane_change, "s"))
 
 
 @dataclass(frozen=True)
@@ -164,9 +160,7 @@ class Scenario:
             m = getattr(self, name)
             v0 = self.follower_speed + m.speed_difference
             if not v0 >= 0:
-                raise ParameterError(
-                    f"{name}.speed_difference gives a negative initial speed {v0!r} m/s"
-                )
+                raise ParameterError(f"{name}.speed_difference gives a negative initial speed {v0!r} m/s")
             if isinstance(m.lane_change, float):
                 half = 0.5 * m.lane_change
                 if not (half <= -self.time.start and half <= self.time.end):

@@ -1,0 +1,384 @@
+"""The ACC controller of N vehicles at once: readings → delay line → law → lag → next speed.
+
+One call of :meth:`AccController.step` advances every controlled vehicle by
+one simulation step from one snapshot of sensor readings (a synchronous
+update). The pipeline per vehicle:
+
+1. **Readings** at time ``t``: front-to-front spacing ``s`` to the sensed
+   vehicle, its speed ``v_t``, which vehicle it is (an integer code, ``-1``
+   for none) and the sensor's running count of cut-in events. The
+   controller adds its own speed ``v_f`` and realised acceleration ``a_f``.
+2. **Delay line** (:class:`~acc_controller.delay_line.DelayLine`): the law
+   uses the readings from ``t - θ``.
+3. **Feedback law** (DESIGN.md §2) on the delayed readings::
+
+       Δs = s - (v_f·τ + l0),  Δv = v_t - v_f,  u = ks·Δs + kv·Δv + ka·a_f
+
+   With a finite desired speed ``v_des`` the demand is capped by the cruise
+   law ``kv·(v_des - v_f)`` (ordinary ACC behaviour); with no sensed vehicle
+   the cruise law alone applies (``u = 0`` when ``v_des`` is infinite, the
+   default, which leaves the study's linear law untouched).
+   ``response.mode = "max-braking"``: from the step at which the delayed
+   reading contains a new cut-in event, the demand is the braking bound
+   ``u_b`` (the study's worst case), held for ``max_braking_hold`` seconds
+   (default: to the end). Optional ``demand_bounds`` clip the demand.
+4. **Actuation lag** ``da_f/dt = (u - a_f)/T_L`` with ``u`` held over the
+   step (exact zero-order-hold discretisation)::
+
+       a_f[k+1] = u + (a_f[k] - u)·e,            e = exp(-h/T_L)
+       v_f[k+1] = v_f[k] + u·h + (a_f[k] - u)·T_L·(1 - e)
+
+5. **Never reverse**: a speed that would become negative is set to 0 with
+   ``a_f = 0``; the vehicle stays stopped while the demand is not positive.
+
+The controller never talks to a simulator: the caller supplies readings and
+applies the returned speeds.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from acc_controller.catalogue import ParameterCatalogue
+from acc_controller.delay_line import DelayLine
+from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
+from acc_controller.validation import ParameterError, require_positive
+
+__all__ = ["SensorReadings", "AccController", "NO_TARGET", "constant_speed_history"]
+
+#: Target code of "no vehicle sensed".
+NO_TARGET = -1
+
+# Channels of the delay line.
+_SPACING, _TARGET_SPEED, _SPEED, _ACCEL = range(4)
+_TARGET, _CUTINS = range(2)
+
+
+class SensorReadings(NamedTuple):
+    """What the sensors of N vehicles report at one instant.
+
+    Attributes
+    ----------
+    spacing : ndarray, shape (n,)
+        Front-to-front spacing (m) to the sensed vehicle; ignored (give 0)
+        where ``target == NO_TARGET``.
+    target_speed : ndarray, shape (n,)
+        Speed (m/s) of the sensed vehicle (0 where none).
+    target : ndarray of int64, shape (n,)
+        Integer code of the sensed vehicle, :data:`NO_TARGET` for none.
+    cutins : ndarray of int64, shape (n,)
+        Running count of cut-in events the sensor has flagged (a new
+        vehicle became the target in front of the previous one, or a
+        predictor declared a cut-in).
+    """
+
+    spacing: np.ndarray
+    target_speed: np.ndarray
+    target: np.ndarray
+    cutins: np.ndarray
+
+
+def constant_speed_history(
+    ages: np.ndarray,
+    spacing: np.ndarray,
+    target_speed: np.ndarray,
+    speed: np.ndarray,
+) -> np.ndarray:
+    """Readings before the start when every vehicle drove at constant speed.
+
+    Parameters
+    ----------
+    ages : ndarray, shape (k,)
+        How long before the start each sample was taken (s, ``>= 0``).
+    spacing, target_speed, speed : ndarray, shape (n,)
+        Spacing (m), target speed and own speed (m/s) at the start.
+
+    Returns
+    -------
+    ndarray, shape (k, n, 4)
+        Continuous channels ``[spacing, target_speed, speed, accel]`` per
+        sample: the spacing is extrapolated linearly backwards,
+        ``s(-age) = s - (v_t - v_f)·age``, speeds are constant and the
+        acceleration is 0 (DESIGN.md §2, history before ``t_start``).
+    """
+    ages = np.asarray(ages, dtype=float)[:, None]
+    spacing = np.asarray(spacing, dtype=float)[None, :]
+    target_speed = np.asarray(target_speed, dtype=float)[None, :]
+    speed = np.asarray(speed, dtype=float)[None, :]
+    s = spacing - (target_speed - speed) * ages
+    shape = np.broadcast(s, ages).shape
+    return np.stack(
+        [s, np.broadcast_to(target_speed, shape), np.broadcast_to(speed, shape), np.zeros(shape)], axis=-1
+    )
+
+
+_PARAM_NAMES = ("ks", "kv", "ka", "time_gap", "standstill", "lag")
+
+
+def _as_rows(params: ControllerParams | ParameterCatalogue, n: int) -> dict[str, np.ndarray]:
+    if isinstance(params, ControllerParams):
+        return {name: np.full(n, float(getattr(params, name))) for name in _PARAM_NAMES}
+    if isinstance(params, ParameterCatalogue):
+        if len(params.ks) != n:
+            raise ParameterError(f"a catalogue of {len(params.ks)} sets was given for {n} vehicles")
+        return {name: np.asarray(getattr(params, name), dtype=float).copy() for name in _PARAM_NAMES}
+    raise ParameterError(f"params must be ControllerParams or a ParameterCatalogue, got {params!r}")
+
+
+class AccController:
+    """ACC followers with sensing delay, first-order actuation lag and a response mode.
+
+    Parameters
+    ----------
+    step : float
+        Simulation step h (s), ``> 0``.
+    sensing : SensingParams, optional
+        Sensing delay θ (``0`` or ``>= step``). Anticipation and prediction
+        accuracy are applied upstream by the predictors
+        (:mod:`acc_controller.anticipation`), which decide what the sensor
+        reports.
+    response : ResponseParams, optional
+        ``linear`` (default) or ``max-braking`` with the braking bound ``u_b``.
+    demand_bounds : (float, float)
+        Lower and upper bound (m/s²) of the demand; ``(-inf, inf)`` (the
+        study's linear law) by default.
+    max_braking_hold : float
+        How long (s) a ``max-braking`` response lasts; ``inf`` (default) holds
+        it to the end, as in the study.
+
+    Notes
+    -----
+    Vehicles are rows; :meth:`add` appends rows, :meth:`keep` drops rows.
+    Per-row arrays (shape ``(n,)``): :attr:`speed`, :attr:`accel`,
+    :attr:`demand`, :attr:`braking`, :attr:`desired_speed` and the gains.
+    """
+
+    def __init__(
+        self,
+        step: float,
+        sensing: SensingParams | None = None,
+        response: ResponseParams | None = None,
+        *,
+        demand_bounds: tuple[float, float] = (-math.inf, math.inf),
+        max_braking_hold: float = math.inf,
+    ) -> None:
+        self.step_length = require_positive("step", step, "s")
+        sensing = SensingParams() if sensing is None else sensing
+        response = ResponseParams() if response is None else response
+        if not isinstance(sensing, SensingParams):
+            raise ParameterError(f"sensing must be SensingParams, got {sensing!r}")
+        if not isinstance(response, ResponseParams):
+            raise ParameterError(f"response must be ResponseParams, got {response!r}")
+        self.sensing = sensing
+        self.response = response
+        lo, hi = (float(b) for b in demand_bounds)
+        if not lo < hi or math.isnan(lo) or math.isnan(hi):
+            raise ParameterError(f"demand_bounds must be (low, high) with low < high, got {demand_bounds!r}")
+        self.demand_bounds = (lo, hi)
+        if not max_braking_hold > 0:
+            raise ParameterError(f"max_braking_hold must be > 0 s, got {max_braking_hold!r}")
+        self.max_braking_hold = float(max_braking_hold)
+        self.delay_line = DelayLine(0, 4, 2, sensing.delay, self.step_length, target_channel=_TARGET)
+        self._p = {name: np.zeros(0) for name in _PARAM_NAMES}
+        self._e = np.zeros(0)
+        self._g = np.zeros(0)
+        self.desired_speed = np.zeros(0)
+        self.speed = np.zeros(0)
+        self.accel = np.zeros(0)
+        self.demand = np.zeros(0)
+        self.braking = np.zeros(0, dtype=bool)
+        self._braking_steps = np.zeros(0, dtype=np.int64)
+        self._cutins_acted = np.zeros(0, dtype=np.int64)
+        self._primed = np.zeros(0, dtype=bool)
+        self._all_primed = True
+        self._max_braking = response.mode == "max-braking"
+        self._hold_finite = math.isfinite(self.max_braking_hold)
+        self._bounded = lo > -math.inf or hi < math.inf
+        self._refresh()
+
+    # ------------------------------------------------------------------ rows
+    @property
+    def n_vehicles(self) -> int:
+        """Number of controlled vehicles (rows)."""
+        return self.speed.shape[0]
+
+    def add(
+        self,
+        speed: np.ndarray,
+        params: ControllerParams | ParameterCatalogue,
+        *,
+        accel: np.ndarray | None = None,
+        desired_speed: np.ndarray | float = math.inf,
+        history: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> slice:
+        """Append vehicles; returns the slice of their rows.
+
+        Parameters
+        ----------
+        speed : ndarray, shape (m,)
+            Current speeds (m/s), ``>= 0``.
+        params : ControllerParams or ParameterCatalogue
+            One set for all new rows, or one set per row.
+        accel : ndarray, shape (m,), optional
+            Current realised accelerations (m/s²); 0 by default.
+        desired_speed : float or ndarray, shape (m,)
+            Cruise set speed (m/s); ``inf``: no cruise cap.
+        history : (continuous, held), optional
+            Delay-line history, shapes ``(n_slots, m, 4)`` and
+            ``(n_slots, m, 2)``: entry ``k`` is the sample taken ``k + 1``
+            steps before the first readings given to :meth:`step` (see
+            :func:`constant_speed_history`). Without it those first readings
+            are held constant over the whole history.
+        """
+        speed = np.atleast_1d(np.asarray(speed, dtype=float))
+        m = speed.shape[0]
+        if not np.all(speed >= 0):
+            raise ParameterError(f"speed must be >= 0 m/s, got {speed!r}")
+        rows = _as_rows(params, m)
+        if not np.all(rows["lag"] > 0):
+            raise ParameterError(f"lag must be > 0 s, got {rows['lag']!r}")
+        accel = np.zeros(m) if accel is None else np.broadcast_to(np.asarray(accel, float), (m,))
+        desired = np.broadcast_to(np.asarray(desired_speed, dtype=float), (m,))
+        if np.any(np.isnan(desired)) or not np.all(desired >= 0):
+            raise ParameterError(f"desired_speed must be >= 0 m/s, got {desired_speed!r}")
+        e = np.exp(-self.step_length / rows["lag"])
+        for name, value in rows.items():
+            self._p[name] = np.concatenate([self._p[name], value])
+        self._e = np.concatenate([self._e, e])
+        self._g = np.concatenate([self._g, rows["lag"] * (1.0 - e)])
+        self.desired_speed = np.concatenate([self.desired_speed, desired])
+        self.speed = np.concatenate([self.speed, speed])
+        self.accel = np.concatenate([self.accel, accel])
+        self.demand = np.concatenate([self.demand, np.zeros(m)])
+        self.braking = np.concatenate([self.braking, np.zeros(m, dtype=bool)])
+        self._braking_steps = np.concatenate([self._braking_steps, np.zeros(m, dtype=np.int64)])
+        new = self.delay_line.append(m)
+        if history is None:
+            self._primed = np.concatenate([self._primed, np.zeros(m, dtype=bool)])
+            self._all_primed = False
+            self._cutins_acted = np.concatenate([self._cutins_acted, np.zeros(m, dtype=np.int64)])
+        else:
+            continuous, held = history
+            self.delay_line.fill(new, continuous, held)
+            self._primed = np.concatenate([self._primed, np.ones(m, dtype=bool)])
+            # A given history counts cut-in events from 0: an event anywhere in it is
+            # acted on once the delayed reading reaches it (at once if it is older than θ).
+            self._cutins_acted = np.concatenate([self._cutins_acted, np.zeros(m, dtype=np.int64)])
+        self._refresh()
+        return new
+
+    def keep(self, rows: np.ndarray) -> None:
+        """Keep only ``rows`` (an index array, in that order); the others are dropped."""
+        rows = np.asarray(rows, dtype=np.int64)
+        for name in self._p:
+            self._p[name] = self._p[name][rows]
+        for name in ("_e", "_g", "desired_speed", "speed", "accel", "demand", "braking"):
+            setattr(self, name, getattr(self, name)[rows])
+        self._braking_steps = self._braking_steps[rows]
+        self._cutins_acted = self._cutins_acted[rows]
+        self._primed = self._primed[rows]
+        self._all_primed = bool(self._primed.all())
+        self.delay_line.select(rows)
+        self._refresh()
+
+    def set_speed(self, rows: np.ndarray, speed: np.ndarray) -> None:
+        """Overwrite the speed of some rows (after the simulator moved a vehicle); resets ``a_f`` to 0."""
+        speed = np.asarray(speed, dtype=float)
+        if not np.all(speed >= 0):
+            raise ParameterError(f"speed must be >= 0 m/s, got {speed!r}")
+        self.speed[rows] = speed
+        self.accel[rows] = 0.0
+
+    # ------------------------------------------------------------------ law
+    def _refresh(self) -> None:
+        """Precompute the law's row weights after rows changed."""
+        p = self._p
+        # u = ks·(s - v_f·τ - l0) + kv·(v_t - v_f) + ka·a_f as one weighted sum of the channels
+        # [s, v_t, v_f, a_f] plus a constant.
+        self._weights = np.stack([p["ks"], p["kv"], -(p["ks"] * p["time_gap"] + p["kv"]), p["ka"]], axis=1)
+        self._offset = -p["ks"] * p["standstill"]
+        self._finite_desired = np.isfinite(self.desired_speed)
+        self._any_cruise = bool(self._finite_desired.any())
+        self._cruise_speed = np.where(self._finite_desired, self.desired_speed, 0.0)
+
+    def _law(self, delayed: np.ndarray, delayed_held: np.ndarray) -> np.ndarray:
+        has_target = delayed_held[:, _TARGET] != NO_TARGET
+        follow = (delayed * self._weights).sum(axis=1) + self._offset
+        if not self._any_cruise:
+            return np.where(has_target, follow, 0.0)
+        cruise = np.where(
+            self._finite_desired, self._p["kv"] * (self._cruise_speed - delayed[:, _SPEED]), np.inf
+        )
+        return np.where(has_target, np.minimum(follow, cruise), np.where(self._finite_desired, cruise, 0.0))
+
+    def step(self, readings: SensorReadings) -> np.ndarray:
+        """Advance every vehicle by one step from the readings at the current time.
+
+        Parameters
+        ----------
+        readings : SensorReadings
+            Arrays of shape ``(n_vehicles,)`` taken now.
+
+        Returns
+        -------
+        ndarray, shape (n_vehicles,)
+            Speeds (m/s) at the end of the step; apply them to the
+            simulator, e.g. with SUMO's ``vehicle.setSpeed``.
+        """
+        n = self.n_vehicles
+        if np.shape(readings.target) != (n,):
+            raise ParameterError(f"readings must have shape ({n},), got {np.shape(readings.target)}")
+        line = self.delay_line
+        line.push(
+            (readings.spacing, readings.target_speed, self.speed, self.accel),
+            (readings.target, readings.cutins),
+        )
+        if not self._all_primed:
+            rows = np.flatnonzero(~self._primed)
+            continuous, held = line.newest()
+            line.fill(rows, continuous[rows], held[rows])
+            self._cutins_acted[rows] = held[rows, _CUTINS]
+            self._primed[rows] = True
+            self._all_primed = True
+        delayed, delayed_held = line.read()
+        u = self._law(delayed, delayed_held)
+        if self._max_braking:
+            new_event = delayed_held[:, _CUTINS] > self._cutins_acted
+            if new_event.any():
+                self._braking_steps[new_event] = 0
+                self.braking |= new_event
+                self._cutins_acted = np.maximum(self._cutins_acted, delayed_held[:, _CUTINS])
+            if self._hold_finite:
+                self.braking &= self._braking_steps * self.step_length < self.max_braking_hold - 1e-12
+            u = np.where(self.braking, self.response.max_braking, u)
+            self._braking_steps += self.braking
+        if self._bounded:
+            u = np.clip(u, *self.demand_bounds)
+        return self._advance(u)
+
+    def _advance(self, u: np.ndarray) -> np.ndarray:
+        da = self.accel - u
+        v_next = self.speed + u * self.step_length + da * self._g
+        a_next = u + da * self._e
+        if v_next.size and v_next.min() <= 0.0:
+            stopped = v_next <= 0.0
+            v_next[stopped] = 0.0
+            a_next[stopped] = 0.0
+        self.speed = v_next
+        self.accel = a_next
+        self.demand = u
+        return v_next
+
+    # ------------------------------------------------------------------ views
+    def gains(self) -> np.ndarray:
+        """Feedback gains ``[ks, kv, ka]`` per row, shape ``(n, 3)``."""
+        return np.stack([self._p["ks"], self._p["kv"], self._p["ka"]], axis=1)
+
+    def param(self, name: str) -> np.ndarray:
+        """One controller parameter per row, shape ``(n,)`` (``time_gap``, ``standstill``, ``lag``, ...)."""
+        if name not in self._p:
+            raise ParameterError(f"unknown controller parameter {name!r}; known: {', '.join(self._p)}")
+        return self._p[name].copy()

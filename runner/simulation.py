@@ -1,0 +1,418 @@
+"""One cut-in in SUMO: the scenario's three vehicles, the external ACC on the follower.
+
+:func:`run_cutin` writes the scenario's SUMO inputs, starts SUMO (libsumo),
+inserts the follower, the original leader and the cut-in vehicle at their
+start states, scripts the leader and the cut-in vehicle
+(:mod:`runner.manoeuvres`) and drives the follower with the plugin
+(:mod:`runner.plugin`) every step, from ``time.start`` to ``time.end``.
+
+How the outcome is measured
+---------------------------
+* **Collision**: SUMO's own verdict, physical overlap
+  (``--collision.mingap-factor 0``) between the follower and the cut-in
+  vehicle at some paper time ``t >= 0``, read every step with
+  ``simulation.getCollisions()``; its time is :attr:`SumoRun.collision_time`.
+* **TTC**: the gap crossing 0 within that collision step, by linear
+  interpolation of the gap between the last step before the collision and
+  the collision step (0 if the vehicles overlap at the cut-in itself).
+* **Minimum gap**: over the steps with ``t >= 0``. The gap is continuous, so
+  its infimum over ``t > 0`` is its minimum over ``[0, end]``; the sampled
+  minimum misses the continuous one by at most ``step²/8·|Δa|``.
+
+The gap is ``position(cut-in) - position(follower) - vehicle.length`` from
+SUMO's lane positions (fronts, same straight edge).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import tempfile
+import warnings
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from acc_controller.anticipation import IntentPredictor
+from acc_controller.controller import constant_speed_history
+from acc_controller.delay_line import delay_in_steps
+from acc_controller.validation import ParameterError
+from analysis.outcome import CutInOutcome
+from runner.manoeuvres import ScriptedManoeuvres
+from runner.plugin import AccPlugin
+from runner.session import Session, SumoError, sumo_exceptions
+from sumo_scenarios.scenario import Scenario
+from sumo_scenarios.sumo_inputs import ROLES, ScenarioLayout, scenario_layout, write_sumo_inputs
+
+__all__ = ["SumoRun", "SumoCollision", "run_cutin", "TRAJECTORY_COLUMNS", "PREDICTORS"]
+
+logger = logging.getLogger(__name__)
+
+#: Columns of :attr:`SumoRun.trajectories`.
+TRAJECTORY_COLUMNS = ("time", "vehicle", "position", "speed", "acceleration", "lane", "lateral_position")
+#: Anticipation predictors :func:`run_cutin` accepts.
+PREDICTORS = ("scheduled", "intent")
+
+
+@dataclass(frozen=True)
+class SumoCollision:
+    """A collision SUMO reported.
+
+    Attributes
+    ----------
+    time : float
+        Paper time (s) of the step in which SUMO detected it.
+    collider, victim : str
+        SUMO ids (the collider is the vehicle behind).
+    kind : str
+        SUMO's collision type (``collision``, ``frontal``, ``side``, ...).
+    """
+
+    time: float
+    collider: str
+    victim: str
+    kind: str
+
+
+@dataclass(frozen=True)
+class SumoRun:
+    """The result of one SUMO cut-in run.
+
+    Attributes
+    ----------
+    outcome : CutInOutcome
+        ``engine="sumo"``; see the module notes for how each field is measured.
+    trajectories : pandas.DataFrame
+        One row per vehicle and step: ``time`` (paper time, s), ``vehicle``
+        (``follower``, ``leader``, ``cutin``), ``position`` (m, the front,
+        relative to the follower's front at the start), ``speed`` (m/s),
+        ``acceleration`` (m/s², the speed change over the last step divided by
+        the step, as SUMO defines it; 0 at the start), ``lane`` (index, 0 =
+        the follower's lane), ``lateral_position`` (m, the vehicle's centre
+        from the centre of lane 0, to the left).
+    sumo_version : str
+        E.g. ``"1.28.0"``.
+    collisions : tuple of SumoCollision
+        Every collision SUMO reported (any pair, any time).
+    collision_time : float or None
+        Paper time of the first follower/cut-in collision at ``t >= 0``.
+    switch_time : float
+        Paper time from which the follower's sensor reported the cut-in vehicle.
+    anticipated : bool
+        Whether the prediction hit (scheduled predictor with accuracy p; for
+        the intent predictor: whether it switched before t = 0).
+    predictor : str
+        ``scheduled`` or ``intent``.
+    vehicle_length : float
+        l' (m), the length subtracted from the spacing to give the gap.
+    files : dict
+        Paths of the SUMO files used and written (when ``out_dir`` was given).
+    fcd, ssm : pandas.DataFrame or None
+        SUMO's floating-car data (Parquet columns as SUMO names them) and the
+        SSM device's conflicts (one row per conflict and measure), if requested.
+    """
+
+    outcome: CutInOutcome
+    trajectories: pd.DataFrame = field(repr=False)
+    sumo_version: str
+    collisions: tuple[SumoCollision, ...] = ()
+    collision_time: float | None = None
+    switch_time: float = 0.0
+    anticipated: bool = False
+    predictor: str = "scheduled"
+    vehicle_length: float = 3.0
+    files: dict = field(default_factory=dict, repr=False)
+    fcd: pd.DataFrame | None = field(default=None, repr=False)
+    ssm: pd.DataFrame | None = field(default=None, repr=False)
+
+    def gap(self) -> pd.Series:
+        """Gap (m) follower → cut-in vehicle per paper time: spacing minus the vehicle length."""
+        tr = self.trajectories
+        f = tr[tr.vehicle == "follower"].set_index("time").position
+        c = tr[tr.vehicle == "cutin"].set_index("time").position
+        return (c - f - self.vehicle_length).rename("gap")
+
+
+def _history(plugin: AccPlugin, layout: ScenarioLayout, switch_time: float) -> tuple[np.ndarray, np.ndarray]:
+    """Delay-line history before the start: constant speeds, the sensed vehicle by the switch time."""
+    n_slots = plugin.controller.delay_line.n_slots
+    ages = layout.step * (1.0 + np.arange(n_slots))
+    v_f = layout.speeds["follower"]
+    cont = {}
+    for role in ("leader", "cutin"):
+        spacing = layout.positions[role] - layout.follower_position
+        cont[role] = constant_speed_history(ages, [spacing], [layout.speeds[role]], [v_f])
+    sample_times = layout.start - ages
+    on_cutin = sample_times >= switch_time - 1e-9
+    continuous = np.where(on_cutin[:, None, None], cont["cutin"], cont["leader"])
+    codes = np.where(on_cutin, plugin.target_code("cutin"), plugin.target_code("leader"))
+    held = np.stack([codes, on_cutin.astype(np.int64)], axis=-1)[:, None, :]
+    return continuous, held
+
+
+def _parse_ssm(path: Path, start: float) -> pd.DataFrame:
+    rows = []
+    if path.exists():
+        for conflict in ET.parse(path).getroot().iter("conflict"):
+            base = {
+                "begin": float(conflict.get("begin")) + start,
+                "end": float(conflict.get("end")) + start,
+                "ego": conflict.get("ego"),
+                "foe": conflict.get("foe"),
+            }
+            for child in conflict:
+                if child.tag in ("minTTC", "maxDRAC", "PET", "maxMDRAC"):
+                    value = child.get("value")
+                    t = child.get("time")
+                    rows.append(
+                        {
+                            **base,
+                            "measure": child.tag,
+                            "value": float(value) if value not in (None, "NA") else math.nan,
+                            "time": float(t) + start if t not in (None, "NA") else math.nan,
+                        }
+                    )
+    return pd.DataFrame(rows, columns=["begin", "end", "ego", "foe", "measure", "value", "time"])
+
+
+def _outcome(
+    layout: ScenarioLayout, gap: np.ndarray, collisions: list[SumoCollision]
+) -> tuple[CutInOutcome, float | None]:
+    times = layout.times
+    k0 = layout.cutin_index
+    after = gap[k0:]
+    i_min = int(np.argmin(after))
+    pair = {"follower", "cutin"}
+    hits = [c for c in collisions if {c.collider, c.victim} == pair and c.time >= -1e-9]
+    if not hits:
+        if np.any(after < 0):
+            warnings.warn(
+                f"the gap follower→cut-in became {after.min():.3g} m but SUMO reported no collision",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        return CutInOutcome(False, None, float(after[i_min]), float(times[k0 + i_min]), "sumo"), None
+    t_hit = hits[0].time
+    kc = int(round((t_hit - layout.start) / layout.step))
+    if kc <= k0 or not gap[kc - 1] > 0:
+        ttc = max(0.0, float(times[kc]))
+    else:
+        g0, g1 = gap[kc - 1], gap[kc]
+        fraction = g0 / (g0 - g1) if g1 < g0 else 1.0
+        ttc = float(times[kc - 1] + min(max(fraction, 0.0), 1.0) * layout.step)
+    if not gap[kc] < 1e-9:
+        warnings.warn(
+            f"SUMO reported a follower/cut-in collision at t = {t_hit:.3f} s with a gap of {gap[kc]:.3g} m",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+    return CutInOutcome(True, ttc, float(after[i_min]), float(times[k0 + i_min]), "sumo"), t_hit
+
+
+def run_cutin(
+    scenario: Scenario,
+    *,
+    out_dir: Path | str | None = None,
+    fcd: bool = False,
+    ssm: bool = False,
+    predictor: str = "scheduled",
+    seed: int = 0,
+) -> SumoRun:
+    """Run one cut-in scenario in SUMO with the external ACC on the follower.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    out_dir : path, optional
+        Keep the SUMO files (network, routes, configuration, error log,
+        collision output and requested outputs) in ``out_dir/sumo``; by default
+        they live in a temporary directory removed after the run.
+    fcd : bool
+        Also record SUMO's floating-car data (:attr:`SumoRun.fcd`).
+    ssm : bool
+        Equip the follower with SUMO's SSM device (TTC, DRAC, PET;
+        :attr:`SumoRun.ssm`). Its TTC is instantaneous (gap/closing speed),
+        not the trajectory TTC of the outcome.
+    predictor : {"scheduled", "intent"}
+        How anticipation φ is realised: ``scheduled`` (the sensor knows the
+        scripted cut-in time; prediction accuracy p decides misses with a
+        generator seeded by ``seed``) or ``intent`` (predicted from the cut-in
+        vehicle's lateral motion; sees nothing before an instant lane change).
+    seed : int
+        Seed of the missed-prediction draw.
+
+    Returns
+    -------
+    SumoRun
+
+    Raises
+    ------
+    ParameterError
+        Bad input found before SUMO starts: not a Scenario, paper time 0 or a
+        gradual lane change off the step grid, a delay in ``(0, step)``, an
+        unknown predictor.
+    SessionError
+        libsumo already runs another simulation in this process.
+    SumoError
+        SUMO refused the inputs or failed during the run (SUMO's message included).
+    """
+    if not isinstance(scenario, Scenario):
+        raise ParameterError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+    if predictor not in PREDICTORS:
+        raise ParameterError(f"predictor must be one of {', '.join(PREDICTORS)}, got {predictor!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ParameterError(f"seed must be an integer, got {seed!r}")
+    layout = scenario_layout_checked(scenario)
+    if out_dir is not None:
+        return _run_in(scenario, layout, Path(out_dir) / "sumo", True, fcd, ssm, predictor, seed)
+    with tempfile.TemporaryDirectory(prefix="cutin-acc-run-") as tmp:
+        return _run_in(scenario, layout, Path(tmp), False, fcd, ssm, predictor, seed)
+
+
+def scenario_layout_checked(scenario: Scenario) -> ScenarioLayout:
+    """:func:`~sumo_scenarios.sumo_inputs.scenario_layout` plus the controller's own checks."""
+    layout = scenario_layout(scenario)
+    try:
+        delay_in_steps(scenario.sensing.delay, layout.step)
+    except ParameterError as exc:
+        raise ParameterError(f"sensing.{exc}") from None
+    return layout
+
+
+def _run_in(
+    scenario: Scenario,
+    layout: ScenarioLayout,
+    directory: Path,
+    keep: bool,
+    fcd: bool,
+    ssm: bool,
+    predictor: str,
+    seed: int,
+) -> SumoRun:
+    inputs = write_sumo_inputs(scenario, directory, fcd=fcd, ssm=ssm, collisions=keep, copy_network=keep)
+    with Session(inputs.sumo_args(), error_log=inputs.outputs["errors"]) as session:
+        try:
+            result = _drive(session, scenario, layout, predictor, seed)
+        except sumo_exceptions() as exc:
+            detail = session.error_text()
+            raise SumoError(
+                f"SUMO failed during the run: {exc}" + (f" ({detail})" if detail else "")
+            ) from None
+    files = {}
+    if keep:
+        files.update(
+            {"network": inputs.network, "routes": inputs.routes, "config": inputs.config, **inputs.outputs}
+        )
+    fcd_frame = pd.read_parquet(inputs.outputs["fcd"]) if fcd else None
+    ssm_frame = _parse_ssm(inputs.outputs["ssm"], layout.start) if ssm else None
+    return SumoRun(**result, vehicle_length=layout.length, files=files, fcd=fcd_frame, ssm=ssm_frame)
+
+
+def _drive(
+    session: Session,
+    scenario: Scenario,
+    layout: ScenarioLayout,
+    predictor: str,
+    seed: int,
+) -> dict:
+    conn = session.conn
+    vehicle = conn.vehicle
+    conn.simulationStep()  # inserts the three vehicles: the state at time.start
+    present = set(vehicle.getIDList())
+    missing = [r for r in ROLES if r not in present]
+    if missing:
+        detail = session.error_text()
+        raise SumoError(
+            f"SUMO did not insert {', '.join(missing)} at the start" + (f": {detail}" if detail else "")
+        )
+    vehicle.setLaneChangeMode("follower", 0)
+    manoeuvres = ScriptedManoeuvres(conn, scenario, layout)
+    phi = scenario.sensing.anticipation
+    intent = IntentPredictor(phi) if predictor == "intent" else None
+    plugin = AccPlugin(
+        conn,
+        scenario.controller,
+        scenario.sensing,
+        scenario.response,
+        sensor_range=1e4,
+        intent=intent,
+        seed=seed,
+    )
+    # SUMO time of paper time 0 (SUMO's state labels: paper = SUMO + start).
+    cutin_sumo_time = -layout.start
+    if predictor == "scheduled":
+        entry = plugin.schedule_cutin("follower", "cutin", cutin_sumo_time)
+        switch_time = entry.switch_time + layout.start
+        anticipated = entry.predicted and phi > 0
+        if switch_time <= layout.start + 1e-9:
+            entry.started = True
+    else:
+        switch_time, anticipated = 0.0, False
+    initial = "cutin" if switch_time <= layout.start + 1e-9 else "leader"
+    plugin.attach(["follower"], history=_history(plugin, layout, switch_time), initial_target=initial)
+
+    n = layout.n_steps + 1
+    position = np.empty((n, 3))
+    speed = np.empty((n, 3))
+    lane = np.empty((n, 3), dtype=np.int64)
+    lateral = np.empty((n, 3))
+    collisions: list[SumoCollision] = []
+    get_pos, get_speed = vehicle.getLanePosition, vehicle.getSpeed
+    get_lane, get_lat = vehicle.getLaneIndex, vehicle.getLateralLanePosition
+    lane_width = layout.road.lane_width
+    times = layout.times
+    sensed_cutin_at = None
+    for k in range(n):
+        for j, v in enumerate(ROLES):
+            position[k, j] = get_pos(v)
+            speed[k, j] = get_speed(v)
+            lane[k, j] = get_lane(v)
+            lateral[k, j] = get_lat(v)
+        for c in conn.simulation.getCollisions():
+            collisions.append(SumoCollision(float(times[k]), c.collider, c.victim, c.type))
+        if k == n - 1:
+            break
+        plugin.step()
+        if intent is not None and sensed_cutin_at is None and plugin.sensed()["follower"] == "cutin":
+            sensed_cutin_at = float(times[k])
+        manoeuvres.command(k)
+        conn.simulationStep()
+        if conn.simulation.getArrivedNumber():
+            raise SumoError(
+                f"a vehicle left the {layout.road.length:.0f} m road at t = {times[k + 1]:.3f} s "
+                "(speeds beyond the network's bound)"
+            )
+    if predictor == "intent":
+        switch_time = sensed_cutin_at if sensed_cutin_at is not None else math.inf
+        anticipated = switch_time < -1e-9
+
+    rel = position - layout.follower_position
+    gap = position[:, 2] - position[:, 0] - layout.length
+    outcome, t_hit = _outcome(layout, gap, collisions)
+    accel = np.zeros_like(speed)
+    accel[1:] = np.diff(speed, axis=0) / layout.step
+    trajectories = pd.DataFrame(
+        {
+            "time": np.repeat(times, 3),
+            "vehicle": np.tile(np.array(ROLES, dtype=object), n),
+            "position": rel.ravel(),
+            "speed": speed.ravel(),
+            "acceleration": accel.ravel(),
+            "lane": lane.ravel(),
+            "lateral_position": (lane * lane_width + lateral).ravel(),
+        },
+        columns=list(TRAJECTORY_COLUMNS),
+    )
+    return {
+        "outcome": outcome,
+        "trajectories": trajectories,
+        "sumo_version": session.version().replace("SUMO ", "").strip(),
+        "collisions": tuple(collisions),
+        "collision_time": t_hit,
+        "switch_time": float(switch_time),
+        "anticipated": bool(anticipated),
+        "predictor": predictor,
+    }
