@@ -27,6 +27,7 @@ import contextlib
 import io
 import logging
 import os
+import sys
 import tempfile
 import threading
 import traceback
@@ -86,6 +87,22 @@ def libsumo_busy() -> bool:
     if _ACTIVE is not None and _ACTIVE.backend == "libsumo":
         return True
     return bool(import_libsumo().simulation.isLoaded())
+
+
+@contextlib.contextmanager
+def _stderr_to(path: Path):
+    """Send the process's file descriptor 2 (where SUMO prints start-up errors) to ``path``."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(path, "wb") as sink:
+            os.dup2(sink.fileno(), 2)
+            try:
+                yield
+            finally:
+                os.dup2(saved, 2)
+    finally:
+        os.close(saved)
 
 
 def _read(path: Path | None) -> str:
@@ -178,12 +195,18 @@ class Session:
                 f"in thread {threading.current_thread().name!r} at {os.path.basename(caller.filename)}:"
                 f"{caller.lineno}"
             )
+            startup = self.error_log.with_name(self.error_log.name + ".startup")
             try:
-                libsumo.start(self._command("sumo"))
+                # SUMO prints errors found before its error log is open (a missing
+                # file, a bad option) to stderr only: capture them for the message.
+                with _stderr_to(startup):
+                    libsumo.start(self._command("sumo"))
             except sumo_exceptions() as exc:
+                detail = _read(self.error_log) or _read(startup) or str(exc)
                 self._cleanup()
-                detail = _read(self.error_log) or str(exc)
                 raise SumoError(f"SUMO did not start: {detail}") from None
+            finally:
+                startup.unlink(missing_ok=True)
             self.conn = libsumo
             _ACTIVE = self
 
@@ -194,8 +217,8 @@ class Session:
         try:
             traci.start(self._command("sumo-gui" if gui else "sumo"), label=self._label)
         except (traci.TraCIException, traci.FatalTraCIError) as exc:
-            self._cleanup()
             detail = _read(self.error_log) or str(exc)
+            self._cleanup()
             raise SumoError(f"SUMO did not start: {detail}") from None
         self.conn = traci.getConnection(self._label)
 

@@ -81,9 +81,7 @@ def make_catalogue(n_sets: int = N_SETS, seed: int = SEED) -> ParameterCatalogue
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    default = (
-        Path(__file__).resolve().parents[1] / "acc_controller" / "data" / "default_catalogue.csv"
-    )
+    default = Path(__file__).resolve().parents[1] / "acc_controller" / "data" / "default_catalogue.csv"
     parser.add_argument("--out", type=Path, default=default)
     parser.add_argument("--n-sets", type=int, default=N_SETS)
     parser.add_argument("--seed", type=int, default=SEED)

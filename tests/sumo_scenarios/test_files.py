@@ -49,9 +49,7 @@ def test_overrides_parse_as_toml_or_string(item, expected):
 
 
 def test_override_is_applied():
-    s = load_scenario(
-        "table1", parse_overrides(["sensing.delay=0.2", "response.max_braking=-3.5"])
-    )
+    s = load_scenario("table1", parse_overrides(["sensing.delay=0.2", "response.max_braking=-3.5"]))
     assert s.sensing.delay == 0.2
     assert s.response.max_braking == -3.5
 

@@ -1,0 +1,49 @@
+"""``cutin-acc run``: JSON keys, --out files, one-line errors with exit code 2."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from runner.cli import main
+
+
+def test_json_has_the_design_keys(capsys):
+    assert main(["run", "table1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"collision", "ttc", "min_gap", "t_min_gap"} <= out.keys()
+    assert out["engine"] == "sumo" and out["collision"] is False and out["ttc"] is None
+
+
+def test_out_writes_trajectories_figure_outcome_and_sumo_files(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "aggressive", "--set", "sensing.anticipation=0.6", "--out", str(out)]) == 0
+    assert "minimum gap" in capsys.readouterr().out
+    frame = pd.read_parquet(out / "trajectories.parquet")
+    assert list(frame.columns) == [
+        "time", "vehicle", "position", "speed", "acceleration", "lane", "lateral_position"
+    ]  # fmt: skip
+    assert (out / "cutin.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    outcome = json.loads((out / "outcome.json").read_text())
+    assert outcome["switch_time"] == pytest.approx(-0.6)
+    for name in ("cutin.sumocfg", "cutin.rou.xml", "highway.net.xml", "collisions.xml"):
+        assert (out / "sumo" / name).exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["run", "nosuch"], "nosuch"),
+        (["run", "table1", "--set", "time.step=0"], "step must be > 0"),
+        (["run", "table1", "--set", "sensing.delay=0.05"], "sensing.delay must be 0 or at least one step"),
+        (["run", "table1", "--fcd"], "--fcd and --ssm write files: give --out DIR"),
+        (["run", "table1", "--set", "controller.kx=1"], "kx"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("cutin-acc run: error:") and match in err
+    assert "\n" not in err and "Traceback" not in err
