@@ -298,15 +298,25 @@ class AccController:
         p = self._p
         # u = ks·(s - v_f·τ - l0) + kv·(v_t - v_f) + ka·a_f as one weighted sum of the channels
         # [s, v_t, v_f, a_f] plus a constant.
-        self._weights = np.stack([p["ks"], p["kv"], -(p["ks"] * p["time_gap"] + p["kv"]), p["ka"]], axis=1)
-        self._offset = -p["ks"] * p["standstill"]
+        weights = np.stack([p["ks"], p["kv"], -(p["ks"] * p["time_gap"] + p["kv"]), p["ka"]], axis=1)
+        offset = -p["ks"] * p["standstill"]
+        # One parameter set for all rows (the usual case): a matrix-vector product.
+        self._shared = bool(len(offset)) and bool(
+            (weights == weights[0]).all() and (offset == offset[0]).all()
+        )
+        self._weights = weights[0].copy() if self._shared else weights
+        self._offset = float(offset[0]) if self._shared else offset
+        self._hg = self.step_length - self._g
         self._finite_desired = np.isfinite(self.desired_speed)
         self._any_cruise = bool(self._finite_desired.any())
         self._cruise_speed = np.where(self._finite_desired, self.desired_speed, 0.0)
 
     def _law(self, delayed: np.ndarray, delayed_held: np.ndarray) -> np.ndarray:
         has_target = delayed_held[:, _TARGET] != NO_TARGET
-        follow = (delayed * self._weights).sum(axis=1) + self._offset
+        if self._shared:
+            follow = delayed @ self._weights + self._offset
+        else:
+            follow = (delayed * self._weights).sum(axis=1) + self._offset
         if not self._any_cruise:
             return np.where(has_target, follow, 0.0)
         cruise = np.where(
@@ -360,9 +370,10 @@ class AccController:
         return self._advance(u)
 
     def _advance(self, u: np.ndarray) -> np.ndarray:
-        da = self.accel - u
-        v_next = self.speed + u * self.step_length + da * self._g
-        a_next = u + da * self._e
+        # v[k+1] = v + u·h + (a - u)·g = v + a·g + u·(h - g);  a[k+1] = u + (a - u)·e
+        a = self.accel
+        v_next = self.speed + a * self._g + u * self._hg
+        a_next = u + (a - u) * self._e
         if v_next.size and v_next.min() <= 0.0:
             stopped = v_next <= 0.0
             v_next[stopped] = 0.0

@@ -102,6 +102,7 @@ class ScriptedManoeuvres:
             leader_id: scripted_speeds(layout.speeds["leader"], scenario.leader.accel, times),
             cutin_id: scripted_speeds(layout.speeds["cutin"], scenario.cutin.accel, times),
         }
+        self._commands = list(zip(self.speeds[leader_id].tolist(), self.speeds[cutin_id].tolist()))
         self._command_index = int(round((layout.lane_change_command_time - layout.start) / layout.step))
         self._hold = float(times[-1] - times[0]) + 10.0
         for v in self.ids:
@@ -116,7 +117,8 @@ class ScriptedManoeuvres:
     def command(self, k: int) -> None:
         """After reading state ``k``: command the speeds of state ``k + 1`` (and the lane change)."""
         set_speed = self.conn.vehicle.setSpeed
-        for v in self.ids:
-            set_speed(v, float(self.speeds[v][k + 1]))
+        leader_speed, cutin_speed = self._commands[k + 1]
+        set_speed(self.ids[0], leader_speed)
+        set_speed(self.ids[1], cutin_speed)
         if k == self._command_index:
             self.conn.vehicle.changeLane(self.ids[1], FOLLOWER_LANE, self._hold)

@@ -461,7 +461,8 @@ class AccPlugin:
                 entry.merged = True
                 if not entry.started:
                     entry.started = True
-                    forced[i] = code[i] != self._last_target[i]
+                    if code[i] != self._last_target[i]:
+                        forced.append(i)
                 continue
             measured = self._measure(follower, entry.cutin)
             if measured is None:
@@ -475,7 +476,7 @@ class AccPlugin:
             code[i] = self.target_code(entry.cutin)
             if not entry.started:
                 entry.started = True
-                forced[i] = True
+                forced.append(i)
 
     def _apply_intent(self, lid: list[str], code: np.ndarray, spacing: np.ndarray, speed: np.ndarray) -> None:
         vehicle = self._vehicle
@@ -560,7 +561,7 @@ class AccPlugin:
         none = []
         if min(lrow_list) < 0:
             get_speed, lengths, seen = self._vehicle.getSpeed, self._lengths, {}
-            for i in np.flatnonzero(lrow < 0).tolist():
+            for i in [i for i, r in enumerate(lrow_list) if r < 0]:
                 x = lid[i]
                 if not x:
                     none.append(i)
@@ -579,10 +580,11 @@ class AccPlugin:
             speed[none] = 0.0
         forced = None
         if self._schedules:
-            forced = np.zeros(n, dtype=bool)
-            self._apply_schedules(t, lid, code, spacing, speed, forced)
-            if not forced.any():
-                forced = None
+            forced_rows: list[int] = []
+            self._apply_schedules(t, lid, code, spacing, speed, forced_rows)
+            if forced_rows:
+                forced = np.zeros(n, dtype=bool)
+                forced[forced_rows] = True
         if self.intent is not None:
             self._apply_intent(lid, code, spacing, speed)
         last = self._last_target

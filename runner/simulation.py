@@ -25,9 +25,11 @@ SUMO's lane positions (fronts, same straight edge).
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import tempfile
+import threading
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -77,7 +79,7 @@ class SumoCollision:
     kind: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SumoRun:
     """The result of one SUMO cut-in run.
 
@@ -86,13 +88,15 @@ class SumoRun:
     outcome : CutInOutcome
         ``engine="sumo"``; see the module notes for how each field is measured.
     trajectories : pandas.DataFrame
-        One row per vehicle and step: ``time`` (paper time, s), ``vehicle``
+        Built on first access from :attr:`columns`. One row per vehicle and step: ``time`` (paper time, s), ``vehicle``
         (``follower``, ``leader``, ``cutin``), ``position`` (m, the front,
         relative to the follower's front at the start), ``speed`` (m/s),
         ``acceleration`` (m/s², the speed change over the last step divided by
         the step, as SUMO defines it; 0 at the start), ``lane`` (index, 0 =
         the follower's lane), ``lateral_position`` (m, the vehicle's centre
         from the centre of lane 0, to the left).
+    columns : dict of ndarray
+        The trajectory columns, each of shape ``(3·n_states,)``.
     sumo_version : str
         E.g. ``"1.28.0"``.
     collisions : tuple of SumoCollision
@@ -116,7 +120,7 @@ class SumoRun:
     """
 
     outcome: CutInOutcome
-    trajectories: pd.DataFrame = field(repr=False)
+    columns: dict = field(repr=False)
     sumo_version: str
     collisions: tuple[SumoCollision, ...] = ()
     collision_time: float | None = None
@@ -127,6 +131,11 @@ class SumoRun:
     files: dict = field(default_factory=dict, repr=False)
     fcd: pd.DataFrame | None = field(default=None, repr=False)
     ssm: pd.DataFrame | None = field(default=None, repr=False)
+
+    @functools.cached_property
+    def trajectories(self) -> pd.DataFrame:
+        """The recorded states as a tidy table (built on first access)."""
+        return pd.DataFrame(self.columns, columns=list(TRAJECTORY_COLUMNS))
 
     def gap(self) -> pd.Series:
         """Gap (m) follower → cut-in vehicle per paper time: spacing minus the vehicle length."""
@@ -212,6 +221,30 @@ def _outcome(
     return CutInOutcome(True, ttc, float(after[i_min]), float(times[k0 + i_min]), "sumo"), t_hit
 
 
+def _getters(conn) -> tuple:
+    """Per-vehicle getters of the recorded state (the SWIG functions under libsumo)."""
+    if getattr(conn, "isLibsumo", lambda: False)():
+        from libsumo import _libsumo as raw
+
+        return (
+            raw.vehicle_getLanePosition,
+            raw.vehicle_getSpeed,
+            raw.vehicle_getLaneIndex,
+            raw.vehicle_getLateralLanePosition,
+        )
+    v = conn.vehicle
+    return (v.getLanePosition, v.getSpeed, v.getLaneIndex, v.getLateralLanePosition)
+
+
+def _stepper(conn):
+    """``simulationStep`` without libsumo's step-listener bookkeeping (run_cutin registers none)."""
+    if getattr(conn, "isLibsumo", lambda: False)():
+        from libsumo import _libsumo as raw
+
+        return lambda: raw.simulation_step(0.0)
+    return conn.simulationStep
+
+
 def run_cutin(
     scenario: Scenario,
     *,
@@ -229,7 +262,8 @@ def run_cutin(
     out_dir : path, optional
         Keep the SUMO files (network, routes, configuration, error log,
         collision output and requested outputs) in ``out_dir/sumo``; by default
-        they live in a temporary directory removed after the run.
+        they go to a per-thread temporary directory, overwritten by the next
+        run and removed when the process ends.
     fcd : bool
         Also record SUMO's floating-car data (:attr:`SumoRun.fcd`).
     ssm : bool
@@ -268,8 +302,18 @@ def run_cutin(
     layout = scenario_layout_checked(scenario)
     if out_dir is not None:
         return _run_in(scenario, layout, Path(out_dir) / "sumo", True, fcd, ssm, predictor, seed)
-    with tempfile.TemporaryDirectory(prefix="cutin-acc-run-") as tmp:
-        return _run_in(scenario, layout, Path(tmp), False, fcd, ssm, predictor, seed)
+    return _run_in(scenario, layout, _scratch_directory(), False, fcd, ssm, predictor, seed)
+
+
+_SCRATCH = threading.local()
+
+
+def _scratch_directory() -> Path:
+    """A temporary directory for this thread's SUMO files, reused by its runs and removed at exit."""
+    scratch = getattr(_SCRATCH, "directory", None)
+    if scratch is None or not Path(scratch.name).exists():
+        scratch = _SCRATCH.directory = tempfile.TemporaryDirectory(prefix="cutin-acc-run-")
+    return Path(scratch.name)
 
 
 def scenario_layout_checked(scenario: Scenario) -> ScenarioLayout:
@@ -355,60 +399,57 @@ def _drive(
     plugin.attach(["follower"], history=_history(plugin, layout, switch_time), initial_target=initial)
 
     n = layout.n_steps + 1
-    position = np.empty((n, 3))
-    speed = np.empty((n, 3))
-    lane = np.empty((n, 3), dtype=np.int64)
-    lateral = np.empty((n, 3))
+    state: list[float] = []  # per step and role: position, speed, lane, lateral offset
     collisions: list[SumoCollision] = []
-    get_pos, get_speed = vehicle.getLanePosition, vehicle.getSpeed
-    get_lane, get_lat = vehicle.getLaneIndex, vehicle.getLateralLanePosition
+    get = _getters(conn)
+    step, get_collisions, get_arrived = (
+        _stepper(conn),
+        conn.simulation.getCollisions,
+        conn.simulation.getArrivedNumber,
+    )
     lane_width = layout.road.lane_width
-    times = layout.times
+    times = layout.times.tolist()
     sensed_cutin_at = None
     for k in range(n):
-        for j, v in enumerate(ROLES):
-            position[k, j] = get_pos(v)
-            speed[k, j] = get_speed(v)
-            lane[k, j] = get_lane(v)
-            lateral[k, j] = get_lat(v)
-        for c in conn.simulation.getCollisions():
-            collisions.append(SumoCollision(float(times[k]), c.collider, c.victim, c.type))
+        for v in ROLES:
+            state.extend(g(v) for g in get)
+        for c in get_collisions():
+            collisions.append(SumoCollision(times[k], c.collider, c.victim, c.type))
         if k == n - 1:
             break
         plugin.step()
         if intent is not None and sensed_cutin_at is None and plugin.sensed()["follower"] == "cutin":
-            sensed_cutin_at = float(times[k])
+            sensed_cutin_at = times[k]
         manoeuvres.command(k)
-        conn.simulationStep()
-        if conn.simulation.getArrivedNumber():
+        step()
+        if get_arrived():
             raise SumoError(
                 f"a vehicle left the {layout.road.length:.0f} m road at t = {times[k + 1]:.3f} s "
                 "(speeds beyond the network's bound)"
             )
+    recorded = np.array(state).reshape(n, 3, 4)
+    position, speed = recorded[:, :, 0], recorded[:, :, 1]
+    lane, lateral = recorded[:, :, 2].astype(np.int64), recorded[:, :, 3]
     if predictor == "intent":
         switch_time = sensed_cutin_at if sensed_cutin_at is not None else math.inf
         anticipated = switch_time < -1e-9
 
-    rel = position - layout.follower_position
     gap = position[:, 2] - position[:, 0] - layout.length
     outcome, t_hit = _outcome(layout, gap, collisions)
     accel = np.zeros_like(speed)
     accel[1:] = np.diff(speed, axis=0) / layout.step
-    trajectories = pd.DataFrame(
-        {
-            "time": np.repeat(times, 3),
-            "vehicle": np.tile(np.array(ROLES, dtype=object), n),
-            "position": rel.ravel(),
-            "speed": speed.ravel(),
-            "acceleration": accel.ravel(),
-            "lane": lane.ravel(),
-            "lateral_position": (lane * lane_width + lateral).ravel(),
-        },
-        columns=list(TRAJECTORY_COLUMNS),
-    )
+    columns = {
+        "time": np.repeat(layout.times, 3),
+        "vehicle": np.tile(np.array(ROLES, dtype=object), n),
+        "position": (position - layout.follower_position).ravel(),
+        "speed": speed.ravel(),
+        "acceleration": accel.ravel(),
+        "lane": lane.ravel(),
+        "lateral_position": (lane * lane_width + lateral).ravel(),
+    }
     return {
         "outcome": outcome,
-        "trajectories": trajectories,
+        "columns": columns,
         "sumo_version": session.version().replace("SUMO ", "").strip(),
         "collisions": tuple(collisions),
         "collision_time": t_hit,

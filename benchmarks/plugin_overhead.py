@@ -1,0 +1,180 @@
+"""Cost of driving ACC vehicles with the plugin, against SUMO's native ACC model.
+
+Two measurements, printed side by side in one run:
+
+1. **Plugin overhead.** A 2-lane, 5 km highway with 500 ACC vehicles (a
+   platoon of 250 per lane), run
+
+   a. with SUMO's native ACC car-following model (``carFollowModel="ACC"``),
+   b. with the same network and demand, every vehicle driven by the plugin
+      (delay 0.3 s, the study's example gains),
+   c. for reference, the floor of any external controller: the native run
+      plus one ``getLeader`` and one ``setSpeed`` per vehicle and step with
+      no computation,
+
+   and reports the wall time per step and the ratios b/a and c/a (target
+   b/a <= 2.0).
+2. **Single cut-in runs per second**, ``run_cutin(table1)`` from start to
+   result, sequentially on one core (target >= 50/s), with SUMO's own
+   start + close for one such run alongside.
+
+Usage::
+
+    python benchmarks/plugin_overhead.py [--steps 300] [--repeats 3] [--runs 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from acc_controller.parameters import EXAMPLE_CONTROLLER, SensingParams  # noqa: E402
+from runner.plugin import AccPlugin  # noqa: E402
+from runner.session import Session  # noqa: E402
+from runner.simulation import run_cutin  # noqa: E402
+from sumo_scenarios.files import load_scenario  # noqa: E402
+from sumo_scenarios.network import HighwaySpec, highway_network  # noqa: E402
+from sumo_scenarios.sumo_inputs import write_sumo_inputs  # noqa: E402
+
+N_VEHICLES = 500
+SPACING = 16.0  # m, front-to-front in each lane
+SPEED = 7.0  # m/s, near the example controller's equilibrium at that spacing
+
+
+def _demand(folder: Path) -> Path:
+    lines = [
+        "<routes>",
+        '    <vType id="acc" carFollowModel="ACC" length="5" minGap="2.5" maxSpeed="33.33" '
+        'speedFactor="1" speedDev="0" sigma="0"/>',
+        '    <route id="r" edges="highway"/>',
+    ]
+    per_lane = N_VEHICLES // 2
+    for i in range(N_VEHICLES):
+        pos = 10.0 + SPACING * (per_lane - 1 - i // 2)
+        lines.append(
+            f'    <vehicle id="v{i}" type="acc" route="r" depart="0" departLane="{i % 2}" '
+            f'departPos="{pos:.2f}" departSpeed="{SPEED}" insertionChecks="none"/>'
+        )
+    lines.append("</routes>")
+    path = folder / "platoon.rou.xml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _args(net: Path, routes: Path) -> list[str]:
+    return [
+        "-n", str(net), "-r", str(routes), "--step-length", "0.1", "--no-step-log", "true",
+        "--no-warnings", "true", "--collision.action", "warn", "--time-to-teleport", "-1",
+        "--xml-validation", "never", "--xml-validation.net", "never", "--xml-validation.routes", "never",
+    ]  # fmt: skip
+
+
+def _time_steps(args: list[str], mode: str, steps: int) -> tuple[float, int]:
+    """Mean wall time (s) per step over ``steps`` steps, and the vehicle count at the end."""
+    with Session(args) as session:
+        conn = session.conn
+        conn.simulationStep()  # insertion
+        ids = list(conn.vehicle.getIDList())
+        plugin = None
+        if mode == "plugin":
+            plugin = AccPlugin(
+                session,
+                EXAMPLE_CONTROLLER,
+                SensingParams(delay=0.3),
+                vtypes=["acc"],
+                desired_speed=33.33,
+                demand_bounds=(-5.0, 2.0),
+            )
+        elif mode == "floor":
+            from libsumo import _libsumo
+
+            get_leader, set_speed = _libsumo.vehicle_getLeader, _libsumo.vehicle_setSpeed
+            for v in ids:
+                conn.vehicle.setSpeedMode(v, 32)
+        for _ in range(10):  # warm up
+            conn.simulationStep()
+            if plugin is not None:
+                plugin.step()
+        start = time.perf_counter()
+        for _ in range(steps):
+            conn.simulationStep()
+            if plugin is not None:
+                plugin.step()
+            elif mode == "floor":
+                leaders = [get_leader(v, 200.0) for v in ids]
+                for v, _leader in zip(ids, leaders):
+                    set_speed(v, SPEED)
+        per_step = (time.perf_counter() - start) / steps
+        return per_step, conn.vehicle.getIDCount()
+
+
+def plugin_overhead(steps: int, repeats: int) -> None:
+    net = highway_network(HighwaySpec(length=5000.0, lanes=2, speed_limit=33.33))
+    with tempfile.TemporaryDirectory() as tmp:
+        args = _args(net, _demand(Path(tmp)))
+        times: dict[str, list[float]] = {"native": [], "plugin": [], "floor": []}
+        counts: dict[str, int] = {}
+        for _ in range(repeats):  # interleaved, so that load on the machine hits all alike
+            for mode in times:
+                per_step, count = _time_steps(args, mode, steps)
+                times[mode].append(per_step)
+                counts[mode] = count
+    best = {mode: min(values) for mode, values in times.items()}
+    median = {mode: statistics.median(values) for mode, values in times.items()}
+    print(f"Plugin overhead: 2-lane 5 km highway, {N_VEHICLES} ACC vehicles, step 0.1 s, "
+          f"{steps} steps x {repeats} repeats (best / median ms per step)")  # fmt: skip
+    labels = {
+        "native": 'a  SUMO native ACC (carFollowModel="ACC")',
+        "plugin": "b  plugin (delay 0.3 s, example gains)",
+        "floor": "c  native + 1 getLeader + 1 setSpeed per vehicle, no computation",
+    }
+    for mode, label in labels.items():
+        print(f"  {label:<66s} {best[mode] * 1e3:7.3f} / {median[mode] * 1e3:7.3f} ms   "
+              f"({counts[mode]} vehicles at the end)")  # fmt: skip
+    print(f"  ratio b/a = {best['plugin'] / best['native']:.2f} (median {median['plugin'] / median['native']:.2f}), "
+          f"target <= 2.0;  c/a = {best['floor'] / best['native']:.2f}")  # fmt: skip
+
+
+def runs_per_second(n_runs: int) -> None:
+    scenario = load_scenario("table1")
+    run_cutin(scenario)  # warm up (network cache, imports)
+    start = time.perf_counter()
+    for _ in range(n_runs):
+        run_cutin(scenario)
+    per_run = (time.perf_counter() - start) / n_runs
+    with tempfile.TemporaryDirectory() as tmp:
+        inputs = write_sumo_inputs(scenario, tmp)
+        start = time.perf_counter()
+        for _ in range(n_runs):
+            with Session(inputs.sumo_args()) as session:
+                session.conn.simulationStep()
+        sumo_only = (time.perf_counter() - start) / n_runs
+    print(f"Single cut-in runs (table1, step 0.1 s, {len(scenario.time.times())} states), one core:")
+    print(f"  run_cutin start to result:      {1.0 / per_run:6.1f} runs/s  ({per_run * 1e3:.2f} ms per run), "
+          "target >= 50/s")  # fmt: skip
+    print(f"  of which SUMO start+close only: {sumo_only * 1e3:6.2f} ms per run (the floor: "
+          f"{1.0 / sumo_only:.0f} runs/s)")  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--steps", type=int, default=300, help="timed steps per run (default 300)")
+    parser.add_argument("--repeats", type=int, default=3, help="repeats of each variant (default 3)")
+    parser.add_argument("--runs", type=int, default=100, help="cut-in runs to time (default 100)")
+    args = parser.parse_args()
+    plugin_overhead(args.steps, args.repeats)
+    runs_per_second(args.runs)
+
+
+if __name__ == "__main__":
+    main()
