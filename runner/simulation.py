@@ -253,6 +253,8 @@ def run_cutin(
     ssm: bool = False,
     predictor: str = "scheduled",
     seed: int = 0,
+    backend: str = "libsumo",
+    gui: bool = False,
 ) -> SumoRun:
     """Run one cut-in scenario in SUMO with the external ACC on the follower.
 
@@ -277,6 +279,12 @@ def run_cutin(
         vehicle's lateral motion; sees nothing before an instant lane change).
     seed : int
         Seed of the missed-prediction draw.
+    backend : {"libsumo", "traci"}
+        ``libsumo`` (in-process, fast; default) or ``traci`` (SUMO as a
+        subprocess; same results, slower).
+    gui : bool
+        Watch the run in ``sumo-gui`` (implies ``backend="traci"``; the GUI
+        starts playing at once and closes at the end).
 
     Returns
     -------
@@ -299,10 +307,13 @@ def run_cutin(
         raise ParameterError(f"predictor must be one of {', '.join(PREDICTORS)}, got {predictor!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise ParameterError(f"seed must be an integer, got {seed!r}")
+    if backend not in ("libsumo", "traci"):
+        raise ParameterError(f"backend must be 'libsumo' or 'traci', got {backend!r}")
     layout = scenario_layout_checked(scenario)
+    how = {"predictor": predictor, "seed": seed, "backend": "traci" if gui else backend, "gui": bool(gui)}
     if out_dir is not None:
-        return _run_in(scenario, layout, Path(out_dir) / "sumo", True, fcd, ssm, predictor, seed)
-    return _run_in(scenario, layout, _scratch_directory(), False, fcd, ssm, predictor, seed)
+        return _run_in(scenario, layout, Path(out_dir) / "sumo", True, fcd, ssm, **how)
+    return _run_in(scenario, layout, _scratch_directory(), False, fcd, ssm, **how)
 
 
 _SCRATCH = threading.local()
@@ -335,9 +346,12 @@ def _run_in(
     ssm: bool,
     predictor: str,
     seed: int,
+    backend: str,
+    gui: bool,
 ) -> SumoRun:
     inputs = write_sumo_inputs(scenario, directory, fcd=fcd, ssm=ssm, collisions=keep, copy_network=keep)
-    with Session(inputs.sumo_args(), error_log=inputs.outputs["errors"]) as session:
+    args = inputs.sumo_args() + (["--start", "true", "--quit-on-end", "true"] if gui else [])
+    with Session(args, backend=backend, gui=gui, error_log=inputs.outputs["errors"]) as session:
         try:
             result = _drive(session, scenario, layout, predictor, seed)
         except sumo_exceptions() as exc:

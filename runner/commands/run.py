@@ -39,6 +39,9 @@ def add_parser(subparsers) -> None:
         "default) or 'intent' (predicted from the cut-in vehicle's lateral motion)",
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the missed-prediction draw (default 0)")
+    parser.add_argument(
+        "--gui", action="store_true", help="watch the run in sumo-gui (through traci; needs a display)"
+    )
     parser.add_argument("--fcd", action="store_true", help="also write SUMO's floating car data (with --out)")
     parser.add_argument(
         "--ssm", action="store_true", help="equip the follower with SUMO's SSM device (with --out)"
@@ -121,7 +124,13 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     try:
         result = run_cutin(
-            scenario, out_dir=out, fcd=args.fcd, ssm=args.ssm, predictor=args.predictor, seed=args.seed
+            scenario,
+            out_dir=out,
+            fcd=args.fcd,
+            ssm=args.ssm,
+            predictor=args.predictor,
+            seed=args.seed,
+            gui=args.gui,
         )
     except (SumoError, SessionError) as exc:
         raise UserError(str(exc)) from None

@@ -105,6 +105,14 @@ def test_max_braking_response_runs_to_a_stop(table1):
     assert f.speed.iloc[-1] == 0.0  # 20 m/s at -5 m/s² stops within the 5 s horizon
 
 
+def test_traci_gives_the_same_result_as_libsumo(aggressive):
+    # Second method: the same run through the socket API (SUMO as a subprocess).
+    lib = run_cutin(aggressive)
+    tra = run_cutin(aggressive, backend="traci")
+    assert tra.outcome == lib.outcome
+    pd.testing.assert_frame_equal(tra.trajectories, lib.trajectories)
+
+
 def test_runs_from_a_non_main_thread(table1):
     out = {}
     thread = threading.Thread(target=lambda: out.setdefault("run", run_cutin(table1)))
@@ -173,6 +181,7 @@ def test_bad_input_is_a_clear_error_before_sumo_starts(overrides, error, match):
     [
         ({"predictor": "oracle"}, r"predictor must be one of scheduled, intent"),
         ({"seed": 1.5}, r"seed must be"),
+        ({"backend": "socket"}, r"backend must be 'libsumo' or 'traci'"),
     ],
 )
 def test_bad_options(table1, kwargs, match):
