@@ -252,25 +252,25 @@ class AccPlugin:
         for vtype in self.vtypes:
             if vtype not in known_types:
                 raise PluginError(f"unknown vType {vtype!r}: not defined in the simulation")
-        running = set(self._vehicle.getIDList())
-        now = [v for v in vehicles]
-        loaded = None
-        attach_now = []
-        for v in now:
-            if v in running:
+        running = list(self._vehicle.getIDList())
+        running_set = set(running)
+        loaded: set[str] | None = None
+        attach_now: list[str] = []
+        for v in dict.fromkeys(vehicles):  # unique, in the given order
+            if v in running_set:
                 attach_now.append(v)
                 continue
             if loaded is None:
                 loaded = set(self._vehicle.getLoadedIDList())
-            if v in loaded:
-                self._pending.add(v)
-            else:
+            if v not in loaded:
                 raise PluginError(f"unknown vehicle {v!r}: neither in the network nor loaded")
+            self._pending.add(v)  # attached when it departs
         if self.vtypes:
+            chosen = set(attach_now)
             attach_now += [
-                v for v in running if v not in self._row and self._vehicle.getTypeID(v) in self.vtypes
+                v for v in running if v not in chosen and self._vehicle.getTypeID(v) in self.vtypes
             ]
-        self.attach(sorted(set(attach_now), key=attach_now.index))
+        self.attach(attach_now)
 
     # ---------------------------------------------------------------- membership
     @property
@@ -371,6 +371,19 @@ class AccPlugin:
         self._last_target = self._last_target[rows]
         self._last_spacing = self._last_spacing[rows]
         self._cutins = self._cutins[rows]
+
+    def resync(self, vehicle_ids: Iterable[str] | None = None) -> None:
+        """Re-read the speed of controlled vehicles from SUMO (resetting their ``a_f`` to 0).
+
+        Needed only if something other than the plugin changed their speed
+        (another ``setSpeed``, ``moveTo``, a teleport handled outside the
+        plugin); the plugin itself relies on SUMO realising its commands.
+        """
+        ids = self._ids if vehicle_ids is None else [v for v in vehicle_ids if v in self._row]
+        if not ids:
+            return
+        rows = np.array([self._row[v] for v in ids])
+        self.controller.set_speed(rows, np.array([self._vehicle.getSpeed(v) for v in ids], dtype=float))
 
     def detach(self, vehicle_ids: Iterable[str]) -> None:
         """Hand vehicles back to SUMO (``setSpeed(v, -1)``, speed mode 31)."""

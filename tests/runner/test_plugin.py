@@ -181,3 +181,15 @@ def test_stepping_twice_without_simulation_step_is_refused(fleet_args):
         plugin.step()
         with pytest.raises(PluginError, match=r"step\(\) called twice at SUMO time"):
             plugin.step()
+
+
+def test_resync_reads_back_a_speed_changed_behind_the_plugins_back(fleet_args):
+    with Session(fleet_args) as s:
+        conn = s.conn
+        for _ in range(15):
+            conn.simulationStep()
+        plugin = AccPlugin(s, vehicles=["acc0"])
+        conn.vehicle.setSpeed("acc0", 12.5)  # someone else commands the vehicle
+        conn.simulationStep()
+        plugin.resync()
+        assert plugin.speeds[0] == conn.vehicle.getSpeed("acc0") == 12.5
