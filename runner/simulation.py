@@ -309,6 +309,13 @@ def run_cutin(
         raise ParameterError(f"seed must be an integer, got {seed!r}")
     if backend not in ("libsumo", "traci"):
         raise ParameterError(f"backend must be 'libsumo' or 'traci', got {backend!r}")
+    if predictor == "intent" and scenario.sensing.prediction_accuracy < 1.0:
+        warnings.warn(
+            "sensing.prediction_accuracy applies to the scheduled predictor only; the intent predictor "
+            "misses what it cannot see instead",
+            UserWarning,
+            stacklevel=2,
+        )
     layout = scenario_layout_checked(scenario)
     how = {"predictor": predictor, "seed": seed, "backend": "traci" if gui else backend, "gui": bool(gui)}
     if out_dir is not None:
