@@ -20,7 +20,10 @@ Two measurements, printed side by side in one run:
 
 Usage::
 
-    python benchmarks/plugin_overhead.py [--steps 300] [--repeats 3] [--runs 100]
+    python benchmarks/plugin_overhead.py [--steps 200] [--repeats 5] [--runs 100]
+
+The machine's load average is printed with the results; best-of-repeats wall
+times and CPU-time ratios are the figures least disturbed by other load.
 """
 
 from __future__ import annotations
@@ -79,22 +82,18 @@ def _args(net: Path, routes: Path) -> list[str]:
     ]  # fmt: skip
 
 
-def _time_steps(args: list[str], mode: str, steps: int) -> tuple[float, int]:
-    """Mean wall time (s) per step over ``steps`` steps, and the vehicle count at the end."""
+def _time_steps(args: list[str], mode: str, steps: int) -> tuple[float, float, int]:
+    """Mean wall and CPU time (s) per step over ``steps`` steps, and the vehicle count at the end."""
     with Session(args) as session:
         conn = session.conn
         conn.simulationStep()  # insertion
         ids = list(conn.vehicle.getIDList())
         plugin = None
         if mode == "plugin":
-            plugin = AccPlugin(
-                session,
-                EXAMPLE_CONTROLLER,
-                SensingParams(delay=0.3),
-                vtypes=["acc"],
-                desired_speed=33.33,
-                demand_bounds=(-5.0, 2.0),
-            )
+            # The study's law, no cruise cap: the platoon starts near its equilibrium
+            # (spacing 16 m at 7 m/s) and stays calm, like the other two variants, so
+            # that SUMO's own work per step (lane-change checks) is comparable.
+            plugin = AccPlugin(session, EXAMPLE_CONTROLLER, SensingParams(delay=0.3), vtypes=["acc"])
         elif mode == "floor":
             from libsumo import _libsumo
 
@@ -105,7 +104,7 @@ def _time_steps(args: list[str], mode: str, steps: int) -> tuple[float, int]:
             conn.simulationStep()
             if plugin is not None:
                 plugin.step()
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         for _ in range(steps):
             conn.simulationStep()
             if plugin is not None:
@@ -114,8 +113,8 @@ def _time_steps(args: list[str], mode: str, steps: int) -> tuple[float, int]:
                 leaders = [get_leader(v, 200.0) for v in ids]
                 for v, _leader in zip(ids, leaders):
                     set_speed(v, SPEED)
-        per_step = (time.perf_counter() - start) / steps
-        return per_step, conn.vehicle.getIDCount()
+        wall = (time.perf_counter() - start) / steps
+        return wall, (time.process_time() - cpu) / steps, conn.vehicle.getIDCount()
 
 
 def plugin_overhead(steps: int, repeats: int) -> None:
@@ -123,16 +122,21 @@ def plugin_overhead(steps: int, repeats: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         args = _args(net, _demand(Path(tmp)))
         times: dict[str, list[float]] = {"native": [], "plugin": [], "floor": []}
+        cpu: dict[str, list[float]] = {mode: [] for mode in times}
         counts: dict[str, int] = {}
         for _ in range(repeats):  # interleaved, so that load on the machine hits all alike
             for mode in times:
-                per_step, count = _time_steps(args, mode, steps)
-                times[mode].append(per_step)
+                wall, cpu_time, count = _time_steps(args, mode, steps)
+                times[mode].append(wall)
+                cpu[mode].append(cpu_time)
                 counts[mode] = count
     best = {mode: min(values) for mode, values in times.items()}
     median = {mode: statistics.median(values) for mode, values in times.items()}
+    best_cpu = {mode: min(values) for mode, values in cpu.items()}
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"Plugin overhead: 2-lane 5 km highway, {N_VEHICLES} ACC vehicles, step 0.1 s, "
-          f"{steps} steps x {repeats} repeats (best / median ms per step)")  # fmt: skip
+          f"{steps} steps x {repeats} repeats, load average {load:.1f} on {os.cpu_count()} cores "
+          "(wall time per step: best / median)")  # fmt: skip
     labels = {
         "native": 'a  SUMO native ACC (carFollowModel="ACC")',
         "plugin": "b  plugin (delay 0.3 s, example gains)",
@@ -141,17 +145,19 @@ def plugin_overhead(steps: int, repeats: int) -> None:
     for mode, label in labels.items():
         print(f"  {label:<66s} {best[mode] * 1e3:7.3f} / {median[mode] * 1e3:7.3f} ms   "
               f"({counts[mode]} vehicles at the end)")  # fmt: skip
-    print(f"  ratio b/a = {best['plugin'] / best['native']:.2f} (median {median['plugin'] / median['native']:.2f}), "
-          f"target <= 2.0;  c/a = {best['floor'] / best['native']:.2f}")  # fmt: skip
+    print(f"  ratio b/a = {best['plugin'] / best['native']:.2f} (median {median['plugin'] / median['native']:.2f}, "
+          f"CPU time {best_cpu['plugin'] / best_cpu['native']:.2f}), target <= 2.0;  "
+          f"c/a = {best['floor'] / best['native']:.2f} (CPU time {best_cpu['floor'] / best_cpu['native']:.2f})")  # fmt: skip
 
 
 def runs_per_second(n_runs: int) -> None:
     scenario = load_scenario("table1")
     run_cutin(scenario)  # warm up (network cache, imports)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(n_runs):
         run_cutin(scenario)
     per_run = (time.perf_counter() - start) / n_runs
+    per_run_cpu = (time.process_time() - cpu) / n_runs
     with tempfile.TemporaryDirectory() as tmp:
         inputs = write_sumo_inputs(scenario, tmp)
         start = time.perf_counter()
@@ -160,16 +166,16 @@ def runs_per_second(n_runs: int) -> None:
                 session.conn.simulationStep()
         sumo_only = (time.perf_counter() - start) / n_runs
     print(f"Single cut-in runs (table1, step 0.1 s, {len(scenario.time.times())} states), one core:")
-    print(f"  run_cutin start to result:      {1.0 / per_run:6.1f} runs/s  ({per_run * 1e3:.2f} ms per run), "
-          "target >= 50/s")  # fmt: skip
+    print(f"  run_cutin start to result:      {1.0 / per_run:6.1f} runs/s  ({per_run * 1e3:.2f} ms per run; "
+          f"CPU time {per_run_cpu * 1e3:.2f} ms = {1.0 / per_run_cpu:.1f} runs/s), target >= 50/s")  # fmt: skip
     print(f"  of which SUMO start+close only: {sumo_only * 1e3:6.2f} ms per run (the floor: "
           f"{1.0 / sumo_only:.0f} runs/s)")  # fmt: skip
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=int, default=300, help="timed steps per run (default 300)")
-    parser.add_argument("--repeats", type=int, default=3, help="repeats of each variant (default 3)")
+    parser.add_argument("--steps", type=int, default=200, help="timed steps per run (default 200)")
+    parser.add_argument("--repeats", type=int, default=5, help="repeats of each variant (default 5)")
     parser.add_argument("--runs", type=int, default=100, help="cut-in runs to time (default 100)")
     args = parser.parse_args()
     plugin_overhead(args.steps, args.repeats)
