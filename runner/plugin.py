@@ -246,6 +246,9 @@ class AccPlugin:
         self._suspended: set[str] = set()
         self._schedules: dict[str, ScheduledCutIn] = {}
         self._last_time: float | None = None
+        # (leader ids, their rows, codes, lengths, rows without leader, rows led by uncontrolled
+        # vehicles) of the last step; reused while the leader ids do not change.
+        self._leader_cache: tuple | None = None
         self._warned: set[str] = set()
         self.vtypes = tuple(vtypes)
         known_types = set(conn.vehicletype.getIDList())
@@ -356,6 +359,7 @@ class AccPlugin:
             cutins = (held[0] if held.ndim == 3 else held)[:, 1].astype(np.int64)
         self._cutins = np.concatenate([self._cutins, cutins])
         self._pending.difference_update(ids)
+        self._leader_cache = None
 
     def _drop(self, gone: set[str]) -> None:
         keep = [i for i, v in enumerate(self._ids) if v not in gone]
@@ -368,6 +372,7 @@ class AccPlugin:
         self._min_gap = self._min_gap[rows]
         self._length = self._length[rows]
         self._row_code = self._row_code[rows]
+        self._leader_cache = None
         self._last_target = self._last_target[rows]
         self._last_spacing = self._last_spacing[rows]
         self._cutins = self._cutins[rows]
@@ -566,29 +571,38 @@ class AccPlugin:
             leaders = [ld or _NO_LEADER for ld in leaders]
         lid, gap = zip(*leaders)
         gap = np.array(gap, dtype=float)
-        lrow_list = list(map(self._row.get, lid, repeat(-1, n)))
-        lrow = np.array(lrow_list, dtype=np.int64)
+        cache = self._leader_cache
+        if cache is None or cache[0] != lid:
+            # Who leads whom changed (rare): map leaders to rows and codes again.
+            lrow_list = list(map(self._row.get, lid, repeat(-1, n)))
+            lrow = np.array(lrow_list, dtype=np.int64)
+            outside = [i for i, r in enumerate(lrow_list) if r < 0]
+            none = [i for i in outside if not lid[i]]
+            others = [i for i in outside if lid[i]]
+            code = self._row_code[lrow]
+            for i in others:
+                code[i] = self.target_code(lid[i])
+            code[none] = NO_TARGET
+            length = self._length[lrow]
+            lengths = self._lengths
+            for i in others:
+                if lid[i] not in lengths:
+                    lengths[lid[i]] = self._vehicle.getLength(lid[i])
+                length[i] = lengths[lid[i]]
+            length[none] = 0.0
+            cache = self._leader_cache = (lid, lrow, code, length, none, others)
+        _, lrow, code, length, none, others = cache
+        code = code.copy()
         speed = self.controller.speed[lrow]
-        length = self._length[lrow]
-        code = self._row_code[lrow]
-        none = []
-        if min(lrow_list) < 0:
-            get_speed, lengths, seen = self._vehicle.getSpeed, self._lengths, {}
-            for i in [i for i, r in enumerate(lrow_list) if r < 0]:
+        if others:
+            get_speed, seen = self._vehicle.getSpeed, {}
+            for i in others:
                 x = lid[i]
-                if not x:
-                    none.append(i)
-                    continue
                 if x not in seen:
                     seen[x] = get_speed(x)
-                    if x not in lengths:
-                        lengths[x] = self._vehicle.getLength(x)
                 speed[i] = seen[x]
-                length[i] = lengths[x]
-                code[i] = self.target_code(x)
         spacing = gap + self._min_gap + length
         if none:
-            code[none] = NO_TARGET
             spacing[none] = 0.0
             speed[none] = 0.0
         forced = None
