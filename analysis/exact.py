@@ -43,6 +43,7 @@ __all__ = [
     "evaluate_many",
     "evaluate_catalogue",
     "evaluate_configurations",
+    "follower_trajectories",
     "SCAN_STEP",
 ]
 
@@ -565,6 +566,38 @@ def _condition_key(s: Scenario) -> tuple[float, ...]:
 
 def _conditions_of(keys: list[tuple[float, ...]]) -> InitialConditions:
     return InitialConditions(*(np.array(column) for column in zip(*keys)))
+
+
+@single_blas_thread
+def follower_trajectories(
+    base: Scenario,
+    catalogue: ParameterCatalogue,
+    conditions: InitialConditions,
+    times: np.ndarray,
+) -> np.ndarray:
+    """Exact follower states ``[p_f, v_f, a_f]`` for every set × condition on shared ``times``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(M, G, n, 3)``; positions with the follower's front at 0 at the start.
+    """
+    times = np.asarray(times, dtype=float)
+    horizon = base.time.end - base.time.start
+    out = np.empty((len(catalogue), len(conditions), times.size, 3))
+    for start in range(0, len(catalogue), SETS_PER_CHUNK):
+        chunk = catalogue.subset(slice(start, start + SETS_PER_CHUNK))
+        rows = slice(start, start + len(chunk))
+        kernel = build_kernel(chunk, base.sensing.delay, horizon)
+        outcomes = evaluate_catalogue(base, chunk, conditions, kernel=kernel)
+        for idx, group in _group_cases(base, conditions):
+            solution = solve_group(chunk, kernel, group)
+            block = solution.follower_shared(times)
+            for mi, gi in zip(*np.nonzero(outcomes.used_events[:, idx])):
+                chain = _solve_event_case(chunk.subset(np.array([mi])), base, group, gi)
+                block[mi, gi] = chain.follower_on(times)
+            out[rows, idx] = block
+    return out
 
 
 @single_blas_thread

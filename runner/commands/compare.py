@@ -35,9 +35,7 @@ def add_parser(subparsers) -> None:
     )
     add_scenario_arguments(parser)
     parser.add_argument("--out", metavar="DIR", help="write overlay figures (PNG) and the data behind them")
-    parser.add_argument(
-        "--convergence", action="store_true", help="compare at steps 0.1, 0.05, 0.02, 0.01 s"
-    )
+    parser.add_argument("--convergence", action="store_true", help="compare at steps 0.1, 0.05, 0.02, 0.01 s")
     parser.add_argument(
         "--ensemble",
         action="store_true",
@@ -163,13 +161,19 @@ def _print_single(c) -> None:
     print(f"  collision      {('yes' if a.collision else 'no'):>12s} {('yes' if s.collision else 'no'):>12s}")
     print(f"  TTC            {ttc(a):>12s} {ttc(s):>12s}")
     print(f"  min gap (m)    {a.min_gap:12.4f} {s.min_gap:12.4f}")
-    print(f"  max spacing difference {f.max_spacing_difference:.5f} m at t = {f.time_of_max_difference:.3f} s")
+    print(
+        f"  max spacing difference {f.max_spacing_difference:.5f} m at t = {f.time_of_max_difference:.3f} s"
+    )
     print(f"  verdicts agree: {'yes' if f.verdicts_agree else 'NO'}")
 
 
 def _print_ensemble(d: dict) -> None:
     print(f"scenario {d['scenario']}: {d['n_cases']} cases at step {d['step']:g} s, band {d['band']:g} m")
-    for key, label in (("all", "all cases"), ("outside_band", "outside the band"), ("near_boundary", "near boundary")):
+    for key, label in (
+        ("all", "all cases"),
+        ("outside_band", "outside the band"),
+        ("near_boundary", "near boundary"),
+    ):
         c = d[key]
         print(
             f"  {label:17s} n={c['total']:5d}  both={c['both_collide']:4d}  analytic only={c['analytic_only']:3d}"
