@@ -1,0 +1,122 @@
+"""An independent reference for the follower's delay equation: scipy's solve_ivp.
+
+Method of steps with a general-purpose Runge-Kutta integrator (DOP853, tight
+tolerances): the horizon is cut at every time where the right-hand side is not
+smooth (the breakpoints and their multiples of the delay), each piece is
+integrated with ``dense_output``, and the delayed state is read from the dense
+output of earlier pieces. A stop (speed reaching 0) is a terminal event; the
+stopped follower restarts when its demand, scanned on a fine grid and refined
+with brentq, becomes positive. It shares no code with the engine except the
+scripted vehicles' closed-form tracks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from analysis.tracks import Track
+
+
+def solve_reference(
+    params,
+    follower_speed: float,
+    leader: Track,
+    cutin: Track,
+    *,
+    t_start: float,
+    t_end: float,
+    delay: float,
+    switch_time: float,
+    mode: str,
+    max_braking: float,
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+):
+    """Return a function ``t -> [p_f, v_f, a_f]``."""
+    ks, kv, ka = params.ks, params.kv, params.ka
+    tau, l0, lag = params.time_gap, params.standstill, params.lag
+    theta = delay
+    pieces: list[tuple[float, float, object]] = []
+
+    def follower(t: float) -> np.ndarray:
+        if t <= t_start:
+            return np.array([follower_speed * (t - t_start), follower_speed, 0.0])
+        for a, b, sol in reversed(pieces):
+            if a <= t <= b + 1e-12:
+                return np.asarray(sol(min(t, b)), dtype=float)
+        raise RuntimeError(f"no piece holds t = {t}")
+
+    def demand(t: float, y_now: np.ndarray | None = None) -> float:
+        if mode == "max-braking" and t >= switch_time:
+            return max_braking
+        track = leader if t < switch_time else cutin
+        r = t - theta
+        y = y_now if theta == 0 else follower(r)
+        p, v, _ = track.state(np.array([r]))
+        return ks * (p[0] - y[0] - tau * y[1] - l0) + kv * (v[0] - y[1]) + ka * y[2]
+
+    cuts: set[float] = set()
+
+    def add_cuts(t0: float) -> None:
+        k = 0
+        while True:
+            t = t0 + k * theta
+            if t >= t_end or (theta == 0 and k > 0):
+                break
+            if t > t_start:
+                cuts.add(round(t, 12))
+            k += 1
+
+    for b0 in [t_start, switch_time, *leader.breakpoints, *cutin.breakpoints]:
+        add_cuts(b0)
+    cuts.add(t_end)
+
+    def stop_event(t, y):
+        return y[1]
+
+    stop_event.terminal = True
+    stop_event.direction = -1
+
+    y = np.array([0.0, follower_speed, 0.0])
+    a = t_start
+    while a < t_end - 1e-12:
+        b = min(c for c in cuts if c > a + 1e-12)
+        mid_a, mid_b = a, b
+
+        def rhs(t, yy, lo=mid_a, hi=mid_b):
+            # the right-hand side is smooth inside (lo, hi): read its formula there
+            u = demand(min(max(t, lo + 1e-13), hi - 1e-13), yy)
+            return [yy[1], yy[2], (u - yy[2]) / lag]
+
+        sol = solve_ivp(
+            rhs, (a, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=True, events=stop_event
+        )
+        if sol.status == 1:  # stopped
+            t_s = float(sol.t_events[0][0])
+            pieces.append((a, t_s, sol.sol))
+            p_s = float(sol.sol(t_s)[0])
+            stopped = np.array([p_s, 0.0, 0.0])
+            # restart: first time the demand is positive again
+            grid = np.arange(t_s + 1e-3, t_end + 1e-3, 1e-3)
+            t_r = t_end
+            pieces.append((t_s, t_end, lambda t, s=stopped: s))
+            for lo, hi in zip(grid[:-1], grid[1:]):
+                if demand(hi, stopped) > 0:
+                    t_r = (
+                        lo
+                        if demand(lo, stopped) > 0
+                        else brentq(lambda t, s=stopped: demand(t, s), lo, hi, xtol=1e-14)
+                    )
+                    break
+            pieces[-1] = (t_s, min(t_r, t_end), lambda t, s=stopped: s)
+            add_cuts(t_s)
+            add_cuts(t_r)
+            y = stopped
+            a = min(t_r, t_end)
+            continue
+        pieces.append((a, b, sol.sol))
+        y = sol.y[:, -1]
+        a = b
+    return follower
