@@ -28,6 +28,8 @@ Examples
 
 from __future__ import annotations
 
+import itertools
+import re
 from collections.abc import Sequence
 
 import numpy as np
@@ -46,6 +48,7 @@ __all__ = [
     "heatmap_figure",
     "curve_figure",
     "inverse_ttc_cdf_figure",
+    "report_contents",
 ]
 
 #: Inputs the measures are taken over (pooled), never shown as an axis.
@@ -139,7 +142,8 @@ def engine_agreement(results: pd.DataFrame, by: Sequence[str] = ()) -> pd.DataFr
     common = analytic.index.intersection(sumo.index)
     pairs = pd.DataFrame(
         {
-            "agree": analytic.loc[common, "collision"].astype(bool) == sumo.loc[common, "collision"].astype(bool),
+            "agree": analytic.loc[common, "collision"].astype(bool)
+            == sumo.loc[common, "collision"].astype(bool),
             "gap_difference": (analytic.loc[common, "min_gap"] - sumo.loc[common, "min_gap"]).abs(),
         },
         index=common,
@@ -212,7 +216,9 @@ def heatmap_figure(results: pd.DataFrame, x: str, y: str) -> Figure:
         image = ax.imshow(
             grid.to_numpy(dtype=float), origin="lower", aspect="auto", vmin=0.0, vmax=1.0, cmap="viridis"
         )
-        ax.set_xticks(range(len(x_values)), [_label(v) for v in x_values], rotation=45 if len(x_values) > 8 else 0)
+        ax.set_xticks(
+            range(len(x_values)), [_label(v) for v in x_values], rotation=45 if len(x_values) > 8 else 0
+        )
         ax.set_yticks(range(len(y_values)), [_label(v) for v in y_values])
         ax.set_xlabel(x)
         ax.set_ylabel(y)
@@ -220,8 +226,15 @@ def heatmap_figure(results: pd.DataFrame, x: str, y: str) -> Figure:
         if len(x_values) * len(y_values) <= 80:
             for (i, j), p in np.ndenumerate(grid.to_numpy(dtype=float)):
                 if np.isfinite(p):
-                    ax.text(j, i, f"{p:.2f}", ha="center", va="center", fontsize=7,
-                            color="white" if p < 0.5 else "black")
+                    ax.text(
+                        j,
+                        i,
+                        f"{p:.2f}",
+                        ha="center",
+                        va="center",
+                        fontsize=7,
+                        color="white" if p < 0.5 else "black",
+                    )
     fig.colorbar(image, ax=list(axes), label="collision probability")
     return fig
 
@@ -285,8 +298,9 @@ def inverse_ttc_cdf_figure(results: pd.DataFrame, by: str | None = None) -> Figu
         xs = np.concatenate([[0.0], values, [gamma_max]])
         ys = np.concatenate([[np.mean(values <= 0.0)], cdf, [1.0]])
         label = key[0] if by is None else f"{key[0]}, {by} = {_label(key[1])}"
-        ax.step(xs, ys, where="post", linestyle=_ENGINE_STYLE.get(key[0], "-"), color=f"C{i % 10}",
-                label=label)
+        ax.step(
+            xs, ys, where="post", linestyle=_ENGINE_STYLE.get(key[0], "-"), color=f"C{i % 10}", label=label
+        )
     ax.set_xlabel("γ = 1/t* (1/s)")
     ax.set_ylabel("C(γ) = #{1/t* ≤ γ} / M")
     ax.set_xlim(0.0, gamma_max)
@@ -295,3 +309,64 @@ def inverse_ttc_cdf_figure(results: pd.DataFrame, by: str | None = None) -> Figu
     if groups:
         ax.legend(fontsize=7)
     return fig
+
+
+def _slug(column: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "-", column).strip("-")
+
+
+def report_contents(
+    results: pd.DataFrame, axes: Sequence[str], max_group_values: int = 8
+) -> tuple[dict[str, pd.DataFrame], dict[str, Figure]]:
+    """Every table and figure of a batch report.
+
+    Parameters
+    ----------
+    results : pandas.DataFrame
+        The results table.
+    axes : sequence of str
+        The sweep's scenario axes (columns), in sweep order; those with one
+        value are left out (see :func:`report_axes`).
+    max_group_values : int
+        An axis with at most this many values also splits curves and 1/TTC
+        CDFs into one line per value.
+
+    Returns
+    -------
+    tables : dict of str to DataFrame
+        ``runs`` (counts), ``collision_probability`` (overall),
+        ``collision_by_<axis>``, ``collision_by_<x>_<y>``,
+        ``engine_agreement`` (both engines), ``failed_runs`` (if any).
+    figures : dict of str to Figure
+        ``curve_<axis>``, ``curve_<axis>_by_<other>``, ``heatmap_<x>_<y>``,
+        ``inverse_ttc_cdf`` and ``inverse_ttc_cdf_by_<axis>``.
+    """
+    shown = report_axes(results, axes)
+    small = [a for a in shown if results[a].nunique() <= max_group_values]
+    tables: dict[str, pd.DataFrame] = {
+        "runs": run_counts(results),
+        "collision_probability": collision_probability(results, []),
+    }
+    figures: dict[str, Figure] = {}
+    for axis in shown:
+        tables[f"collision_by_{_slug(axis)}"] = collision_probability(results, [axis])
+        figures[f"curve_{_slug(axis)}"] = curve_figure(results, axis)
+        for group in small:
+            if group != axis:
+                figures[f"curve_{_slug(axis)}_by_{_slug(group)}"] = curve_figure(results, axis, group)
+    for x, y in itertools.combinations(shown, 2):
+        tables[f"collision_by_{_slug(x)}_{_slug(y)}"] = collision_probability(results, [x, y])
+        figures[f"heatmap_{_slug(x)}_{_slug(y)}"] = heatmap_figure(results, x, y)
+    if len(ok_runs(results)):
+        figures["inverse_ttc_cdf"] = inverse_ttc_cdf_figure(results)
+        for axis in small:
+            figures[f"inverse_ttc_cdf_by_{_slug(axis)}"] = inverse_ttc_cdf_figure(results, axis)
+    if {"analytic", "sumo"} <= set(results["engine"].unique()):
+        tables["engine_agreement"] = engine_agreement(results)
+        for axis in shown:
+            tables[f"engine_agreement_by_{_slug(axis)}"] = engine_agreement(results, [axis])
+    failed = results[results["status"] != "ok"]
+    if len(failed):
+        keep = [c for c in failed.columns if c not in ("collision", "ttc", "min_gap", "t_min_gap")]
+        tables["failed_runs"] = failed[keep]
+    return tables, figures

@@ -205,14 +205,16 @@ class _DaskPool:
 
     generation = 0
 
-    def __init__(self, scheduler: Any, worker_timeout_s: float = 60.0) -> None:
+    def __init__(
+        self, scheduler: Any, connect_timeout_s: float = 30.0, worker_timeout_s: float = 60.0
+    ) -> None:
         import distributed
 
         self._distributed = distributed
         self._own_client = not isinstance(scheduler, distributed.Client)
         if self._own_client:
             try:
-                self.client = distributed.Client(scheduler, timeout=30, set_as_default=False)
+                self.client = distributed.Client(scheduler, timeout=connect_timeout_s, set_as_default=False)
             except (OSError, TimeoutError, ValueError) as exc:
                 raise BatchError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from None
         else:
@@ -274,6 +276,21 @@ class _DaskPool:
             self.client.close()
 
 
+class _Idle:
+    """No backend: every run of the sweep is already done."""
+
+    generation = 0
+
+    def describe(self) -> dict[str, Any]:
+        return {"backend": "none"}
+
+    def slots(self) -> int:
+        return 1
+
+    def close(self) -> None:
+        pass
+
+
 # --------------------------------------------------------------------------- chunks
 
 
@@ -331,9 +348,7 @@ class _Writer:
             self.trajectories.setdefault(row["engine"], []).append(frame)
 
     def maybe_flush(self) -> None:
-        if len(self.rows) >= self.max_rows or (
-            self.rows and time.monotonic() - self.last >= self.interval_s
-        ):
+        if len(self.rows) >= self.max_rows or (self.rows and time.monotonic() - self.last >= self.interval_s):
             self.flush()
 
     def flush(self) -> None:
@@ -430,6 +445,7 @@ def run_batch(
     progress: BatchProgress | None = None,
     flush_interval_s: float = 5.0,
     max_part_rows: int = 20_000,
+    connect_timeout_s: float = 30.0,
 ) -> BatchSummary:
     """Run every run of ``spec`` not yet in ``out_dir``.
 
@@ -457,6 +473,8 @@ def run_batch(
         loses at most this much finished work.
     max_part_rows : int
         Rows per Parquet part at most.
+    connect_timeout_s : float
+        How long to try to reach the Dask scheduler (s).
 
     Returns
     -------
@@ -476,19 +494,26 @@ def run_batch(
     tasks = {**DEFAULT_TASKS, **(tasks or {})}
     limits = {**DEFAULT_CHUNK_SIZES, **(chunk_sizes or {})}
     started = time.monotonic()
+    runs = iter_runs(spec)  # validates every combination before the folder is touched
     folder = ResultsFolder(out_dir)
     fingerprint = spec_fingerprint(spec)
     manifest = _prepare_manifest(folder, spec, fingerprint, resume)
     done = folder.finished_keys() if folder.exists() else set()
     n_todo = spec.n_runs - len(done)
 
-    backend = _LocalPool(jobs or default_jobs()) if scheduler is None else _DaskPool(scheduler)
+    if n_todo == 0:
+        backend = _Idle()
+    elif scheduler is None:
+        backend = _LocalPool(jobs or default_jobs())
+    else:
+        backend = _DaskPool(scheduler, connect_timeout_s)
+    session_backend = backend.describe()
     session = {
         "started": _now(),
         "finished": None,
         "status": "running",
         "resume": bool(resume),
-        **backend.describe(),
+        **session_backend,
         "software_version": software_version(),
         "skipped": len(done),
         "ok": 0,
@@ -516,7 +541,7 @@ def run_batch(
             manifest["sumo_version"] = row["sumo_version"]
 
     try:
-        pending = (r for r in iter_runs(spec) if r.key not in done)
+        pending = (r for r in runs if r.key not in done)
         _execute(backend, spec, pending, n_todo, tasks, limits, record, writer, progress, counts)
         session["status"] = "finished"
     except KeyboardInterrupt:
@@ -541,7 +566,7 @@ def run_batch(
         wall_time_s=time.monotonic() - started,
         results=folder.read() if folder.result_parts() else pd.DataFrame(),
         axes=[a.key for a in spec.axes],
-        backend=backend.describe() if scheduler is None else {"backend": "dask", "scheduler": str(scheduler)},
+        backend=session_backend,
     )
 
 

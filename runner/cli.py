@@ -12,13 +12,13 @@ import argparse
 import sys
 
 from acc_controller.validation import ParameterError
-from runner.commands import analytic
+from runner.commands import analytic, batch, report
 from sumo_scenarios.files import ScenarioError
 
 __all__ = ["main", "build_parser", "UserError"]
 
 #: The sub-command modules, in the order ``--help`` lists them.
-COMMANDS = (analytic,)
+COMMANDS = (analytic, batch, report)
 
 
 class UserError(Exception):

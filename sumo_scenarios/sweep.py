@@ -56,7 +56,7 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from acc_controller.catalogue import CATALOGUE_COLUMNS, ParameterCatalogue
+from acc_controller.catalogue import ParameterCatalogue
 from sumo_scenarios.files import (
     SCENARIO_KEYS,
     ScenarioError,
@@ -206,6 +206,7 @@ class SweepSpec:
     seeds: tuple[int, ...]
     engines: tuple[str, ...]
     keep: str
+    _cases: tuple = field(default=(), repr=False)
 
     @property
     def n_runs(self) -> int:
@@ -402,6 +403,7 @@ def _build_spec(data: dict[str, Any], text: str, path: Path | None, folder: Path
     )
     if spec.n_runs > MAX_RUNS:
         raise ScenarioError(f"the sweep expands to {spec.n_runs} runs, more than the limit {MAX_RUNS}")
+    object.__setattr__(spec, "_cases", tuple(_cases(spec)))
     return spec
 
 
@@ -454,9 +456,7 @@ def _axis(key: str, raw: Any) -> Axis:
     elif isinstance(raw, list):
         values = tuple(raw)
     else:
-        raise ScenarioError(
-            f"{where} must be a list of values or a range {{start, stop, step}}, got {raw!r}"
-        )
+        raise ScenarioError(f"{where} must be a list of values or a range {{start, stop, step}}, got {raw!r}")
     if not values:
         raise ScenarioError(f"{where} has no values")
     try:
@@ -674,13 +674,10 @@ def iter_runs(spec: SweepSpec) -> Iterator[RunSpec]:
     sorted keys and shortest float repr), its parameter-set index and seed;
     the run key that of the engine and the case key.
 
-    Raises
-    ------
-    ScenarioError
-        When an axis value gives no valid scenario in any combination
-        (raised before the first run is yielded).
+    An axis value that gives no valid scenario in any combination is an
+    error of the file, raised by :func:`load_sweep`.
     """
-    cases = _cases(spec)
+    cases = spec._cases
     if spec.catalogue is not None:
         sets = [
             (i, spec.catalogue.controller(i), _canonical_json(spec.catalogue.controller(i)))
@@ -691,7 +688,7 @@ def iter_runs(spec: SweepSpec) -> Iterator[RunSpec]:
     return _generate(spec, cases, sets)
 
 
-def _generate(spec: SweepSpec, cases: list[_Case], sets: list[tuple]) -> Iterator[RunSpec]:
+def _generate(spec: SweepSpec, cases: tuple[_Case, ...], sets: list[tuple]) -> Iterator[RunSpec]:
     index = 0
     for engine in spec.engines:
         for case in cases:

@@ -1,0 +1,104 @@
+"""``cutin-acc report``: tables (CSV) and figures (PNG) from a batch's results folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers) -> None:
+    """Register ``report``."""
+    parser = subparsers.add_parser(
+        "report",
+        help="tables and figures from a batch's results: collision-probability heatmaps, curves, 1/TTC CDFs",
+        description=(
+            "Read the results of `cutin-acc batch` in DIR and write, for the swept axes: the "
+            "collision probability and E[1/TTC] per value of each axis and pair of axes (CSV), "
+            "curves of the collision probability over each axis (a line per engine and per value "
+            "of another axis, as in the study's Figs. 6, 8 and 11), heatmaps over each pair of "
+            "axes, and the CDF of 1/TTC (PNG). Parameter sets and seeds are pooled. With both "
+            "engines, the agreement of analytic and SUMO on the same cases; failed runs with "
+            "their errors in failed_runs.csv."
+        ),
+    )
+    parser.add_argument("results", metavar="DIR", help="a results folder written by `cutin-acc batch`")
+    parser.add_argument("--out", metavar="FOLDER", help="where to write the report (default: DIR/report)")
+    parser.add_argument(
+        "--axes",
+        nargs="+",
+        metavar="AXIS",
+        help="only these swept axes (results columns such as sensing.delay), in this order",
+    )
+    parser.add_argument("--dpi", type=int, default=120, help="resolution of the PNG figures (default 120)")
+    parser.add_argument("--json", action="store_true", help="print the files written and the totals as JSON")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``report``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    from analysis.batch_report import collision_probability, report_contents, run_counts
+    from runner.batch_store import ResultsFolder
+    from runner.cli import UserError
+
+    folder = ResultsFolder(args.results)
+    if not folder.exists():
+        raise UserError(f"{args.results} is not a batch results folder (no manifest.json)")
+    manifest = folder.read_manifest()
+    if not folder.result_parts():
+        raise UserError(f"{args.results} holds no finished runs yet")
+    results = folder.read()
+    axes = manifest.get("axes", [])
+    if args.axes:
+        unknown = [a for a in args.axes if a not in results.columns]
+        if unknown:
+            raise UserError(
+                f"--axes {unknown[0]!r} is not a column of the results; swept axes: {', '.join(axes) or 'none'}"
+            )
+        axes = args.axes
+    if not args.dpi >= 10:
+        raise UserError(f"--dpi must be >= 10, got {args.dpi}")
+    out = Path(args.out) if args.out else folder.root / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    tables, figures = report_contents(results, axes)
+    written = []
+    for name, table in tables.items():
+        path = out / f"{name}.csv"
+        table.to_csv(path, index=False)
+        written.append(path)
+    for name, figure in figures.items():
+        path = out / f"{name}.png"
+        figure.savefig(path, dpi=args.dpi)
+        written.append(path)
+    if args.json:
+        json.dump(
+            {
+                "results": str(folder.root),
+                "report": str(out),
+                "files": [str(p) for p in written],
+                "runs": run_counts(results).to_dict(orient="records"),
+            },
+            sys.stdout,
+            indent=2,
+        )
+        sys.stdout.write("\n")
+        return 0
+    totals = run_counts(results)
+    overall = collision_probability(results, [])
+    sweep = manifest.get("sweep", {}).get("name", "?")
+    print(f"sweep {sweep!r}: {int(totals['total'].sum())} runs in {folder.root}")
+    for row, prob in zip(totals.itertuples(), overall.itertuples()):
+        print(
+            f"  {row.engine}: {row.ok} ok, {row.failed} failed; collision probability {prob.collision_probability:.3f}"
+        )
+    print(f"wrote {len(tables)} tables and {len(figures)} figures to {out}:")
+    for path in written:
+        print(f"  {path.name}")
+    return 0

@@ -1,0 +1,112 @@
+"""``cutin-acc batch`` and ``cutin-acc report`` end to end, and their one-line errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from analysis.batch_report import collision_probability
+from runner.batch_store import read_results
+from runner.cli import main
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLE = REPO / "examples" / "sweep_small.toml"
+
+
+def analytic_only(tmp_path: Path) -> Path:
+    """The shipped small sweep on the analytic engine alone, with fewer sets."""
+    text = EXAMPLE.read_text().replace('engines = ["analytic", "sumo"]', 'engines = ["analytic"]')
+    text = text.replace("n_sets = 20", "n_sets = 6")
+    path = tmp_path / "sweep.toml"
+    path.write_text(text)
+    return path
+
+
+def test_batch_then_report(tmp_path, capsys):
+    spec, out = analytic_only(tmp_path), tmp_path / "out"
+    code = main(["batch", str(spec), "--out", str(out), "--jobs", "2"])
+    printed, progress = capsys.readouterr()
+    assert code == 0, progress
+    assert "54 runs" in printed and "54 ok, 0 failed" in printed
+    assert "collision probability by sensing.delay:" in printed
+    assert "collision probability by sensing.anticipation:" in printed
+    assert "run/s" in progress or "s/run" in progress  # the progress bar's rate
+
+    results = read_results(out)
+    assert len(results) == 54 and results["key"].is_unique
+
+    code = main(["report", str(out)])
+    printed, _ = capsys.readouterr()
+    assert code == 0
+    report = out / "report"
+    for name in (
+        "runs.csv",
+        "collision_by_sensing-delay.csv",
+        "collision_by_sensing-delay_sensing-anticipation.csv",
+        "heatmap_sensing-delay_sensing-anticipation.png",
+        "curve_sensing-anticipation_by_sensing-delay.png",
+        "inverse_ttc_cdf.png",
+    ):
+        assert (report / name).is_file(), name
+        assert name in printed
+    # The CSV holds the same numbers as the table computed from the results.
+    written = pd.read_csv(report / "collision_by_sensing-delay.csv")
+    expected = collision_probability(results, ["sensing.delay"])
+    assert written["collision_probability"].tolist() == pytest.approx(
+        expected["collision_probability"].tolist()
+    )
+
+    # Resuming a finished batch runs nothing and reports the same totals.
+    code = main(["batch", str(spec), "--out", str(out), "--resume", "--no-progress", "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["n_skipped"] == 54 and summary["n_ok"] == 0
+    assert summary["totals"] == [{"engine": "analytic", "ok": 54, "failed": 0, "total": 54}]
+
+
+def test_a_malformed_sweep_is_one_line_and_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[base]\nscenario = "table1"\n[axes]\nsensing.delay = [0.1, -0.2]\n')
+    code = main(["batch", str(bad), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith("cutin-acc batch: error: ") and "axes.sensing.delay value -0.2" in err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--jobs", "2", "--scheduler", "tcp://127.0.0.1:8786"], "--jobs and --scheduler exclude each other"),
+        (["--jobs", "0"], "--jobs must be >= 1, got 0"),
+    ],
+)
+def test_bad_options_are_one_line_and_exit_2(tmp_path, capsys, argv, message):
+    code = main(["batch", str(EXAMPLE), "--out", str(tmp_path / "out"), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and err.count("\n") == 1
+
+
+def test_an_occupied_folder_needs_resume(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "manifest.json").write_text(json.dumps({"fingerprint": "x", "sessions": []}))
+    code = main(["batch", str(analytic_only(tmp_path)), "--out", str(out), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and "pass --resume" in err and err.count("\n") == 1
+
+
+def test_report_of_a_folder_without_results_is_one_line_and_exit_2(tmp_path, capsys):
+    code = main(["report", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2 and "is not a batch results folder" in err and err.count("\n") == 1
+
+
+def test_batch_and_report_have_help(capsys):
+    for command in ("batch", "report"):
+        with pytest.raises(SystemExit) as caught:
+            main([command, "--help"])
+        assert caught.value.code == 0
+    assert "--scheduler" in capsys.readouterr().out
