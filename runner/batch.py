@@ -50,13 +50,15 @@ from typing import Any, Protocol
 import pandas as pd
 
 from runner.batch_store import ResultsFolder, results_schema
-from runner.batch_tasks import RunRequest, analytic_chunk, sumo_chunk, worker_environment
+from runner.batch_tasks import RunRequest, analytic_chunk, sumo_chunk, sumo_packed_chunk, worker_environment
 from runner.versions import software_version, software_versions
 from sumo_scenarios.sweep import RunSpec, SweepSpec, input_columns, iter_runs, spec_fingerprint
 
 __all__ = [
     "DEFAULT_TASKS",
     "DEFAULT_CHUNK_SIZES",
+    "UNPACKED_SUMO_TASK",
+    "UNPACKED_SUMO_CHUNK",
     "MAX_WORKER_DEATHS",
     "BatchError",
     "BatchProgress",
@@ -67,15 +69,21 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-#: The task run for each engine's chunks (see :mod:`runner.batch_tasks`).
+#: The task run for each engine's chunks (see :mod:`runner.batch_tasks`): SUMO
+#: runs are packed into shared simulations (:mod:`runner.packed`), which the
+#: test suite checks gives the single-run outcomes exactly.
 DEFAULT_TASKS: dict[str, Callable[[list[RunRequest]], list[dict]]] = {
     "analytic": analytic_chunk,
-    "sumo": sumo_chunk,
+    "sumo": sumo_packed_chunk,
 }
-#: Largest chunk per engine: vectorized analytic runs go in large chunks;
-#: SUMO chunks are small enough to balance the load and to lose little
-#: when a worker dies.
-DEFAULT_CHUNK_SIZES = {"analytic": 2000, "sumo": 25}
+#: The SUMO task with ``packing=False``: one simulation per run.
+UNPACKED_SUMO_TASK = sumo_chunk
+#: Largest chunk per engine: vectorized analytic runs and packed SUMO runs go
+#: in large chunks (one packed simulation holds up to 250 cut-ins); chunks are
+#: also cut to at least four per worker, to balance the load.
+DEFAULT_CHUNK_SIZES = {"analytic": 2000, "sumo": 200}
+#: Largest SUMO chunk without packing (little is lost when a worker dies).
+UNPACKED_SUMO_CHUNK = 25
 #: A run that took its worker process down this many times, running alone, is recorded as failed.
 MAX_WORKER_DEATHS = 2
 _MANIFEST_FORMAT = "cutin-acc batch results 1"
@@ -446,6 +454,7 @@ def run_batch(
     flush_interval_s: float = 5.0,
     max_part_rows: int = 20_000,
     connect_timeout_s: float = 30.0,
+    packing: bool = True,
 ) -> BatchSummary:
     """Run every run of ``spec`` not yet in ``out_dir``.
 
@@ -475,6 +484,9 @@ def run_batch(
         Rows per Parquet part at most.
     connect_timeout_s : float
         How long to try to reach the Dask scheduler (s).
+    packing : bool
+        Pack SUMO runs that share time grid, sensing and response into shared
+        simulations (default); ``False``: one simulation per run.
 
     Returns
     -------
@@ -491,8 +503,13 @@ def run_batch(
         raise BatchError("give either jobs (a local pool) or a Dask scheduler, not both")
     if jobs is not None and not jobs >= 1:
         raise BatchError(f"jobs must be >= 1, got {jobs!r}")
-    tasks = {**DEFAULT_TASKS, **(tasks or {})}
-    limits = {**DEFAULT_CHUNK_SIZES, **(chunk_sizes or {})}
+    defaults = dict(DEFAULT_TASKS)
+    limits = dict(DEFAULT_CHUNK_SIZES)
+    if not packing:
+        defaults["sumo"] = UNPACKED_SUMO_TASK
+        limits["sumo"] = UNPACKED_SUMO_CHUNK
+    tasks = {**defaults, **(tasks or {})}
+    limits.update(chunk_sizes or {})
     started = time.monotonic()
     runs = iter_runs(spec)  # validates every combination before the folder is touched
     folder = ResultsFolder(out_dir)

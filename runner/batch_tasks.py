@@ -37,6 +37,7 @@ __all__ = [
     "analytic_chunk",
     "sumo_run",
     "sumo_chunk",
+    "sumo_packed_chunk",
     "worker_environment",
 ]
 
@@ -199,6 +200,60 @@ def sumo_run(request: RunRequest) -> dict[str, Any]:
 def sumo_chunk(requests: list[RunRequest]) -> list[dict]:
     """SUMO runs, one after the other in this worker process."""
     return run_each(sumo_run, requests)
+
+
+def sumo_packed_chunk(requests: list[RunRequest]) -> list[dict]:
+    """SUMO runs packed into shared simulations (:mod:`runner.packed`), one simulation at a time.
+
+    Consecutive requests that share a :func:`~runner.packed.pack_key` go into
+    one simulation (at most :data:`~runner.packed.MAX_PACK`). Requests that
+    ask for trajectories, whose scenario is invalid, or whose packed
+    simulation fails are run one by one with :func:`sumo_run`, so a bad case
+    is recorded as failed on its own. ``wall_time_s`` of a packed run is its
+    share of its simulation's time.
+    """
+    from runner.packed import MAX_PACK, pack_key, run_cutins_packed
+
+    rows: dict[str, dict] = {}
+    single: list[RunRequest] = []
+    groups: list[tuple[tuple, list[tuple[RunRequest, Any]]]] = []
+    for request in requests:
+        if request.keep_trajectories:
+            single.append(request)
+            continue
+        try:
+            scenario = scenario_from_dict(request.scenario)
+            key = pack_key(scenario)
+        except Exception:
+            single.append(request)
+            continue
+        if not groups or groups[-1][0] != key or len(groups[-1][1]) >= MAX_PACK:
+            groups.append((key, []))
+        groups[-1][1].append((request, scenario))
+    for _, members in groups:
+        start = time.perf_counter()
+        try:
+            with _SUMO_LOCK:
+                packed = run_cutins_packed([scenario for _, scenario in members])
+        except Exception as exc:
+            logger.info(
+                "packed SUMO run of %d cut-ins failed (%s); running them one by one", len(members), exc
+            )
+            single.extend(request for request, _ in members)
+            continue
+        share = (time.perf_counter() - start) / len(members)
+        for (request, _), run in zip(members, packed):
+            rows[request.key] = {
+                "key": request.key,
+                "status": "ok",
+                "error": None,
+                **outcome_fields(run.outcome),
+                "sumo_version": run.sumo_version,
+                "wall_time_s": share,
+            }
+    for row in run_each(sumo_run, single):
+        rows[row["key"]] = row
+    return [rows[request.key] for request in requests]
 
 
 def worker_environment() -> dict[str, str]:

@@ -61,6 +61,12 @@ def add_parser(subparsers) -> None:
         action="store_true",
         help="continue the batch in DIR: skip the runs it already holds (the sweep must be the same)",
     )
+    parser.add_argument(
+        "--no-packing",
+        action="store_true",
+        help="one SUMO simulation per run (default: cut-ins sharing time grid, sensing and response "
+        "are packed into shared simulations, with identical results and about 10x the throughput)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     parser.set_defaults(func=run)
@@ -139,6 +145,7 @@ def run(args: argparse.Namespace) -> int:
                 scheduler=args.scheduler,
                 resume=args.resume,
                 progress=progress,
+                packing=not args.no_packing,
             )
     except BatchError as exc:
         raise UserError(str(exc)) from None

@@ -1,0 +1,360 @@
+"""Many independent cut-ins in one SUMO simulation ("packing"), for batch throughput.
+
+A SUMO run of one cut-in (:func:`runner.simulation.run_cutin`) spends most of
+its time in per-step Python work for three vehicles and in starting SUMO.
+:func:`run_cutins_packed` runs K cut-ins that share the time grid, sensing,
+response, vehicle length and lane-change duration in **one** simulation: pair
+``i`` drives on its own straight two-lane road ``road<i>`` (the K roads are
+parallel, 30 m apart, unconnected), exactly as the single run's three
+vehicles do on ``highway``, so no pair senses or touches another. (One
+edge with ``2K`` lanes would do too, but SUMO's step then costs O(K²): every
+vehicle considers every lane of its edge.) The K followers are
+one :class:`~runner.plugin.AccPlugin` (one vectorized controller step for
+all), each with its own controller parameter set, delay-line history and
+scheduled cut-in; the scripted vehicles follow the same exact speed
+profiles as in ``run_cutin``.
+
+Everything else is taken from the single-run path so that the results are
+the same: the SUMO configuration written by
+:func:`~sumo_scenarios.sumo_inputs.write_sumo_inputs` (the network and routes
+are replaced on the command line), its vType, the vehicles' start states
+from :func:`~sumo_scenarios.sumo_inputs.scenario_layout`, the sequence of
+reads and commands per step, and the outcome rules of
+:mod:`runner.simulation` (collision from SUMO's verdict, TTC interpolated in
+the collision step, minimum gap over ``t >= 0``). The batch adopts packing
+only because the test suite checks that every packed outcome equals the
+single-run outcome exactly (``tests/runner/test_batch_sumo.py``).
+
+Only the outcome is returned (no trajectories); the prediction accuracy must
+be 1 (the batch resolves missed predictions before a run).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import subprocess
+import tempfile
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from acc_controller.catalogue import ParameterCatalogue
+from acc_controller.controller import constant_speed_history
+from acc_controller.delay_line import delay_in_steps
+from acc_controller.validation import ParameterError
+from analysis.outcome import CutInOutcome
+from runner.manoeuvres import SCRIPTED_SPEED_MODE, scripted_speeds
+from runner.plugin import AccPlugin
+from runner.session import Session, SumoError, sumo_exceptions
+from sumo_scenarios.network import NetworkBuildError, cache_directory, sumo_binary, sumo_version
+from sumo_scenarios.scenario import Scenario
+from sumo_scenarios.sumo_inputs import FOLLOWER_LANE, ScenarioLayout, scenario_layout, write_sumo_inputs
+
+__all__ = ["PackedRun", "pack_key", "run_cutins_packed", "MAX_PACK"]
+
+#: Most cut-ins per simulation (lanes of the edge: twice as many).
+MAX_PACK = 250
+_LANE_CHANGE_HOLD_MARGIN = 10.0
+#: Distance (m) between the parallel roads (far beyond any sensor or collision check across roads).
+_ROAD_SPACING = 30.0
+#: netconvert options, as for the single-run highway.
+_NETCONVERT_OPTIONS = (
+    "--no-turnarounds",
+    "true",
+    "--offset.disable-normalization",
+    "true",
+    "--no-warnings",
+    "true",
+)
+
+
+@dataclass(frozen=True)
+class PackedRun:
+    """The outcome of one cut-in of a packed simulation.
+
+    Attributes
+    ----------
+    outcome : CutInOutcome
+        ``engine="sumo"``, measured as in :func:`runner.simulation.run_cutin`.
+    sumo_version : str
+    """
+
+    outcome: CutInOutcome
+    sumo_version: str
+
+
+def pack_key(scenario: Scenario) -> tuple:
+    """What cut-ins of one simulation must share: time grid, sensing, response, length, lane change."""
+    return (
+        scenario.time,
+        scenario.sensing,
+        scenario.response,
+        scenario.vehicle.length,
+        scenario.cutin.lane_change,
+    )
+
+
+def _layouts(scenarios: Sequence[Scenario]) -> list[ScenarioLayout]:
+    if not scenarios:
+        raise ParameterError("run_cutins_packed needs at least one scenario")
+    if len(scenarios) > MAX_PACK:
+        raise ParameterError(f"at most {MAX_PACK} cut-ins per simulation, got {len(scenarios)}")
+    keys = {pack_key(s) for s in scenarios}
+    if len(keys) != 1:
+        raise ParameterError(
+            "packed cut-ins must share time grid, sensing, response, vehicle length and lane change"
+        )
+    if scenarios[0].sensing.prediction_accuracy != 1.0:
+        raise ParameterError(
+            "packed cut-ins need sensing.prediction_accuracy = 1 (resolve missed predictions first)"
+        )
+    layouts = [scenario_layout(s) for s in scenarios]
+    try:
+        delay_in_steps(scenarios[0].sensing.delay, layouts[0].step)
+    except ParameterError as exc:
+        raise ParameterError(f"sensing.{exc}") from None
+    return layouts
+
+
+def _ids(i: int) -> tuple[str, str, str]:
+    return f"f{i}", f"l{i}", f"c{i}"
+
+
+def _road_network(n_roads: int, length: float, speed_limit: float, lane_width: float) -> Path:
+    """``n_roads`` parallel straight two-lane roads ``road<i>`` of one length, built once and cached."""
+    nodes = ["<nodes>"]
+    edges = ["<edges>"]
+    for i in range(n_roads):
+        y = _ROAD_SPACING * i
+        nodes.append(f'    <node id="s{i}" x="0.00" y="{y:.2f}" type="priority"/>')
+        nodes.append(f'    <node id="e{i}" x="{length:.2f}" y="{y:.2f}" type="priority"/>')
+        edges.append(
+            f'    <edge id="road{i}" from="s{i}" to="e{i}" numLanes="2" speed="{speed_limit:.4f}" '
+            f'width="{lane_width:.4f}" spreadType="right"/>'
+        )
+    nodes_xml = "\n".join([*nodes, "</nodes>"]) + "\n"
+    edges_xml = "\n".join([*edges, "</edges>"]) + "\n"
+    key = hashlib.sha256(
+        "\n".join([sumo_version(), nodes_xml, edges_xml, " ".join(_NETCONVERT_OPTIONS)]).encode()
+    ).hexdigest()[:16]
+    folder = cache_directory()
+    target = folder / f"roads-{key}.net.xml"
+    if target.exists():
+        return target
+    folder.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+        tmp_path = Path(tmp)
+        (tmp_path / "roads.nod.xml").write_text(nodes_xml)
+        (tmp_path / "roads.edg.xml").write_text(edges_xml)
+        out = tmp_path / "roads.net.xml"
+        cmd = [
+            str(sumo_binary("netconvert")),
+            "--node-files", str(tmp_path / "roads.nod.xml"),
+            "--edge-files", str(tmp_path / "roads.edg.xml"),
+            "--output-file", str(out),
+            *_NETCONVERT_OPTIONS,
+        ]  # fmt: skip
+        result = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if result.returncode != 0 or not out.exists():
+            message = (result.stderr or result.stdout).strip().replace("\n", " | ")
+            raise NetworkBuildError(f"netconvert failed ({result.returncode}): {message}")
+        os.replace(out, target)
+    return target
+
+
+def _routes(template: str, layouts: list[ScenarioLayout]) -> str:
+    """The single run's vType, and the three vehicles of pair ``i`` on ``road<i>``."""
+    vtype = next(line for line in template.splitlines() if line.strip().startswith("<vType"))
+    vtype_id = vtype.split('id="', 1)[1].split('"', 1)[0]
+    lines = ["<routes>", vtype]
+    for i, layout in enumerate(layouts):
+        lines.append(f'    <route id="r{i}" edges="road{i}"/>')
+        for role, vid in zip(("follower", "leader", "cutin"), _ids(i)):
+            lines.append(
+                f'    <vehicle id="{vid}" type="{vtype_id}" route="r{i}" depart="0" '
+                f'departLane="{layout.lanes[role]}" departPos="{float(layout.positions[role])!r}" '
+                f'departSpeed="{float(layout.speeds[role])!r}" departPosLat="center" insertionChecks="none"/>'
+            )
+    lines.append("</routes>")
+    return "\n".join(lines) + "\n"
+
+
+def _history(plugin: AccPlugin, layout: ScenarioLayout, switch_time: float, i: int):
+    """As in ``run_cutin``: constant speeds before the start, the sensed vehicle by the switch time."""
+    follower, leader, cutin = _ids(i)
+    ages = layout.step * (1.0 + np.arange(plugin.controller.delay_line.n_slots))
+    v_f = layout.speeds["follower"]
+    cont = {}
+    for role in ("leader", "cutin"):
+        spacing = layout.positions[role] - layout.follower_position
+        cont[role] = constant_speed_history(ages, [spacing], [layout.speeds[role]], [v_f])
+    on_cutin = (layout.start - ages) >= switch_time - 1e-9
+    continuous = np.where(on_cutin[:, None, None], cont["cutin"], cont["leader"])
+    codes = np.where(on_cutin, plugin.target_code(cutin), plugin.target_code(leader))
+    held = np.stack([codes, on_cutin.astype(np.int64)], axis=-1)[:, None, :]
+    return continuous, held
+
+
+def run_cutins_packed(scenarios: Sequence[Scenario]) -> list[PackedRun]:
+    """Run up to :data:`MAX_PACK` cut-ins that share a :func:`pack_key` in one SUMO simulation.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        Same :func:`pack_key`, prediction accuracy 1.
+
+    Returns
+    -------
+    list of PackedRun
+        In the order of ``scenarios``.
+
+    Raises
+    ------
+    ParameterError
+        Scenarios that cannot share a simulation, or bad input for SUMO.
+    SumoError
+        SUMO refused the inputs or failed during the run.
+    """
+    scenarios = list(scenarios)
+    layouts = _layouts(scenarios)
+    first = layouts[0]
+    with tempfile.TemporaryDirectory(prefix="cutin-acc-packed-") as tmp:
+        directory = Path(tmp)
+        inputs = write_sumo_inputs(scenarios[0], directory)
+        routes = directory / "packed.rou.xml"
+        routes.write_text(_routes(inputs.routes.read_text(), layouts))
+        network = _road_network(
+            len(layouts),
+            max(layout.road.length for layout in layouts),
+            max(layout.road.speed_limit for layout in layouts),
+            first.road.lane_width,
+        )
+        args = [*inputs.sumo_args(), "--net-file", str(network), "--route-files", str(routes)]
+        with Session(args, error_log=inputs.outputs["errors"]) as session:
+            try:
+                return _drive(session, scenarios, layouts)
+            except sumo_exceptions() as exc:
+                detail = session.error_text()
+                raise SumoError(
+                    f"SUMO failed during the packed run: {exc}" + (f" ({detail})" if detail else "")
+                ) from None
+
+
+def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLayout]) -> list[PackedRun]:
+    conn = session.conn
+    vehicle = conn.vehicle
+    first, base = layouts[0], scenarios[0]
+    n_pairs = len(scenarios)
+    ids = [_ids(i) for i in range(n_pairs)]
+    conn.simulationStep()  # inserts every vehicle: the state at time.start
+    present = set(vehicle.getIDList())
+    missing = [v for trio in ids for v in trio if v not in present]
+    if missing:
+        detail = session.error_text()
+        raise SumoError(
+            f"SUMO did not insert {', '.join(missing[:5])} at the start" + (f": {detail}" if detail else "")
+        )
+    times = first.times
+    scripted = []
+    for (follower, leader, cutin), s, layout in zip(ids, scenarios, layouts):
+        vehicle.setLaneChangeMode(follower, 0)
+        scripted.append(
+            (
+                leader,
+                scripted_speeds(layout.speeds["leader"], s.leader.accel, times),
+                cutin,
+                scripted_speeds(layout.speeds["cutin"], s.cutin.accel, times),
+            )
+        )
+        for v in (leader, cutin):
+            vehicle.setSpeedMode(v, SCRIPTED_SPEED_MODE)
+            vehicle.setLaneChangeMode(v, 0)
+    plugin = AccPlugin(
+        conn,
+        ParameterCatalogue.from_params([s.controller for s in scenarios]),
+        base.sensing,
+        base.response,
+        sensor_range=1e4,
+        seed=0,
+    )
+    cutin_sumo_time = -first.start
+    switch_times = []
+    for follower, _, cutin in ids:
+        entry = plugin.schedule_cutin(follower, cutin, cutin_sumo_time)
+        switch_time = entry.switch_time + first.start
+        if switch_time <= first.start + 1e-9:
+            entry.started = True
+        switch_times.append(switch_time)
+    for i, ((follower, leader, cutin), layout) in enumerate(zip(ids, layouts)):
+        initial = cutin if switch_times[i] <= first.start + 1e-9 else leader
+        plugin.attach(
+            [follower], history=_history(plugin, layout, switch_times[i], i), initial_target=initial
+        )
+
+    n = first.n_steps + 1
+    follower_pos = np.empty((n, n_pairs))
+    cutin_pos = np.empty((n, n_pairs))
+    collisions: list[tuple[float, str, str]] = []
+    get_pos, set_speed = vehicle.getLanePosition, vehicle.setSpeed
+    command_index = int(round((first.lane_change_command_time - first.start) / first.step))
+    hold = float(times[-1] - times[0]) + _LANE_CHANGE_HOLD_MARGIN
+    for k in range(n):
+        for i, (follower, _, cutin) in enumerate(ids):
+            follower_pos[k, i] = get_pos(follower)
+            cutin_pos[k, i] = get_pos(cutin)
+        for c in conn.simulation.getCollisions():
+            collisions.append((float(times[k]), c.collider, c.victim))
+        if k == n - 1:
+            break
+        plugin.step()
+        for leader, leader_speeds, cutin, cutin_speeds in scripted:
+            set_speed(leader, float(leader_speeds[k + 1]))
+            set_speed(cutin, float(cutin_speeds[k + 1]))
+        if k == command_index:
+            for _, _, cutin in ids:
+                vehicle.changeLane(cutin, FOLLOWER_LANE, hold)
+        conn.simulationStep()
+        if conn.simulation.getArrivedNumber():
+            raise SumoError(
+                f"a vehicle left the {first.road.length:.0f} m road at t = {times[k + 1]:.3f} s "
+                "(speeds beyond the network's bound)"
+            )
+    version = session.version().replace("SUMO ", "").strip()
+    runs = []
+    for i, (follower, _, cutin) in enumerate(ids):
+        gap = cutin_pos[:, i] - follower_pos[:, i] - layouts[i].length
+        hits = [t for t, a, b in collisions if {a, b} == {follower, cutin} and t >= -1e-9]
+        runs.append(PackedRun(_outcome(layouts[i], gap, hits), version))
+    return runs
+
+
+def _outcome(layout: ScenarioLayout, gap: np.ndarray, hit_times: list[float]) -> CutInOutcome:
+    """The rules of ``runner.simulation``: SUMO's collision, TTC in its step, minimum gap over t >= 0."""
+    times = layout.times
+    k0 = layout.cutin_index
+    after = gap[k0:]
+    i_min = int(np.argmin(after))
+    if not hit_times:
+        if np.any(after < 0):
+            warnings.warn(
+                f"the gap follower→cut-in became {after.min():.3g} m but SUMO reported no collision",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+        return CutInOutcome(False, None, float(after[i_min]), float(times[k0 + i_min]), "sumo")
+    t_hit = hit_times[0]
+    kc = int(round((t_hit - layout.start) / layout.step))
+    if kc <= k0 or not gap[kc - 1] > 0:
+        ttc = max(0.0, float(times[kc]))
+    else:
+        g0, g1 = gap[kc - 1], gap[kc]
+        fraction = g0 / (g0 - g1) if g1 < g0 else 1.0
+        ttc = float(times[kc - 1] + min(max(fraction, 0.0), 1.0) * layout.step)
+    if not math.isfinite(ttc):  # pragma: no cover - defensive
+        raise SumoError(f"no time to collision from the gap {gap[kc - 1]!r} -> {gap[kc]!r}")
+    return CutInOutcome(True, ttc, float(after[i_min]), float(times[k0 + i_min]), "sumo")
