@@ -60,6 +60,7 @@ __all__ = [
     "UNPACKED_SUMO_TASK",
     "UNPACKED_SUMO_CHUNK",
     "MAX_WORKER_DEATHS",
+    "MAX_FLUSH_INTERVAL_S",
     "BatchError",
     "BatchProgress",
     "BatchSummary",
@@ -79,7 +80,7 @@ DEFAULT_TASKS: dict[str, Callable[[list[RunRequest]], list[dict]]] = {
 #: The SUMO task with ``packing=False``: one simulation per run.
 UNPACKED_SUMO_TASK = sumo_chunk
 #: Largest chunk per engine: vectorized analytic runs and packed SUMO runs go
-#: in large chunks (one packed simulation holds up to 250 cut-ins); chunks are
+#: in large chunks (one packed simulation holds up to 256 cut-ins); chunks are
 #: also cut to at least four per worker, to balance the load.
 DEFAULT_CHUNK_SIZES = {"analytic": 2000, "sumo": 200}
 #: Largest SUMO chunk without packing (little is lost when a worker dies).
@@ -334,19 +335,34 @@ def _chunk_sizes(spec: SweepSpec, n_todo: int, slots: int, limits: dict[str, int
 # --------------------------------------------------------------------------- writer
 
 
+#: The flush interval grows with the batch's age (a tenth of it) up to this (s), so that a
+#: long batch does not write thousands of tiny parts.
+MAX_FLUSH_INTERVAL_S = 30.0
+
+
 class _Writer:
-    """Buffers finished rows and writes them as atomic parts."""
+    """Buffers finished rows and writes them as atomic parts.
+
+    Rows are written when ``max_rows`` are buffered, or when the oldest is
+    ``interval`` old: ``interval_s`` at first, a tenth of the batch's age
+    later, at most :data:`MAX_FLUSH_INTERVAL_S`.
+    """
 
     def __init__(self, folder: ResultsFolder, schema, session: int, interval_s: float, max_rows: int):
         self.folder = folder
         self.schema = schema
         self.session = session
-        self.interval_s = interval_s
+        self.min_interval_s = interval_s
         self.max_rows = max_rows
         self.rows: list[dict] = []
         self.trajectories: dict[str, list[pd.DataFrame]] = {}
         self.serial = 0
-        self.last = time.monotonic()
+        self.started = self.last = time.monotonic()
+
+    @property
+    def interval_s(self) -> float:
+        age = time.monotonic() - self.started
+        return max(self.min_interval_s, min(MAX_FLUSH_INTERVAL_S, 0.1 * age))
 
     def add(self, row: dict[str, Any], trajectory: pd.DataFrame | None) -> None:
         self.rows.append(row)
@@ -451,7 +467,7 @@ def run_batch(
     tasks: dict[str, Callable[[list[RunRequest]], list[dict]]] | None = None,
     chunk_sizes: dict[str, int] | None = None,
     progress: BatchProgress | None = None,
-    flush_interval_s: float = 5.0,
+    flush_interval_s: float = 2.0,
     max_part_rows: int = 20_000,
     connect_timeout_s: float = 30.0,
     packing: bool = True,
@@ -478,8 +494,10 @@ def run_batch(
         Largest chunk per engine; default :data:`DEFAULT_CHUNK_SIZES`.
     progress : BatchProgress, optional
     flush_interval_s : float
-        Finished rows are written at least this often (s): a killed driver
-        loses at most this much finished work.
+        Finished rows are written this often (s) at first; the interval grows
+        to a tenth of the batch's age, at most :data:`MAX_FLUSH_INTERVAL_S`. A
+        killed driver loses at most one interval of finished work (an
+        interrupt loses none).
     max_part_rows : int
         Rows per Parquet part at most.
     connect_timeout_s : float

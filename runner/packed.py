@@ -57,8 +57,12 @@ from sumo_scenarios.sumo_inputs import FOLLOWER_LANE, ScenarioLayout, scenario_l
 
 __all__ = ["PackedRun", "pack_key", "run_cutins_packed", "MAX_PACK"]
 
-#: Most cut-ins per simulation (lanes of the edge: twice as many).
-MAX_PACK = 250
+#: Most cut-ins per simulation.
+MAX_PACK = 256
+#: Fewest roads of a packed network: the network has the next power of two of
+#: roads at or above the number of cut-ins (spare roads stay empty), so a few
+#: cached networks serve every pack size.
+_MIN_ROADS = 8
 _LANE_CHANGE_HOLD_MARGIN = 10.0
 #: Distance (m) between the parallel roads (far beyond any sensor or collision check across roads).
 _ROAD_SPACING = 30.0
@@ -229,7 +233,7 @@ def run_cutins_packed(scenarios: Sequence[Scenario]) -> list[PackedRun]:
         routes = directory / "packed.rou.xml"
         routes.write_text(_routes(inputs.routes.read_text(), layouts))
         network = _road_network(
-            len(layouts),
+            max(_MIN_ROADS, 1 << (len(layouts) - 1).bit_length()),
             max(layout.road.length for layout in layouts),
             max(layout.road.speed_limit for layout in layouts),
             first.road.lane_width,

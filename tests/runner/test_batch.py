@@ -32,6 +32,7 @@ TIMING = ["wall_time_s"]
 
 SMALL = """\
 name = "small"
+engines = ["analytic", "sumo"]
 [base]
 scenario = "aggressive"
 [base.set]
@@ -76,7 +77,7 @@ def cluster():
 
 @pytest.fixture(scope="module")
 def small_local(tmp_path_factory):
-    """The small sweep with the real analytic engine on a local pool of two processes."""
+    """The small sweep on both engines on a local pool of two processes."""
     tmp = tmp_path_factory.mktemp("small")
     spec = load_sweep(write(tmp, SMALL))
     return spec, run_batch(spec, tmp / "local", jobs=2)
@@ -85,7 +86,7 @@ def small_local(tmp_path_factory):
 def test_every_run_has_one_row_with_the_contract_columns(small_local):
     spec, summary = small_local
     results = summary.results
-    assert summary.n_ok == spec.n_runs == 16 and summary.n_failed == 0
+    assert summary.n_ok == spec.n_runs == 32 and summary.n_failed == 0
     assert sorted(results["key"]) == sorted(r.key for r in expand_runs(spec))
     for column in (
         "key",
@@ -103,18 +104,21 @@ def test_every_run_has_one_row_with_the_contract_columns(small_local):
         "software_version",
     ):
         assert column in results.columns
-    assert set(results["status"]) == {"ok"} and set(results["engine"]) == {"analytic"}
+    assert set(results["status"]) == {"ok"} and set(results["engine"]) == {"analytic", "sumo"}
 
 
-def test_rows_match_the_engine_called_directly(small_local):
-    # Reference: analysis.exact.evaluate on each resolved scenario, in this process.
+def test_rows_match_the_engines_called_directly(small_local):
+    # Reference: analysis.exact.evaluate and runner.simulation.run_cutin on each resolved
+    # scenario, in this process (the batch vectorizes the one and packs the other).
     from analysis.exact import evaluate
+    from runner.simulation import run_cutin
     from sumo_scenarios.files import scenario_from_dict
 
     spec, summary = small_local
     rows = summary.results.set_index("key")
+    engines = {"analytic": evaluate, "sumo": lambda s: run_cutin(s).outcome}
     for run in expand_runs(spec):
-        outcome = evaluate(scenario_from_dict(run.scenario_dict(spec.base))).to_json()
+        outcome = engines[run.engine](scenario_from_dict(run.scenario_dict(spec.base))).to_json()
         row = rows.loc[run.key]
         assert bool(row["collision"]) == outcome["collision"]
         assert row["min_gap"] == outcome["min_gap"]  # same code, same inputs: bit-identical
@@ -274,10 +278,11 @@ def test_manifest_records_the_sweep_and_versions(small_local):
     spec, summary = small_local
     manifest = ResultsFolder(summary.out_dir).read_manifest()
     assert manifest["sweep_source"] == spec.path.read_text()
-    assert manifest["sweep"]["n_runs"] == 16 and manifest["axes"] == ["sensing.delay"]
+    assert manifest["sweep"]["n_runs"] == 32 and manifest["axes"] == ["sensing.delay"]
     assert {"cutin-acc", "python", "numpy", "eclipse-sumo", "libsumo", "dask"} <= set(manifest["software"])
     (session,) = manifest["sessions"]
-    assert session["status"] == "finished" and session["ok"] == 16 and session["backend"] == "local"
+    assert session["status"] == "finished" and session["ok"] == 32 and session["backend"] == "local"
+    assert manifest["sumo_version"] == "1.28.0"
 
 
 def test_trajectories_are_kept_per_run(tmp_path):
