@@ -15,7 +15,9 @@ The wall time includes everything a user waits for (pool start, expansion,
 Parquet writes). Prints runs per second for each, the scaling ratio 2 jobs /
 1 job per mode, the targets (≥ 100 runs/s with 2 jobs, scaling ≥ 1.7×), the
 time of one run inside a worker (median of ``wall_time_s``; for a packed run
-its share of the simulation) and whether every batch gave identical results.
+its share of the simulation), the CPU the worker processes got (their CPU
+time over the wall time: 2.0 means two full cores; on a shared machine the
+scaling cannot exceed it) and whether every batch gave identical results.
 
 Run: ``python benchmarks/batch.py [--runs 2000] [--jobs 1 2] [--modes packed single]``.
 """
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -57,6 +60,12 @@ catalogue = {{ source = "default", n_sets = {n_sets} }}
 """
 
 
+def _children_cpu_s() -> float:
+    """User + system CPU time (s) of the finished child processes (the pool's workers)."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=2000, help="SUMO runs per measurement (default 2000)")
@@ -83,21 +92,25 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="cutin-acc-bench-") as tmp:
         for mode in args.modes:
             for jobs in args.jobs:
+                cpu_before = _children_cpu_s()
                 start = time.perf_counter()
                 summary = run_batch(spec, Path(tmp) / f"{mode}{jobs}", jobs=jobs, packing=mode == "packed")
                 wall = time.perf_counter() - start
+                cores = (_children_cpu_s() - cpu_before) / wall
                 if summary.n_failed:
                     error = summary.results.loc[summary.results.status == "failed", "error"].iloc[0]
                     print(f"  {mode}, jobs {jobs}: {summary.n_failed} runs failed, e.g. {error}")
                 per_run = summary.results["wall_time_s"].median()
-                measured[mode, jobs] = (wall, spec.n_runs / wall, per_run)
+                measured[mode, jobs] = (wall, spec.n_runs / wall, per_run, cores)
                 frames[mode, jobs] = summary.results.drop(columns=["wall_time_s"])
     print()
     print(
-        f"{'mode':>6}  {'jobs':>4}  {'wall (s)':>9}  {'runs/s':>8}  {'one run in a worker (ms, median)':>33}"
+        f"{'mode':>6}  {'jobs':>4}  {'wall (s)':>9}  {'runs/s':>8}  {'one run in a worker (ms)':>25}  "
+        f"{'CPU the workers got (cores)':>28}"
     )
-    for (mode, jobs), (wall, rate, per_run) in measured.items():
-        print(f"{mode:>6}  {jobs:>4}  {wall:>9.1f}  {rate:>8.1f}  {1e3 * per_run:>33.2f}")
+    for (mode, jobs), (wall, rate, per_run, cores) in measured.items():
+        print(f"{mode:>6}  {jobs:>4}  {wall:>9.1f}  {rate:>8.1f}  {1e3 * per_run:>25.2f}  {cores:>28.2f}")
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     print()
     for mode in args.modes:
         if (mode, 1) in measured and (mode, 2) in measured:

@@ -327,9 +327,21 @@ def _chunks(runs: Iterator[RunSpec], sizes: dict[str, int]) -> Iterator[_Chunk]:
 
 
 def _chunk_sizes(spec: SweepSpec, n_todo: int, slots: int, limits: dict[str, int]) -> dict[str, int]:
-    """Chunks no larger than the limits, and at least ~4 per worker slot for balance."""
+    """Chunk size per engine: ~4 chunks per worker slot for balance, within the limits.
+
+    Runs that differ only in parameter set and seed are consecutive in the
+    expansion and share one vectorized analytic call or one packed SUMO
+    simulation; the size is a whole number of such groups when one fits.
+    """
     per_slot = max(1, math.ceil(n_todo / max(1, 4 * slots)))
-    return {e: max(1, min(limits[e], per_slot)) for e in spec.engines}
+    group = len(spec.seeds) * (len(spec.catalogue.indices) if spec.catalogue is not None else 1)
+    sizes = {}
+    for engine in spec.engines:
+        size = max(1, min(limits[engine], per_slot))
+        if group <= limits[engine]:
+            size = min(limits[engine] // group, max(1, round(size / group))) * group
+        sizes[engine] = size
+    return sizes
 
 
 # --------------------------------------------------------------------------- writer

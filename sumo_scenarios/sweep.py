@@ -715,11 +715,22 @@ def _generate(spec: SweepSpec, cases: tuple[_Case, ...], sets: list[tuple]) -> I
 
 
 def spec_fingerprint(spec: SweepSpec) -> str:
-    """A key of everything that decides the runs (not the file's name, path or comments)."""
-    described = spec.describe()
-    for label in ("name", "path"):
-        described.pop(label)
+    """A key of everything that decides the runs and their rows.
+
+    The resolved base scenario (without its name), the axes and their values,
+    the parameter sets swept (their values), the seeds, the engines and what
+    is kept; not the sweep's name, file, comments or the spelling of keys.
+    """
+    base = {k: v for k, v in spec.base.items() if k != "name"}
+    sets = None
     if spec.catalogue is not None:
-        described["catalogue"]["sets"] = [spec.catalogue.controller(i) for i in spec.catalogue.indices]
-        described["catalogue"].pop("path")
+        sets = [[i, spec.catalogue.controller(i)] for i in spec.catalogue.indices]
+    described = {
+        "base": base,
+        "axes": [[a.key, list(a.values)] for a in spec.axes],
+        "catalogue": sets,
+        "seeds": list(spec.seeds),
+        "engines": list(spec.engines),
+        "keep": spec.keep,
+    }
     return _digest(_canonical_json(described))

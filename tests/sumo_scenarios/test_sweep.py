@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from sumo_scenarios.files import ScenarioError, load_catalogue, load_scenario
+from sumo_scenarios.files import ScenarioError, load_catalogue, load_scenario, resolve_scenario_path
 from sumo_scenarios.sweep import expand_runs, input_columns, load_sweep, parse_sweep, spec_fingerprint
 
 REPO = Path(__file__).resolve().parents[2]
@@ -218,3 +218,13 @@ def test_missing_sweep_file_names_the_file(tmp_path):
 def test_parse_sweep_without_a_file_uses_the_working_folder():
     spec = parse_sweep(BASE + "[axes]\nsensing.delay = [0.1]\n")
     assert spec.name == "sweep" and spec.path is None and spec.n_runs == 1
+
+
+def test_the_base_as_a_renamed_copy_is_the_same_sweep(tmp_path):
+    shipped = sweep("[base]\nscenario = 'aggressive'\n[axes]\nsensing.delay = [0.0, 0.3]\n", tmp_path)
+    text = resolve_scenario_path("aggressive").read_text()
+    (tmp_path / "mine.toml").write_text(text.replace('name = "aggressive"', 'name = "my-copy"'))
+    copy = sweep("[base]\nscenario = 'mine.toml'\n[axes]\nsensing.delay = [0.0, 0.3]\n", tmp_path, "c.toml")
+    assert copy.base["name"] == "my-copy"
+    assert spec_fingerprint(copy) == spec_fingerprint(shipped)
+    assert [r.key for r in expand_runs(copy)] == [r.key for r in expand_runs(shipped)]
