@@ -84,7 +84,7 @@ def main() -> int:
 
     spec = parse_sweep(sweep_text(args.runs))
     print(
-        f"{spec.n_runs} SUMO runs (aggressive cut-in, step 0.1 s), one simulation per run; "
+        f"{spec.n_runs} SUMO runs (aggressive cut-in, step 0.1 s); "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start"
     )
     measured = {}
