@@ -65,7 +65,7 @@ def add_parser(subparsers) -> None:
         "--no-packing",
         action="store_true",
         help="one SUMO simulation per run (default: cut-ins sharing time grid, sensing and response "
-        "are packed into shared simulations, with identical results and about 10x the throughput)",
+        "are packed into shared simulations, with identical results and 3-8x the throughput)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
