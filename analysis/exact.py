@@ -93,6 +93,23 @@ class InitialConditions:
     def __len__(self) -> int:
         return int(self.follower_speed.shape[0])
 
+    def apply(self, base: Scenario, g: int) -> Scenario:
+        """``base`` with initial condition ``g``."""
+        return replace(
+            base,
+            follower_speed=float(self.follower_speed[g]),
+            leader=replace(
+                base.leader,
+                spacing_deviation=float(self.leader_spacing_deviation[g]),
+                speed_difference=float(self.leader_speed_difference[g]),
+            ),
+            cutin=replace(
+                base.cutin,
+                spacing_deviation=float(self.cutin_spacing_deviation[g]),
+                speed_difference=float(self.cutin_speed_difference[g]),
+            ),
+        )
+
     @classmethod
     def of(cls, scenario: Scenario) -> InitialConditions:
         """The scenario's own initial condition (G = 1)."""

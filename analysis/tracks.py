@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Track", "TrackBank", "build_track"]
+__all__ = ["Track", "TrackBank", "build_track", "scenario_tracks", "timing_of"]
 
 
 @dataclass(frozen=True)
@@ -196,3 +196,30 @@ class TrackBank:
         dt = t - t0
         a = self.accels[g, i]
         return self.positions[g, i] + self.speeds[g, i] * dt + 0.5 * a * dt**2, self.speeds[g, i] + a * dt, a
+
+
+def scenario_tracks(scenario) -> tuple[Track, Track]:
+    """The original leader's and the cut-in vehicle's tracks of a :class:`~sumo_scenarios.scenario.Scenario`.
+
+    Positions are fronts (m) with the follower's front at 0 at ``time.start``.
+    """
+    s = scenario
+    v0 = s.follower_speed
+    t0, t1 = s.time.start, s.time.end
+    return (
+        build_track(s.initial_spacing("leader"), v0 + s.leader.speed_difference, s.leader.accel, t0, t1),
+        build_track(s.initial_spacing("cutin"), v0 + s.cutin.speed_difference, s.cutin.accel, t0, t1),
+    )
+
+
+def timing_of(scenario) -> dict:
+    """Keyword arguments of the solvers that a scenario fixes: horizon, delay, switch, response."""
+    s = scenario
+    return {
+        "t_start": s.time.start,
+        "t_end": s.time.end,
+        "delay": s.sensing.delay,
+        "switch_time": s.sensing.switch_time,
+        "mode": s.response.mode,
+        "max_braking": s.response.max_braking,
+    }

@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from acc_controller.parameters import ResponseParams, SensingParams  # noqa: E402
 from analysis.exact import InitialConditions, evaluate_configurations, solve  # noqa: E402
-from analysis.tracks import build_track  # noqa: E402
+from analysis.tracks import scenario_tracks, timing_of  # noqa: E402
 from sumo_scenarios.files import load_catalogue, load_scenario  # noqa: E402
 from tests.analysis.dde_reference import solve_reference  # noqa: E402
 
@@ -40,23 +40,10 @@ def grid() -> InitialConditions:
 
 
 def reference_route(s, rtol):
-    v0 = s.follower_speed
-    t0, t1 = s.time.start, s.time.end
-    ref = solve_reference(
-        s.controller,
-        v0,
-        build_track(s.initial_spacing("leader"), v0 + s.leader.speed_difference, s.leader.accel, t0, t1),
-        build_track(s.initial_spacing("cutin"), v0 + s.cutin.speed_difference, s.cutin.accel, t0, t1),
-        t_start=t0,
-        t_end=t1,
-        delay=s.sensing.delay,
-        switch_time=s.sensing.switch_time,
-        mode=s.response.mode,
-        max_braking=s.response.max_braking,
-        rtol=rtol,
-        atol=rtol,
+    leader, cutin = scenario_tracks(s)
+    return solve_reference(
+        s.controller, s.follower_speed, leader, cutin, **timing_of(s), rtol=rtol, atol=rtol
     )
-    return ref
 
 
 def main() -> None:
@@ -92,15 +79,7 @@ def main() -> None:
         for _ in range(args.sample):
             s = scenarios[rng.integers(len(scenarios))]
             m, g = rng.integers(len(catalogue)), rng.integers(len(conditions))
-            case = replace(
-                s,
-                controller=catalogue.params(m),
-                cutin=replace(
-                    s.cutin,
-                    spacing_deviation=float(conditions.cutin_spacing_deviation[g]),
-                    speed_difference=float(conditions.cutin_speed_difference[g]),
-                ),
-            )
+            case = replace(conditions.apply(s, g), controller=catalogue.params(m))
             t1 = time.perf_counter()
             ivp = reference_route(case, 1e-10)
             ivp_pos = np.array([ivp(t)[0] for t in times])

@@ -48,15 +48,7 @@ def main() -> None:
     sumo = {}
     for m in range(len(catalogue)):
         for g in range(len(conditions)):
-            case = replace(
-                base,
-                controller=catalogue.params(m),
-                cutin=replace(
-                    base.cutin,
-                    spacing_deviation=float(conditions.cutin_spacing_deviation[g]),
-                    speed_difference=float(conditions.cutin_speed_difference[g]),
-                ),
-            )
+            case = replace(conditions.apply(base, g), controller=catalogue.params(m))
             run = run_cutin(case)
             sumo[m, g] = (run.outcome, _sumo_columns(run))
     t_sumo = time.perf_counter() - t0

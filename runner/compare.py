@@ -211,21 +211,7 @@ def ensemble_comparison(
     done = 0
     for m in range(len(catalogue)):
         for g in range(len(conditions)):
-            case = replace(
-                base,
-                controller=catalogue.params(m),
-                follower_speed=float(conditions.follower_speed[g]),
-                leader=replace(
-                    base.leader,
-                    spacing_deviation=float(conditions.leader_spacing_deviation[g]),
-                    speed_difference=float(conditions.leader_speed_difference[g]),
-                ),
-                cutin=replace(
-                    base.cutin,
-                    spacing_deviation=float(conditions.cutin_spacing_deviation[g]),
-                    speed_difference=float(conditions.cutin_speed_difference[g]),
-                ),
-            )
+            case = replace(conditions.apply(base, g), controller=catalogue.params(m))
             sumo = run_cutin(case).outcome
             a_gap = float(analytic.min_gap[m, g])
             rows.append(

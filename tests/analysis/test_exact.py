@@ -14,7 +14,7 @@ from acc_controller.parameters import ControllerParams, SensingParams
 from analysis.chain import solve_chain
 from analysis.exact import InitialConditions, evaluate, evaluate_catalogue, evaluate_many, solve
 from analysis.kernel import KernelTable, tabulate_fundamental
-from analysis.tracks import build_track
+from analysis.tracks import scenario_tracks, timing_of
 from sumo_scenarios.files import load_catalogue, load_scenario
 from sumo_scenarios.scenario import Manoeuvre
 from tests.analysis.dde_reference import solve_reference
@@ -22,23 +22,8 @@ from tests.analysis.dde_reference import solve_reference
 
 def _reference_for(scenario):
     """solve_ivp reference of a scenario: ``t -> [p_f, v_f, a_f]``."""
-    s = scenario
-    v0 = s.follower_speed
-    t0, t1 = s.time.start, s.time.end
-    leader = build_track(s.initial_spacing("leader"), v0 + s.leader.speed_difference, s.leader.accel, t0, t1)
-    cutin = build_track(s.initial_spacing("cutin"), v0 + s.cutin.speed_difference, s.cutin.accel, t0, t1)
-    return solve_reference(
-        s.controller,
-        v0,
-        leader,
-        cutin,
-        t_start=t0,
-        t_end=t1,
-        delay=s.sensing.delay,
-        switch_time=s.sensing.switch_time,
-        mode=s.response.mode,
-        max_braking=s.response.max_braking,
-    )
+    leader, cutin = scenario_tracks(scenario)
+    return solve_reference(scenario.controller, scenario.follower_speed, leader, cutin, **timing_of(scenario))
 
 
 def _random_stable_sets(n: int, seed: int) -> list[ControllerParams]:
@@ -143,16 +128,7 @@ def test_vectorized_equals_single_evaluations():
     out = evaluate_catalogue(base, catalogue, conditions)
     for m in range(4):
         for g in range(3):
-            single = replace(
-                base,
-                controller=catalogue.params(m),
-                cutin=replace(
-                    base.cutin,
-                    spacing_deviation=float(conditions.cutin_spacing_deviation[g]),
-                    speed_difference=float(conditions.cutin_speed_difference[g]),
-                ),
-            )
-            one = evaluate(single)
+            one = evaluate(replace(conditions.apply(base, g), controller=catalogue.params(m)))
             assert one.collision == bool(out.collision[m, g])
             assert abs(one.min_gap - out.min_gap[m, g]) < 1e-9
     many = evaluate_many([replace(base, controller=catalogue.params(m)) for m in range(4)])
@@ -200,19 +176,9 @@ def test_chain_solver_agrees_with_superposition():
     """Two exact methods of this package (segment-wise expm vs tabulated superposition)."""
     s = load_scenario("aggressive", {"sensing.anticipation": 0.45})
     sol = solve(s)
-    v0 = s.follower_speed
-    t0, t1 = s.time.start, s.time.end
+    leader, cutin = scenario_tracks(s)
     chain = solve_chain(
-        ParameterCatalogue.from_params(s.controller),
-        v0,
-        build_track(s.initial_spacing("leader"), v0 + s.leader.speed_difference, s.leader.accel, t0, t1),
-        build_track(s.initial_spacing("cutin"), v0 + s.cutin.speed_difference, s.cutin.accel, t0, t1),
-        t_start=t0,
-        t_end=t1,
-        delay=s.sensing.delay,
-        switch_time=s.sensing.switch_time,
-        mode=s.response.mode,
-        max_braking=s.response.max_braking,
+        ParameterCatalogue.from_params(s.controller), s.follower_speed, leader, cutin, **timing_of(s)
     )
     np.testing.assert_allclose(chain.follower_on(sol.t)[:, 0], sol.follower_position, rtol=0, atol=1e-9)
 
@@ -233,7 +199,7 @@ def test_ttc_is_a_root_of_the_gap_to_1e_9_s():
     ref = _reference_for(s)
     from scipy.optimize import brentq
 
-    track = build_track(s.initial_spacing("cutin"), 15.0, s.cutin.accel, s.time.start, s.time.end)
+    _, track = scenario_tracks(s)
 
     def gap(t):
         return track.state(np.array([t]))[0][0] - ref(t)[0] - s.vehicle.length
