@@ -379,6 +379,11 @@ def write_sumo_inputs(
         outputs["collisions"] = directory / "collisions.xml"
     routes = directory / "cutin.rou.xml"
     config = directory / "cutin.sumocfg"
+    # Remove files of an earlier run first: on ext4 (auto_da_alloc) truncating an
+    # existing file forces a flush of its data, ~4 ms per file, 30 times the cost of
+    # writing a new one; SUMO's outputs (error log, FCD, ...) would hit the same.
+    for stale in (routes, config, *outputs.values()):
+        stale.unlink(missing_ok=True)
     routes.write_text(_routes_xml(scenario, layout, ssm))
 
     def rel(path: Path) -> str:
