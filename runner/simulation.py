@@ -49,7 +49,14 @@ from runner.session import Session, SumoError, sumo_exceptions
 from sumo_scenarios.scenario import Scenario
 from sumo_scenarios.sumo_inputs import ROLES, ScenarioLayout, scenario_layout, write_sumo_inputs
 
-__all__ = ["SumoRun", "SumoCollision", "run_cutin", "TRAJECTORY_COLUMNS", "PREDICTORS"]
+__all__ = [
+    "SumoRun",
+    "SumoCollision",
+    "run_cutin",
+    "scenario_layout_checked",
+    "TRAJECTORY_COLUMNS",
+    "PREDICTORS",
+]
 
 logger = logging.getLogger(__name__)
 

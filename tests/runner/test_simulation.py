@@ -192,3 +192,28 @@ def test_bad_options(table1, kwargs, match):
 def test_not_a_scenario():
     with pytest.raises(ParameterError, match=r"scenario must be a Scenario, got dict"):
         run_cutin({"name": "x"})
+
+
+def test_sumo_realises_the_followers_commanded_speed_at_every_step(aggressive, tmp_path):
+    # The cut-in scenario driven step by step as run_cutin does; reference: SUMO's
+    # getSpeed of the follower after each step, which must equal the plugin's
+    # command to the bit (speed mode 32).
+    from runner.manoeuvres import ScriptedManoeuvres
+    from runner.plugin import AccPlugin
+    from sumo_scenarios.sumo_inputs import write_sumo_inputs
+
+    inputs = write_sumo_inputs(aggressive, tmp_path)
+    with Session(inputs.sumo_args()) as s:
+        conn = s.conn
+        conn.simulationStep()
+        conn.vehicle.setLaneChangeMode("follower", 0)
+        manoeuvres = ScriptedManoeuvres(conn, aggressive, inputs.layout)
+        plugin = AccPlugin(conn, aggressive.controller, aggressive.sensing, vehicles=["follower"])
+        plugin.schedule_cutin("follower", "cutin", -inputs.layout.start)
+        differences = []
+        for k in range(inputs.layout.n_steps):
+            (commanded,) = plugin.step()
+            manoeuvres.command(k)
+            conn.simulationStep()
+            differences.append(conn.vehicle.getSpeed("follower") - commanded)
+    assert max(map(abs, differences)) == 0.0
