@@ -12,6 +12,11 @@ The 1,000 sets are drawn from the distribution of the shipped catalogue
 
 Each method is timed ``--repeat`` times (best reported; the machine is
 shared). Run: ``python benchmarks/stability.py [--sets 1000] [--delay 0.3] [--repeat 3]``.
+
+``--tables`` also prints the README's tables: the agreement of the two
+methods on the shipped catalogue (θ = 0..0.3 s, then longer delays with and
+without the delay continuation), and the series' spacing error against the
+exact engine as a function of the number of roots.
 """
 
 from __future__ import annotations
@@ -27,7 +32,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from analysis.stability import stability_lambertw, stability_spectral  # noqa: E402
+from acc_controller.parameters import SensingParams  # noqa: E402
+from analysis.exact import solve  # noqa: E402
+from analysis.series import series_solution  # noqa: E402
+from analysis.stability import AGREEMENT_DELAYS, compare_at, stability_lambertw, stability_spectral  # noqa: E402
+from sumo_scenarios.files import load_catalogue, load_scenario  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("make_catalogue", ROOT / "scripts" / "make_catalogue.py")
 _make = importlib.util.module_from_spec(_spec)
@@ -46,11 +55,75 @@ def _best(fn, repeat):
     return min(times), result
 
 
+def agreement_tables() -> None:
+    """The two methods on the shipped catalogue."""
+    catalogue = load_catalogue()
+    print(
+        "\n| θ (s) | stable (spectral) | stable (Lambert W) | verdicts agree | rightmost roots agree "
+        "| max abs Δσ (1/s) | max residual | S_0 / S_1 / S_-1 hold the rightmost root | listed |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for delay in AGREEMENT_DELAYS:
+        sp, lw, row = compare_at(catalogue, delay)
+        root = sp.rightmost_root[:, None]
+        holds = [
+            int(
+                ((np.abs(s.eigenvalues - root) < 1e-8) | (np.abs(s.eigenvalues - np.conj(root)) < 1e-8))
+                .any(axis=1)
+                .sum()
+            )
+            for s in lw.solutions
+        ]
+        print(
+            f"| {delay:.2f} | {row.n_stable_spectral} | {row.n_stable_lambertw} | {row.n_verdict_agree} "
+            f"| {row.n_root_agree} | {row.max_abscissa_difference:.1e} | {row.max_residual:.1e} "
+            f"| {' / '.join(map(str, holds))} | {len(row.disagreements)} |"
+        )
+    print("\nlonger delays (continuation 64 steps | none):")
+    for delay in (0.5, 1.0, 1.5, 2.0, 3.0):
+        for steps in (64, 0):
+            _, _, row = compare_at(catalogue, delay, continuation_steps=steps)
+            print(
+                f"  θ = {delay:g} s, continuation {steps:>2}: {row.n_stable_spectral} stable, "
+                f"verdicts agree {row.n_verdict_agree}, roots agree {row.n_root_agree}, listed "
+                f"{[(d.set_index, d.kind) for d in row.disagreements]}"
+            )
+            for d in row.disagreements:
+                print(f"      set {d.set_index}: {d.explanation}")
+
+
+def series_table() -> None:
+    """Max spacing error (m) of the series against analysis.exact."""
+    cases = [("table1", 0.3, 0.0), ("aggressive", 0.3, 0.0), ("aggressive", 0.3, 0.2), ("table1", 0.1, 0.0)]
+    print("\nmax |spacing error| (m) for t >= θ  [and for t >= t_start + θ]")
+    print("| roots | " + " | ".join(f"{n} θ={d:g} φ={p:g}" for n, d, p in cases) + " |")
+    print("|---" * (len(cases) + 1) + "|")
+    rows: dict[int, list[str]] = {}
+    for name, delay, phi in cases:
+        from dataclasses import replace
+
+        scenario = replace(load_scenario(name), sensing=SensingParams(delay=delay, anticipation=phi))
+        t = np.linspace(scenario.time.start, scenario.time.end, 1201)
+        exact = solve(scenario, t)
+        ref = exact.cutin_position - exact.follower_position
+        for n in (2, 4, 6, 10, 20, 40):
+            sol = series_solution(scenario, t, n)
+            err = np.abs(sol.spacing - ref)
+            rows.setdefault(sol.n_terms, []).append(
+                f"{err[t >= delay].max():.1e} [{err[t >= scenario.time.start + delay].max():.1e}]"
+            )
+    for n, cells in rows.items():
+        print(f"| {n} | " + " | ".join(cells) + " |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sets", type=int, default=1000)
     parser.add_argument("--delay", type=float, default=0.3)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument(
+        "--tables", action="store_true", help="also print the README's agreement and series tables"
+    )
     args = parser.parse_args()
     catalogue = _make.make_catalogue(args.sets, SEED)
 
@@ -76,6 +149,9 @@ def main() -> None:
     print(
         f"stable: {sp.n_stable} (spectral), {lw.n_stable} (Lambert W); verdicts agree {agree}, rightmost roots agree {same_root}"
     )
+    if args.tables:
+        agreement_tables()
+        series_table()
 
 
 if __name__ == "__main__":
