@@ -26,9 +26,11 @@ def add_parser(subparsers) -> None:
             "Lambert W rule (rightmost eigenvalue of S_k over branches k = 0, ±1; residual of "
             "every branch checked) and/or by Chebyshev collocation of the infinitesimal "
             "generator refined by Newton (with a completeness bound). With --method both (the "
-            "default) every set where the two differ is listed with the reason. Also reports "
-            "each set's delay margin: the largest delay up to which it stays stable "
-            "(null in JSON when it is stable for every delay)."
+            "default) every set where the two differ is listed with the reason; each set's "
+            "stable and rightmost_real are then the spectral method's (it carries a completeness "
+            "bound) and its 'lambertw' and 'spectral' objects hold both. Also reports each set's "
+            "delay margin (s): the largest delay up to which it stays stable. A set unstable "
+            "without delay is an error (no delay margin)."
         ),
     )
     parser.add_argument("--delay", type=float, required=True, metavar="S", help="sensing delay θ (s), >= 0")
