@@ -1,6 +1,9 @@
-"""The ACC follower in pure numpy: parameters, catalogue and (later) the N-vehicle controller."""
+"""The ACC follower in pure numpy: parameters, catalogue, delay line, anticipation and the N-vehicle controller."""
 
+from acc_controller.anticipation import IntentPredictor, ScheduledPredictor
 from acc_controller.catalogue import ParameterCatalogue, stable_without_delay
+from acc_controller.controller import NO_TARGET, AccController, SensorReadings, constant_speed_history
+from acc_controller.delay_line import DelayLine, delay_in_steps
 from acc_controller.parameters import (
     DEFAULT_MAX_BRAKING,
     EXAMPLE_CONTROLLER,
@@ -21,4 +24,12 @@ __all__ = [
     "stable_without_delay",
     "DEFAULT_MAX_BRAKING",
     "EXAMPLE_CONTROLLER",
+    "AccController",
+    "SensorReadings",
+    "NO_TARGET",
+    "constant_speed_history",
+    "DelayLine",
+    "delay_in_steps",
+    "ScheduledPredictor",
+    "IntentPredictor",
 ]

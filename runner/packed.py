@@ -19,9 +19,10 @@ the same: the SUMO configuration written by
 :func:`~sumo_scenarios.sumo_inputs.write_sumo_inputs` (the network and routes
 are replaced on the command line), its vType, the vehicles' start states
 from :func:`~sumo_scenarios.sumo_inputs.scenario_layout`, the sequence of
-reads and commands per step, and the outcome rules of
-:mod:`runner.simulation` (collision from SUMO's verdict, TTC interpolated in
-the collision step, minimum gap over ``t >= 0``). The batch adopts packing
+reads and commands per step, the delay-line history before the start
+(:func:`runner.simulation.delay_line_history`) and the outcome rules
+(:mod:`runner.outcome_rules`: collision from SUMO's verdict, TTC interpolated
+in the collision step, minimum gap over ``t >= 0``). The batch adopts packing
 only because the test suite checks that every packed outcome equals the
 single-run outcome exactly (``tests/runner/test_batch_sumo.py``).
 
@@ -31,12 +32,7 @@ be 1 (the batch resolves missed predictions before a run).
 
 from __future__ import annotations
 
-import hashlib
-import math
-import os
-import subprocess
 import tempfile
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,14 +40,15 @@ from pathlib import Path
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
-from acc_controller.controller import constant_speed_history
 from acc_controller.delay_line import delay_in_steps
 from acc_controller.validation import ParameterError
 from analysis.outcome import CutInOutcome
 from runner.manoeuvres import SCRIPTED_SPEED_MODE, scripted_speeds
+from runner.outcome_rules import pair_collision_times, sumo_outcome
 from runner.plugin import AccPlugin
 from runner.session import Session, SumoError, sumo_exceptions
-from sumo_scenarios.network import NetworkBuildError, cache_directory, sumo_binary, sumo_version
+from runner.simulation import SumoCollision, delay_line_history
+from sumo_scenarios.network import build_cached_network
 from sumo_scenarios.scenario import Scenario
 from sumo_scenarios.sumo_inputs import FOLLOWER_LANE, ScenarioLayout, scenario_layout, write_sumo_inputs
 
@@ -66,15 +63,6 @@ _MIN_ROADS = 8
 _LANE_CHANGE_HOLD_MARGIN = 10.0
 #: Distance (m) between the parallel roads (far beyond any sensor or collision check across roads).
 _ROAD_SPACING = 30.0
-#: netconvert options, as for the single-run highway.
-_NETCONVERT_OPTIONS = (
-    "--no-turnarounds",
-    "true",
-    "--offset.disable-normalization",
-    "true",
-    "--no-warnings",
-    "true",
-)
 
 
 @dataclass(frozen=True)
@@ -130,7 +118,10 @@ def _ids(i: int) -> tuple[str, str, str]:
 
 
 def _road_network(n_roads: int, length: float, speed_limit: float, lane_width: float) -> Path:
-    """``n_roads`` parallel straight two-lane roads ``road<i>`` of one length, built once and cached."""
+    """``n_roads`` parallel straight two-lane roads ``road<i>`` of one length, built once and cached.
+
+    Built with the single-run highway's netconvert options (:func:`~sumo_scenarios.network.build_cached_network`).
+    """
     nodes = ["<nodes>"]
     edges = ["<edges>"]
     for i in range(n_roads):
@@ -143,32 +134,7 @@ def _road_network(n_roads: int, length: float, speed_limit: float, lane_width: f
         )
     nodes_xml = "\n".join([*nodes, "</nodes>"]) + "\n"
     edges_xml = "\n".join([*edges, "</edges>"]) + "\n"
-    key = hashlib.sha256(
-        "\n".join([sumo_version(), nodes_xml, edges_xml, " ".join(_NETCONVERT_OPTIONS)]).encode()
-    ).hexdigest()[:16]
-    folder = cache_directory()
-    target = folder / f"roads-{key}.net.xml"
-    if target.exists():
-        return target
-    folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
-        tmp_path = Path(tmp)
-        (tmp_path / "roads.nod.xml").write_text(nodes_xml)
-        (tmp_path / "roads.edg.xml").write_text(edges_xml)
-        out = tmp_path / "roads.net.xml"
-        cmd = [
-            str(sumo_binary("netconvert")),
-            "--node-files", str(tmp_path / "roads.nod.xml"),
-            "--edge-files", str(tmp_path / "roads.edg.xml"),
-            "--output-file", str(out),
-            *_NETCONVERT_OPTIONS,
-        ]  # fmt: skip
-        result = subprocess.run(cmd, capture_output=True, text=True, check=False)
-        if result.returncode != 0 or not out.exists():
-            message = (result.stderr or result.stdout).strip().replace("\n", " | ")
-            raise NetworkBuildError(f"netconvert failed ({result.returncode}): {message}")
-        os.replace(out, target)
-    return target
+    return build_cached_network("roads", nodes_xml, edges_xml)
 
 
 def _routes(template: str, layouts: list[ScenarioLayout]) -> str:
@@ -186,22 +152,6 @@ def _routes(template: str, layouts: list[ScenarioLayout]) -> str:
             )
     lines.append("</routes>")
     return "\n".join(lines) + "\n"
-
-
-def _history(plugin: AccPlugin, layout: ScenarioLayout, switch_time: float, i: int):
-    """As in ``run_cutin``: constant speeds before the start, the sensed vehicle by the switch time."""
-    follower, leader, cutin = _ids(i)
-    ages = layout.step * (1.0 + np.arange(plugin.controller.delay_line.n_slots))
-    v_f = layout.speeds["follower"]
-    cont = {}
-    for role in ("leader", "cutin"):
-        spacing = layout.positions[role] - layout.follower_position
-        cont[role] = constant_speed_history(ages, [spacing], [layout.speeds[role]], [v_f])
-    on_cutin = (layout.start - ages) >= switch_time - 1e-9
-    continuous = np.where(on_cutin[:, None, None], cont["cutin"], cont["leader"])
-    codes = np.where(on_cutin, plugin.target_code(cutin), plugin.target_code(leader))
-    held = np.stack([codes, on_cutin.astype(np.int64)], axis=-1)[:, None, :]
-    return continuous, held
 
 
 def run_cutins_packed(scenarios: Sequence[Scenario]) -> list[PackedRun]:
@@ -296,14 +246,13 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
         switch_times.append(switch_time)
     for i, ((follower, leader, cutin), layout) in enumerate(zip(ids, layouts)):
         initial = cutin if switch_times[i] <= first.start + 1e-9 else leader
-        plugin.attach(
-            [follower], history=_history(plugin, layout, switch_times[i], i), initial_target=initial
-        )
+        history = delay_line_history(plugin, layout, switch_times[i], leader=leader, cutin=cutin)
+        plugin.attach([follower], history=history, initial_target=initial)
 
     n = first.n_steps + 1
     follower_pos = np.empty((n, n_pairs))
     cutin_pos = np.empty((n, n_pairs))
-    collisions: list[tuple[float, str, str]] = []
+    collisions: list[SumoCollision] = []
     get_pos, set_speed = vehicle.getLanePosition, vehicle.setSpeed
     command_index = int(round((first.lane_change_command_time - first.start) / first.step))
     hold = float(times[-1] - times[0]) + _LANE_CHANGE_HOLD_MARGIN
@@ -312,7 +261,7 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
             follower_pos[k, i] = get_pos(follower)
             cutin_pos[k, i] = get_pos(cutin)
         for c in conn.simulation.getCollisions():
-            collisions.append((float(times[k]), c.collider, c.victim))
+            collisions.append(SumoCollision(float(times[k]), c.collider, c.victim, c.type))
         if k == n - 1:
             break
         plugin.step()
@@ -332,33 +281,6 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
     runs = []
     for i, (follower, _, cutin) in enumerate(ids):
         gap = cutin_pos[:, i] - follower_pos[:, i] - layouts[i].length
-        hits = [t for t, a, b in collisions if {a, b} == {follower, cutin} and t >= -1e-9]
-        runs.append(PackedRun(_outcome(layouts[i], gap, hits), version))
+        outcome, _ = sumo_outcome(layouts[i], gap, pair_collision_times(collisions, follower, cutin))
+        runs.append(PackedRun(outcome, version))
     return runs
-
-
-def _outcome(layout: ScenarioLayout, gap: np.ndarray, hit_times: list[float]) -> CutInOutcome:
-    """The rules of ``runner.simulation``: SUMO's collision, TTC in its step, minimum gap over t >= 0."""
-    times = layout.times
-    k0 = layout.cutin_index
-    after = gap[k0:]
-    i_min = int(np.argmin(after))
-    if not hit_times:
-        if np.any(after < 0):
-            warnings.warn(
-                f"the gap follower→cut-in became {after.min():.3g} m but SUMO reported no collision",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-        return CutInOutcome(False, None, float(after[i_min]), float(times[k0 + i_min]), "sumo")
-    t_hit = hit_times[0]
-    kc = int(round((t_hit - layout.start) / layout.step))
-    if kc <= k0 or not gap[kc - 1] > 0:
-        ttc = max(0.0, float(times[kc]))
-    else:
-        g0, g1 = gap[kc - 1], gap[kc]
-        fraction = g0 / (g0 - g1) if g1 < g0 else 1.0
-        ttc = float(times[kc - 1] + min(max(fraction, 0.0), 1.0) * layout.step)
-    if not math.isfinite(ttc):  # pragma: no cover - defensive
-        raise SumoError(f"no time to collision from the gap {gap[kc - 1]!r} -> {gap[kc]!r}")
-    return CutInOutcome(True, ttc, float(after[i_min]), float(times[k0 + i_min]), "sumo")

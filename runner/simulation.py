@@ -21,6 +21,10 @@ How the outcome is measured
 
 The gap is ``position(cut-in) - position(follower) - vehicle.length`` from
 SUMO's lane positions (fronts, same straight edge).
+
+These rules are implemented once in :mod:`runner.outcome_rules` and the
+follower's delay-line history before the start in :func:`delay_line_history`;
+the packed runs (:mod:`runner.packed`) use both.
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ from acc_controller.delay_line import delay_in_steps
 from acc_controller.validation import ParameterError
 from analysis.outcome import CutInOutcome
 from runner.manoeuvres import ScriptedManoeuvres
+from runner.outcome_rules import pair_collision_times, sumo_outcome
 from runner.plugin import AccPlugin
 from runner.session import Session, SumoError, sumo_exceptions
 from sumo_scenarios.scenario import Scenario
@@ -54,6 +59,7 @@ __all__ = [
     "SumoCollision",
     "run_cutin",
     "scenario_layout_checked",
+    "delay_line_history",
     "TRAJECTORY_COLUMNS",
     "PREDICTORS",
 ]
@@ -152,8 +158,42 @@ class SumoRun:
         return (c - f - self.vehicle_length).rename("gap")
 
 
-def _history(plugin: AccPlugin, layout: ScenarioLayout, switch_time: float) -> tuple[np.ndarray, np.ndarray]:
-    """Delay-line history before the start: constant speeds, the sensed vehicle by the switch time."""
+def delay_line_history(
+    plugin: AccPlugin,
+    layout: ScenarioLayout,
+    switch_time: float,
+    *,
+    leader: str = "leader",
+    cutin: str = "cutin",
+) -> tuple[np.ndarray, np.ndarray]:
+    """Delay-line history of one follower before the start, for :meth:`AccPlugin.attach`.
+
+    Before ``time.start`` every vehicle drove at its start speed
+    (:func:`~acc_controller.controller.constant_speed_history`); the sensor
+    reported the original leader, and the cut-in vehicle from the switch time
+    on (an anticipation beyond the start puts the switch before it).
+
+    Parameters
+    ----------
+    plugin : AccPlugin
+        The plugin the follower is attached to (its delay line's number of
+        slots and its target codes).
+    layout : ScenarioLayout
+        Start positions and speeds of the three vehicles, start time and step.
+    switch_time : float
+        Paper time (s) from which the sensor reports the cut-in vehicle.
+    leader, cutin : str
+        SUMO ids of the original leader and the cut-in vehicle (the roles by
+        default, as in :func:`run_cutin`).
+
+    Returns
+    -------
+    continuous : ndarray, shape (n_slots, 1, 4)
+        ``[spacing, target_speed, speed, accel]`` of the sample ``k + 1``
+        steps before the start, for ``k`` in ``range(n_slots)``.
+    held : ndarray of int, shape (n_slots, 1, 2)
+        The sensed vehicle's target code and whether it is the cut-in vehicle.
+    """
     n_slots = plugin.controller.delay_line.n_slots
     ages = layout.step * (1.0 + np.arange(n_slots))
     v_f = layout.speeds["follower"]
@@ -164,7 +204,7 @@ def _history(plugin: AccPlugin, layout: ScenarioLayout, switch_time: float) -> t
     sample_times = layout.start - ages
     on_cutin = sample_times >= switch_time - 1e-9
     continuous = np.where(on_cutin[:, None, None], cont["cutin"], cont["leader"])
-    codes = np.where(on_cutin, plugin.target_code("cutin"), plugin.target_code("leader"))
+    codes = np.where(on_cutin, plugin.target_code(cutin), plugin.target_code(leader))
     held = np.stack([codes, on_cutin.astype(np.int64)], axis=-1)[:, None, :]
     return continuous, held
 
@@ -192,40 +232,6 @@ def _parse_ssm(path: Path, start: float) -> pd.DataFrame:
                         }
                     )
     return pd.DataFrame(rows, columns=["begin", "end", "ego", "foe", "measure", "value", "time"])
-
-
-def _outcome(
-    layout: ScenarioLayout, gap: np.ndarray, collisions: list[SumoCollision]
-) -> tuple[CutInOutcome, float | None]:
-    times = layout.times
-    k0 = layout.cutin_index
-    after = gap[k0:]
-    i_min = int(np.argmin(after))
-    pair = {"follower", "cutin"}
-    hits = [c for c in collisions if {c.collider, c.victim} == pair and c.time >= -1e-9]
-    if not hits:
-        if np.any(after < 0):
-            warnings.warn(
-                f"the gap follower→cut-in became {after.min():.3g} m but SUMO reported no collision",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-        return CutInOutcome(False, None, float(after[i_min]), float(times[k0 + i_min]), "sumo"), None
-    t_hit = hits[0].time
-    kc = int(round((t_hit - layout.start) / layout.step))
-    if kc <= k0 or not gap[kc - 1] > 0:
-        ttc = max(0.0, float(times[kc]))
-    else:
-        g0, g1 = gap[kc - 1], gap[kc]
-        fraction = g0 / (g0 - g1) if g1 < g0 else 1.0
-        ttc = float(times[kc - 1] + min(max(fraction, 0.0), 1.0) * layout.step)
-    if not gap[kc] < 1e-9:
-        warnings.warn(
-            f"SUMO reported a follower/cut-in collision at t = {t_hit:.3f} s with a gap of {gap[kc]:.3g} m",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-    return CutInOutcome(True, ttc, float(after[i_min]), float(times[k0 + i_min]), "sumo"), t_hit
 
 
 def _getters(conn) -> tuple:
@@ -424,7 +430,9 @@ def _drive(
     else:
         switch_time, anticipated = 0.0, False
     initial = "cutin" if switch_time <= layout.start + 1e-9 else "leader"
-    plugin.attach(["follower"], history=_history(plugin, layout, switch_time), initial_target=initial)
+    plugin.attach(
+        ["follower"], history=delay_line_history(plugin, layout, switch_time), initial_target=initial
+    )
 
     n = layout.n_steps + 1
     state: list[float] = []  # per step and role: position, speed, lane, lateral offset
@@ -463,7 +471,7 @@ def _drive(
         anticipated = switch_time < -1e-9
 
     gap = position[:, 2] - position[:, 0] - layout.length
-    outcome, t_hit = _outcome(layout, gap, collisions)
+    outcome, t_hit = sumo_outcome(layout, gap, pair_collision_times(collisions, "follower", "cutin"))
     accel = np.zeros_like(speed)
     accel[1:] = np.diff(speed, axis=0) / layout.step
     columns = {

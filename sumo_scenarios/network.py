@@ -11,7 +11,9 @@ system SUMO is assumed. Networks are cached in a user cache directory under a
 name made from a hash of everything that determines the file (the node and
 edge definitions, the netconvert options and the SUMO version), so equal
 requests reuse one file and concurrent processes never see a half-written
-one (the file is written under a temporary name and renamed).
+one (the file is written under a temporary name and renamed). Other
+networks (e.g. the parallel roads of :mod:`runner.packed`) are built and
+cached the same way with :func:`build_cached_network`.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import functools
 import hashlib
 import logging
 import os
+import re
 import subprocess
 import tempfile
 from dataclasses import dataclass
@@ -31,6 +34,7 @@ __all__ = [
     "HighwaySpec",
     "EDGE_ID",
     "highway_network",
+    "build_cached_network",
     "cache_directory",
     "sumo_binary",
     "sumo_version",
@@ -45,6 +49,9 @@ EDGE_ID = "highway"
 #: Environment variable that overrides the cache directory.
 CACHE_ENV = "CUTIN_ACC_CACHE"
 
+
+#: What a network name (the prefix of its cached file name) may contain.
+_NAME = re.compile(r"[A-Za-z0-9_-]+")
 
 #: Networks this process already has: (spec, folder) -> path.
 _BUILT: dict[tuple[HighwaySpec, Path], Path] = {}
@@ -174,35 +181,69 @@ def highway_network(spec: HighwaySpec = HighwaySpec(), cache_dir: Path | str | N
     known = _BUILT.get((spec, folder))
     if known is not None and known.exists():
         return known
-    nodes, edges = spec.nodes_xml(), spec.edges_xml()
+    target = build_cached_network("highway", spec.nodes_xml(), spec.edges_xml(), folder)
+    _BUILT[(spec, folder)] = target
+    return target
+
+
+def build_cached_network(
+    name: str, nodes_xml: str, edges_xml: str, cache_dir: Path | str | None = None
+) -> Path:
+    """Build a ``.net.xml`` file from plain-XML nodes and edges with netconvert, cached by content.
+
+    The file is ``<name>-<hash>.net.xml`` in the cache directory, where the
+    hash covers the SUMO version, both XML texts and the netconvert options:
+    equal requests reuse one file. A new network is built in a temporary
+    directory inside the cache and renamed into place, so concurrent
+    processes never see a half-written file.
+
+    Parameters
+    ----------
+    name : str
+        Prefix of the file name (letters, digits, ``-`` and ``_``), e.g. ``"highway"``.
+    nodes_xml, edges_xml : str
+        netconvert's plain-XML node file (``<nodes>...</nodes>``) and edge file (``<edges>...</edges>``).
+    cache_dir : path, optional
+        Cache directory; default :func:`cache_directory`.
+
+    Returns
+    -------
+    pathlib.Path
+        The network file.
+
+    Raises
+    ------
+    ParameterError
+        If ``name`` is not a plain file-name prefix.
+    NetworkBuildError
+        If netconvert fails (its messages are included).
+    """
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise ParameterError(f"network name must be letters, digits, '-' or '_', got {name!r}")
+    folder = Path(cache_dir) if cache_dir is not None else cache_directory()
     key = hashlib.sha256(
-        "\n".join([sumo_version(), nodes, edges, " ".join(_NETCONVERT_OPTIONS)]).encode()
+        "\n".join([sumo_version(), nodes_xml, edges_xml, " ".join(_NETCONVERT_OPTIONS)]).encode()
     ).hexdigest()[:16]
-    target = folder / f"highway-{key}.net.xml"
+    target = folder / f"{name}-{key}.net.xml"
     if target.exists():
-        _BUILT[(spec, folder)] = target
         return target
     folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
         tmp_path = Path(tmp)
-        (tmp_path / "highway.nod.xml").write_text(nodes)
-        (tmp_path / "highway.edg.xml").write_text(edges)
-        out = tmp_path / "highway.net.xml"
+        nodes, edges, out = (tmp_path / f"{name}.{ext}.xml" for ext in ("nod", "edg", "net"))
+        nodes.write_text(nodes_xml)
+        edges.write_text(edges_xml)
         cmd = [
             str(sumo_binary("netconvert")),
-            "--node-files",
-            str(tmp_path / "highway.nod.xml"),
-            "--edge-files",
-            str(tmp_path / "highway.edg.xml"),
-            "--output-file",
-            str(out),
+            "--node-files", str(nodes),
+            "--edge-files", str(edges),
+            "--output-file", str(out),
             *_NETCONVERT_OPTIONS,
-        ]
+        ]  # fmt: skip
         result = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if result.returncode != 0 or not out.exists():
             message = (result.stderr or result.stdout).strip().replace("\n", " | ")
             raise NetworkBuildError(f"netconvert failed ({result.returncode}): {message}")
         os.replace(out, target)
-    _BUILT[(spec, folder)] = target
-    logger.info("built highway network %s (%s)", target, spec)
+    logger.info("built network %s", target)
     return target
