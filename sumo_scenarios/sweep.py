@@ -1,6 +1,6 @@
 """Sweep files (TOML): a base scenario, axes to vary, engines; expansion into runs.
 
-A sweep file looks like this (every section is described in ``docs/batch.md``)::
+A sweep file looks like this (every section is described in README.md, "Batch sweeps")::
 
     name = "delay-anticipation"
     engines = ["analytic", "sumo"]      # or "analytic" / "sumo"

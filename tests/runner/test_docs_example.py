@@ -1,11 +1,11 @@
-"""The plugin example of docs/microsim.md runs as written."""
+"""The plugin example of README.md (section "Plugin API") runs as written."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-DOC = Path(__file__).resolve().parents[2] / "docs" / "microsim.md"
+DOC = Path(__file__).resolve().parents[2] / "README.md"
 
 
 def test_plugin_example_runs(tmp_path, monkeypatch, capsys):
