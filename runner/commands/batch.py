@@ -54,7 +54,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
-        help="run on a Dask distributed cluster, e.g. tcp://head-node:8786 (see README.md, "On a Dask cluster")",
+        help="run on a Dask distributed cluster, e.g. tcp://head-node:8786 (see README.md, section 'On a Dask cluster')",
     )
     parser.add_argument(
         "--resume",
