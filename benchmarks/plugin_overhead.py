@@ -11,9 +11,14 @@ Two measurements, printed side by side in one run:
    c. for reference, the floor of any external controller: the native run
       plus one ``getLeader`` and one ``setSpeed`` per vehicle and step with
       no computation,
+   d. the same floor with the leader reads batched by a variable
+      subscription: every vehicle subscribed once to ``VAR_LEADER`` with the
+      same look-ahead (``vehicle.subscribeLeader(v, 200)``), one
+      ``vehicle.getAllSubscriptionResults()`` per step, one ``setSpeed`` per
+      vehicle,
 
-   and reports the wall time per step and the ratios b/a and c/a (target
-   b/a <= 2.0).
+   and reports the wall time per step and the ratios b/a, c/a and d/a
+   (target b/a <= 2.0).
 2. **Single cut-in runs per second**, ``run_cutin(table1)`` from start to
    result, sequentially on one core (target >= 50/s), with SUMO's own
    start + close for one such run alongside.
@@ -100,6 +105,14 @@ def _time_steps(args: list[str], mode: str, steps: int) -> tuple[float, float, i
             get_leader, set_speed = _libsumo.vehicle_getLeader, _libsumo.vehicle_setSpeed
             for v in ids:
                 conn.vehicle.setSpeedMode(v, 32)
+        elif mode == "subscribed":
+            from libsumo import _libsumo
+
+            get_all, set_speed = _libsumo.vehicle_getAllSubscriptionResults, _libsumo.vehicle_setSpeed
+            for v in ids:
+                conn.vehicle.setSpeedMode(v, 32)
+                conn.vehicle.subscribeLeader(v, 200.0)
+            key = conn.constants.VAR_LEADER
         for _ in range(10):  # warm up
             conn.simulationStep()
             if plugin is not None:
@@ -113,6 +126,11 @@ def _time_steps(args: list[str], mode: str, steps: int) -> tuple[float, float, i
                 leaders = [get_leader(v, 200.0) for v in ids]
                 for v, _leader in zip(ids, leaders):
                     set_speed(v, SPEED)
+            elif mode == "subscribed":
+                results = get_all()
+                leaders = [results[v][key] for v in ids]
+                for v, _leader in zip(ids, leaders):
+                    set_speed(v, SPEED)
         wall = (time.perf_counter() - start) / steps
         return wall, (time.process_time() - cpu) / steps, conn.vehicle.getIDCount()
 
@@ -121,7 +139,7 @@ def plugin_overhead(steps: int, repeats: int) -> None:
     net = highway_network(HighwaySpec(length=5000.0, lanes=2, speed_limit=33.33))
     with tempfile.TemporaryDirectory() as tmp:
         args = _args(net, _demand(Path(tmp)))
-        times: dict[str, list[float]] = {"native": [], "plugin": [], "floor": []}
+        times: dict[str, list[float]] = {"native": [], "plugin": [], "floor": [], "subscribed": []}
         cpu: dict[str, list[float]] = {mode: [] for mode in times}
         counts: dict[str, int] = {}
         for _ in range(repeats):  # interleaved, so that load on the machine hits all alike
@@ -141,13 +159,16 @@ def plugin_overhead(steps: int, repeats: int) -> None:
         "native": 'a  SUMO native ACC (carFollowModel="ACC")',
         "plugin": "b  plugin (delay 0.3 s, example gains)",
         "floor": "c  native + 1 getLeader + 1 setSpeed per vehicle, no computation",
+        "subscribed": "d  as c, leaders by subscription: 1 getAllSubscriptionResults",
     }
     for mode, label in labels.items():
         print(f"  {label:<66s} {best[mode] * 1e3:7.3f} / {median[mode] * 1e3:7.3f} ms   "
               f"({counts[mode]} vehicles at the end)")  # fmt: skip
     print(f"  ratio b/a = {best['plugin'] / best['native']:.2f} (median {median['plugin'] / median['native']:.2f}, "
           f"CPU time {best_cpu['plugin'] / best_cpu['native']:.2f}), target <= 2.0;  "
-          f"c/a = {best['floor'] / best['native']:.2f} (CPU time {best_cpu['floor'] / best_cpu['native']:.2f})")  # fmt: skip
+          f"c/a = {best['floor'] / best['native']:.2f} (CPU time {best_cpu['floor'] / best_cpu['native']:.2f});  "
+          f"d/a = {best['subscribed'] / best['native']:.2f} "
+          f"(CPU time {best_cpu['subscribed'] / best_cpu['native']:.2f})")  # fmt: skip
 
 
 def runs_per_second(n_runs: int) -> None:

@@ -105,15 +105,36 @@ def _bindings(conn: Any) -> tuple[Any, Any, bool]:
     ``("", -1.0)`` for "no leader" instead of ``None``), which saves a Python
     wrapper call per vehicle and step; with traci the public methods are used.
     """
-    is_libsumo = getattr(conn, "isLibsumo", lambda: False)()
-    if is_libsumo:
+    raw = _raw_libsumo(conn)
+    if raw is not None:
+        return raw.vehicle_getLeader, raw.vehicle_setSpeed, True
+    return conn.vehicle.getLeader, conn.vehicle.setSpeed, False
+
+
+def _raw_libsumo(conn: Any) -> Any:
+    """libsumo's SWIG module when ``conn`` is libsumo, else None."""
+    if getattr(conn, "isLibsumo", lambda: False)():
         try:
             from libsumo import _libsumo
 
-            return _libsumo.vehicle_getLeader, _libsumo.vehicle_setSpeed, True
+            return _libsumo
         except ImportError:  # pragma: no cover - other libsumo layouts
             pass
-    return conn.vehicle.getLeader, conn.vehicle.setSpeed, False
+    return None
+
+
+class _SimulationCalls:
+    """The per-step ``simulation`` queries, as SWIG functions under libsumo (same values, no wrapper)."""
+
+    def __init__(self, conn: Any) -> None:
+        raw = _raw_libsumo(conn)
+        sim = conn.simulation
+        if raw is None:
+            self.time, self.arrived = sim.getTime, sim.getArrivedIDList
+            self.starting_teleport = sim.getStartingTeleportIDList
+        else:
+            self.time, self.arrived = raw.simulation_getTime, raw.simulation_getArrivedIDList
+            self.starting_teleport = raw.simulation_getStartingTeleportIDList
 
 
 @dataclass
@@ -205,6 +226,7 @@ class AccPlugin:
         self._vehicle = conn.vehicle
         self._sim = conn.simulation
         self._get_leader, self._set_speed, self._raw = _bindings(conn)
+        self._calls = _SimulationCalls(conn)
         if not isinstance(params, (ControllerParams, ParameterCatalogue)):
             raise PluginError(f"params must be ControllerParams or a ParameterCatalogue, got {params!r}")
         self.params = params
@@ -399,9 +421,9 @@ class AccPlugin:
         self._drop(gone)
 
     def _update_membership(self) -> None:
-        sim = self._sim
-        arrived = sim.getArrivedIDList()
-        teleporting = sim.getStartingTeleportIDList()
+        sim, calls = self._sim, self._calls
+        arrived = calls.arrived()
+        teleporting = calls.starting_teleport()
         if arrived or teleporting:
             gone = set(arrived)
             suspended = {v for v in teleporting if v in self._row}
@@ -545,7 +567,7 @@ class AccPlugin:
     # ---------------------------------------------------------------- step
     def read(self) -> tuple[SensorReadings, float]:
         """Sense every controlled vehicle's target (one snapshot); returns the readings and the state time."""
-        t = float(self._sim.getTime()) - self.step_length
+        t = float(self._calls.time()) - self.step_length
         if self._last_time is not None:
             elapsed = t - self._last_time
             if elapsed < 0.5 * self.step_length:
@@ -590,9 +612,9 @@ class AccPlugin:
                     lengths[lid[i]] = self._vehicle.getLength(lid[i])
                 length[i] = lengths[lid[i]]
             length[none] = 0.0
+            code.flags.writeable = False  # shared by the steps that hit the cache
             cache = self._leader_cache = (lid, lrow, code, length, none, others)
         _, lrow, code, length, none, others = cache
-        code = code.copy()
         speed = self.controller.speed[lrow]
         if others:
             get_speed, seen = self._vehicle.getSpeed, {}
@@ -606,7 +628,11 @@ class AccPlugin:
             spacing[none] = 0.0
             speed[none] = 0.0
         forced = None
-        if self._schedules:
+        pending = self._schedules and not all(entry.merged for entry in self._schedules.values())
+        if pending or self.intent is not None:
+            # The predictors may override readings: work on a copy of the cached codes.
+            code = code.copy()
+        if pending:
             forced_rows: list[int] = []
             self._apply_schedules(t, lid, code, spacing, speed, forced_rows)
             if forced_rows:
@@ -615,8 +641,10 @@ class AccPlugin:
         if self.intent is not None:
             self._apply_intent(lid, code, spacing, speed)
         last = self._last_target
-        changed = code != last
-        if forced is not None or changed.any():
+        # ``code is last``: the cached codes of the previous step, unchanged (the
+        # usual case); neither array is ever modified in place.
+        if forced is not None or (code is not last and (code != last).any()):
+            changed = code != last
             # A cut-in: the sensed vehicle changed to one closer than the previous one
             # (or a predictor declared it).
             last_spacing = np.where(last != NO_TARGET, self._last_spacing, np.inf)

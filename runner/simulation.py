@@ -249,6 +249,15 @@ def _getters(conn) -> tuple:
     return (v.getLanePosition, v.getSpeed, v.getLaneIndex, v.getLateralLanePosition)
 
 
+def _collisions(conn):
+    """``simulation.getCollisions`` (the SWIG function under libsumo: same objects, no wrapper)."""
+    if getattr(conn, "isLibsumo", lambda: False)():
+        from libsumo import _libsumo as raw
+
+        return raw.simulation_getCollisions
+    return conn.simulation.getCollisions
+
+
 def _stepper(conn):
     """``simulationStep`` without libsumo's step-listener bookkeeping (run_cutin registers none)."""
     if getattr(conn, "isLibsumo", lambda: False)():
@@ -437,18 +446,18 @@ def _drive(
     n = layout.n_steps + 1
     state: list[float] = []  # per step and role: position, speed, lane, lateral offset
     collisions: list[SumoCollision] = []
-    get = _getters(conn)
+    # The recorded state of a step: each getter for each role, in this order.
+    reads = [(g, v) for v in ROLES for g in _getters(conn)]
     step, get_collisions, get_arrived = (
         _stepper(conn),
-        conn.simulation.getCollisions,
+        _collisions(conn),
         conn.simulation.getArrivedNumber,
     )
     lane_width = layout.road.lane_width
     times = layout.times.tolist()
     sensed_cutin_at = None
     for k in range(n):
-        for v in ROLES:
-            state.extend(g(v) for g in get)
+        state.extend([g(v) for g, v in reads])
         for c in get_collisions():
             collisions.append(SumoCollision(times[k], c.collider, c.victim, c.type))
         if k == n - 1:
