@@ -26,7 +26,10 @@ One step
    (the test suite checks this against ``getSpeed`` every step), so reading
    it back would be a redundant call. Speeds (and lengths, cached) are read
    only for leaders the plugin does not control. Every vehicle's reading is
-   taken from the same snapshot before any speed is written.
+   taken from the same snapshot before any speed is written. (Reading the
+   leaders by a variable subscription, ``subscribeLeader`` and one
+   ``getAllSubscriptionResults()`` per step, was measured slower under
+   libsumo: row d of ``benchmarks/plugin_overhead.py``.)
 2. **Compute** all vehicles at once in numpy
    (:class:`acc_controller.controller.AccController`): delay line, feedback
    law, response, exact zero-order-hold actuation lag.
