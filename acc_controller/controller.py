@@ -56,6 +56,11 @@ NO_TARGET = -1
 _SPACING, _TARGET_SPEED, _SPEED, _ACCEL = range(4)
 _TARGET, _CUTINS = range(2)
 
+# Constants of the per-step arithmetic as one-element arrays: numpy combines an
+# array with an array faster than with a Python scalar (same values, same results).
+_NO_TARGET_ARRAY = np.array([NO_TARGET], dtype=np.int64)
+_ZERO = np.zeros(1)
+
 
 class SensorReadings(NamedTuple):
     """What the sensors of N vehicles report at one instant.
@@ -114,6 +119,8 @@ def constant_speed_history(
         [s, np.broadcast_to(target_speed, shape), np.broadcast_to(speed, shape), np.zeros(shape)], axis=-1
     )
 
+
+_minimum = np.minimum.reduce
 
 _PARAM_NAMES = ("ks", "kv", "ka", "time_gap", "standstill", "lag")
 
@@ -305,24 +312,27 @@ class AccController:
             (weights == weights[0]).all() and (offset == offset[0]).all()
         )
         self._weights = weights[0].copy() if self._shared else weights
-        self._offset = float(offset[0]) if self._shared else offset
+        self._offset = offset[:1].copy() if self._shared else offset
         self._hg = self.step_length - self._g
+        self._max_braking_demand = np.array([self.response.max_braking], dtype=float)
         self._finite_desired = np.isfinite(self.desired_speed)
         self._any_cruise = bool(self._finite_desired.any())
         self._cruise_speed = np.where(self._finite_desired, self.desired_speed, 0.0)
 
     def _law(self, delayed: np.ndarray, delayed_held: np.ndarray) -> np.ndarray:
-        has_target = delayed_held[:, _TARGET] != NO_TARGET
+        no_target = delayed_held[:, _TARGET] == _NO_TARGET_ARRAY
         if self._shared:
-            follow = delayed @ self._weights + self._offset
+            follow = delayed @ self._weights
         else:
-            follow = (delayed * self._weights).sum(axis=1) + self._offset
+            follow = (delayed * self._weights).sum(axis=1)
+        follow += self._offset  # a new array: fused in place
         if not self._any_cruise:
-            return np.where(has_target, follow, 0.0)
+            np.copyto(follow, _ZERO, where=no_target)
+            return follow
         cruise = np.where(
             self._finite_desired, self._p["kv"] * (self._cruise_speed - delayed[:, _SPEED]), np.inf
         )
-        return np.where(has_target, np.minimum(follow, cruise), np.where(self._finite_desired, cruise, 0.0))
+        return np.where(no_target, np.where(self._finite_desired, cruise, 0.0), np.minimum(follow, cruise))
 
     def step(self, readings: SensorReadings) -> np.ndarray:
         """Advance every vehicle by one step from the readings at the current time.
@@ -338,13 +348,15 @@ class AccController:
             Speeds (m/s) at the end of the step; apply them to the
             simulator, e.g. with SUMO's ``vehicle.setSpeed``.
         """
-        n = self.n_vehicles
-        if np.shape(readings.target) != (n,):
-            raise ParameterError(f"readings must have shape ({n},), got {np.shape(readings.target)}")
+        n = self.speed.shape[0]
+        target = readings.target
+        shape = target.shape if isinstance(target, np.ndarray) else np.shape(target)
+        if shape != (n,):
+            raise ParameterError(f"readings must have shape ({n},), got {shape}")
         line = self.delay_line
         line.push(
             (readings.spacing, readings.target_speed, self.speed, self.accel),
-            (readings.target, readings.cutins),
+            (target, readings.cutins),
         )
         if not self._all_primed:
             rows = np.flatnonzero(~self._primed)
@@ -363,7 +375,7 @@ class AccController:
                 self._cutins_acted = np.maximum(self._cutins_acted, delayed_held[:, _CUTINS])
             if self._hold_finite:
                 self.braking &= self._braking_steps * self.step_length < self.max_braking_hold - 1e-12
-            u = np.where(self.braking, self.response.max_braking, u)
+            u = np.where(self.braking, self._max_braking_demand, u)
             self._braking_steps += self.braking
         if self._bounded:
             u = np.clip(u, *self.demand_bounds)
@@ -374,7 +386,7 @@ class AccController:
         a = self.accel
         v_next = self.speed + a * self._g + u * self._hg
         a_next = u + (a - u) * self._e
-        if v_next.size and v_next.min() <= 0.0:
+        if v_next.size and _minimum(v_next) <= 0.0:
             stopped = v_next <= 0.0
             v_next[stopped] = 0.0
             a_next[stopped] = 0.0

@@ -141,6 +141,15 @@ class DelayLine:
         self._continuous = np.zeros((self.n_slots, int(n_rows), int(n_continuous)))
         self._held = np.zeros((self.n_slots, int(n_rows), int(n_held)), dtype=np.int64)
         self._head = 0  # slot of the newest sample
+        # Interpolation weights as one-element arrays (cheaper for numpy than Python floats).
+        self._weight_newer = np.array([1.0 - self.fraction])
+        self._weight_older = np.array([self.fraction])
+        self._views()
+
+    def _views(self) -> None:
+        """Column views ``[slot][channel]`` of the buffers, so that a push is one copy per channel."""
+        self._continuous_columns = [[slab[:, k] for k in range(slab.shape[1])] for slab in self._continuous]
+        self._held_columns = [[slab[:, k] for k in range(slab.shape[1])] for slab in self._held]
 
     @property
     def n_rows(self) -> int:
@@ -169,15 +178,13 @@ class DelayLine:
         if isinstance(continuous, np.ndarray):
             self._continuous[head] = continuous
         else:
-            slab = self._continuous[head]
-            for k, column in enumerate(continuous):
-                slab[:, k] = column
+            for view, column in zip(self._continuous_columns[head], continuous):
+                view[...] = column
         if isinstance(held, np.ndarray):
             self._held[head] = held
         else:
-            slab = self._held[head]
-            for k, column in enumerate(held):
-                slab[:, k] = column
+            for view, column in zip(self._held_columns[head], held):
+                view[...] = column
 
     def newest(self) -> tuple[np.ndarray, np.ndarray]:
         """Views of the newest sample: continuous ``(n_rows, n_continuous)``, held ``(n_rows, n_held)``."""
@@ -201,8 +208,8 @@ class DelayLine:
         if self.fraction == 0.0:
             return self._continuous[newer], self._held[newer]
         older = self._slot(j + 1)
-        w = self.fraction
-        continuous = (1.0 - w) * self._continuous[newer] + w * self._continuous[older]
+        continuous = self._weight_newer * self._continuous[newer]
+        continuous += self._weight_older * self._continuous[older]
         held = self._held[older].copy()
         if self.target_channel is not None:
             switched = self._held[newer, :, self.target_channel] != held[:, self.target_channel]
@@ -246,6 +253,7 @@ class DelayLine:
         """Keep only ``rows`` (in that order), e.g. after vehicles left."""
         self._continuous = self._continuous[:, rows].copy()
         self._held = self._held[:, rows].copy()
+        self._views()
 
     def append(self, n_new: int) -> slice:
         """Add ``n_new`` rows of zeros; returns their slice (fill them with :meth:`fill`)."""
@@ -256,4 +264,5 @@ class DelayLine:
         self._held = np.concatenate(
             [self._held, np.zeros((self.n_slots, n_new, self._held.shape[2]), dtype=np.int64)], axis=1
         )
+        self._views()
         return slice(n_old, n_old + n_new)

@@ -105,6 +105,14 @@ class ScriptedManoeuvres:
         self._commands = list(zip(self.speeds[leader_id].tolist(), self.speeds[cutin_id].tolist()))
         self._command_index = int(round((layout.lane_change_command_time - layout.start) / layout.step))
         self._hold = float(times[-1] - times[0]) + 10.0
+        # Under libsumo the SWIG function itself (same call, without the Python
+        # wrapper's argument handling); traci goes through its connection.
+        if getattr(conn, "isLibsumo", lambda: False)():
+            from libsumo import _libsumo as raw
+
+            self._set_speed = raw.vehicle_setSpeed
+        else:
+            self._set_speed = conn.vehicle.setSpeed
         for v in self.ids:
             conn.vehicle.setSpeedMode(v, SCRIPTED_SPEED_MODE)
             conn.vehicle.setLaneChangeMode(v, 0)
@@ -116,7 +124,7 @@ class ScriptedManoeuvres:
 
     def command(self, k: int) -> None:
         """After reading state ``k``: command the speeds of state ``k + 1`` (and the lane change)."""
-        set_speed = self.conn.vehicle.setSpeed
+        set_speed = self._set_speed
         leader_speed, cutin_speed = self._commands[k + 1]
         set_speed(self.ids[0], leader_speed)
         set_speed(self.ids[1], cutin_speed)

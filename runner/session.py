@@ -30,7 +30,6 @@ import os
 import sys
 import tempfile
 import threading
-import traceback
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -89,26 +88,56 @@ def libsumo_busy() -> bool:
     return bool(import_libsumo().simulation.isLoaded())
 
 
+# Anonymous file reused by every libsumo start of this process (under _LOCK), and
+# the process that opened it: a forked child opens its own (a shared file
+# description would mix the captures of parent and child).
+_STARTUP_SINK: Any = None
+_STARTUP_PID = 0
+
+
 @contextlib.contextmanager
-def _stderr_to(path: Path):
-    """Send the process's file descriptor 2 (where SUMO prints start-up errors) to ``path``."""
+def _stderr_captured():
+    """Send the process's file descriptor 2 (where SUMO prints start-up errors) to a scratch file.
+
+    Yields a function returning what was written there, one line. The file is
+    anonymous (no name on disk), created once per process and emptied on each
+    use; callers hold ``_LOCK``, so no two starts use it at once.
+    """
+    global _STARTUP_SINK, _STARTUP_PID
+    if _STARTUP_SINK is None or _STARTUP_PID != os.getpid():
+        _STARTUP_SINK = tempfile.TemporaryFile(prefix="cutin-acc-sumo-startup-")
+        _STARTUP_PID = os.getpid()
+    fd = _STARTUP_SINK.fileno()
+    os.lseek(fd, 0, os.SEEK_SET)
+    os.ftruncate(fd, 0)
+
+    def captured() -> str:
+        os.lseek(fd, 0, os.SEEK_SET)
+        chunks = []
+        while chunk := os.read(fd, 65536):
+            chunks.append(chunk)
+        return _one_line(b"".join(chunks).decode(errors="replace"))
+
     sys.stderr.flush()
     saved = os.dup(2)
     try:
-        with open(path, "wb") as sink:
-            os.dup2(sink.fileno(), 2)
-            try:
-                yield
-            finally:
-                os.dup2(saved, 2)
+        os.dup2(fd, 2)
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, 2)
     finally:
         os.close(saved)
+
+
+def _one_line(text: str) -> str:
+    return " | ".join(line.strip() for line in text.splitlines() if line.strip())
 
 
 def _read(path: Path | None) -> str:
     if path is None or not path.exists():
         return ""
-    return " | ".join(line.strip() for line in path.read_text(errors="replace").splitlines() if line.strip())
+    return _one_line(path.read_text(errors="replace"))
 
 
 class Session:
@@ -190,23 +219,24 @@ class Session:
                     "libsumo already runs a simulation started outside cutin-acc in this process; "
                     "call libsumo.close() first, or use backend='traci'"
                 )
-            caller = traceback.extract_stack(limit=4)[0]
+            # Three frames up from here (past __init__ and the code calling Session):
+            # a frame walk, not a stack extraction, which would read source lines.
+            caller = sys._getframe()
+            for _ in range(3):
+                caller = caller.f_back or caller
             self._origin = (
-                f"in thread {threading.current_thread().name!r} at {os.path.basename(caller.filename)}:"
-                f"{caller.lineno}"
+                f"in thread {threading.current_thread().name!r} at "
+                f"{os.path.basename(caller.f_code.co_filename)}:{caller.f_lineno}"
             )
-            startup = self.error_log.with_name(self.error_log.name + ".startup")
             try:
                 # SUMO prints errors found before its error log is open (a missing
                 # file, a bad option) to stderr only: capture them for the message.
-                with _stderr_to(startup):
+                with _stderr_captured() as startup:
                     libsumo.start(self._command("sumo"))
             except sumo_exceptions() as exc:
-                detail = _read(self.error_log) or _read(startup) or str(exc)
+                detail = _read(self.error_log) or startup() or str(exc)
                 self._cleanup()
                 raise SumoError(f"SUMO did not start: {detail}") from None
-            finally:
-                startup.unlink(missing_ok=True)
             self.conn = libsumo
             _ACTIVE = self
 
