@@ -258,6 +258,15 @@ def _collisions(conn):
     return conn.simulation.getCollisions
 
 
+def _arrived(conn):
+    """``simulation.getArrivedNumber`` (the SWIG function under libsumo)."""
+    if getattr(conn, "isLibsumo", lambda: False)():
+        from libsumo import _libsumo as raw
+
+        return raw.simulation_getArrivedNumber
+    return conn.simulation.getArrivedNumber
+
+
 def _stepper(conn):
     """``simulationStep`` without libsumo's step-listener bookkeeping (run_cutin registers none)."""
     if getattr(conn, "isLibsumo", lambda: False)():
@@ -451,7 +460,7 @@ def _drive(
     step, get_collisions, get_arrived = (
         _stepper(conn),
         _collisions(conn),
-        conn.simulation.getArrivedNumber,
+        _arrived(conn),
     )
     lane_width = layout.road.lane_width
     times = layout.times.tolist()
