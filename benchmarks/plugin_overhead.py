@@ -18,17 +18,20 @@ Two measurements, printed side by side in one run:
       vehicle,
 
    and reports the wall time per step and the ratios b/a, c/a and d/a
-   (target b/a <= 2.0).
+   (target b/a <= 2.0), each the median of the ratios of one repeat's paired
+   runs (run seconds apart, so slow drifts of the machine's speed cancel).
 2. **Single cut-in runs per second**, ``run_cutin(table1)`` from start to
    result, sequentially on one core (target >= 50/s), with SUMO's own
    start + close for one such run alongside.
 
 Usage::
 
-    python benchmarks/plugin_overhead.py [--steps 200] [--repeats 5] [--runs 100]
+    python benchmarks/plugin_overhead.py [--steps 100] [--repeats 11] [--runs 100]
 
-The machine's load average is printed with the results; best-of-repeats wall
-times and CPU-time ratios are the figures least disturbed by other load.
+The machine's load average is printed with the results. On a shared machine
+the speed of a core drifts by tens of per cent over seconds; the paired-repeat
+medians are the figures least disturbed by that, the range shows how much it
+moved, and best-of ratios are printed alongside.
 """
 
 from __future__ import annotations
@@ -39,6 +42,8 @@ import statistics
 import sys
 import tempfile
 import time
+from collections import deque
+from itertools import repeat
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core
@@ -122,15 +127,13 @@ def _time_steps(args: list[str], mode: str, steps: int) -> tuple[float, float, i
             conn.simulationStep()
             if plugin is not None:
                 plugin.step()
-            elif mode == "floor":
-                leaders = [get_leader(v, 200.0) for v in ids]
-                for v, _leader in zip(ids, leaders):
-                    set_speed(v, SPEED)
+            elif mode == "floor":  # the plugin's own calling pattern: map() over the ids
+                leaders = list(map(get_leader, ids, repeat(200.0)))
+                deque(map(set_speed, ids, repeat(SPEED, len(leaders))), 0)
             elif mode == "subscribed":
                 results = get_all()
                 leaders = [results[v][key] for v in ids]
-                for v, _leader in zip(ids, leaders):
-                    set_speed(v, SPEED)
+                deque(map(set_speed, ids, repeat(SPEED, len(leaders))), 0)
         wall = (time.perf_counter() - start) / steps
         return wall, (time.process_time() - cpu) / steps, conn.vehicle.getIDCount()
 
@@ -142,15 +145,17 @@ def plugin_overhead(steps: int, repeats: int) -> None:
         times: dict[str, list[float]] = {"native": [], "plugin": [], "floor": [], "subscribed": []}
         cpu: dict[str, list[float]] = {mode: [] for mode in times}
         counts: dict[str, int] = {}
-        for _ in range(repeats):  # interleaved, so that load on the machine hits all alike
-            for mode in times:
+        modes = list(times)
+        for r in range(repeats):
+            # Interleaved, in an order rotated every repeat, so that drifting load on the
+            # machine hits all variants alike; each repeat gives one paired ratio.
+            for mode in modes[r % len(modes) :] + modes[: r % len(modes)]:
                 wall, cpu_time, count = _time_steps(args, mode, steps)
                 times[mode].append(wall)
                 cpu[mode].append(cpu_time)
                 counts[mode] = count
     best = {mode: min(values) for mode, values in times.items()}
     median = {mode: statistics.median(values) for mode, values in times.items()}
-    best_cpu = {mode: min(values) for mode, values in cpu.items()}
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"Plugin overhead: 2-lane 5 km highway, {N_VEHICLES} ACC vehicles, step 0.1 s, "
           f"{steps} steps x {repeats} repeats, load average {load:.1f} on {os.cpu_count()} cores "
@@ -164,11 +169,13 @@ def plugin_overhead(steps: int, repeats: int) -> None:
     for mode, label in labels.items():
         print(f"  {label:<66s} {best[mode] * 1e3:7.3f} / {median[mode] * 1e3:7.3f} ms   "
               f"({counts[mode]} vehicles at the end)")  # fmt: skip
-    print(f"  ratio b/a = {best['plugin'] / best['native']:.2f} (median {median['plugin'] / median['native']:.2f}, "
-          f"CPU time {best_cpu['plugin'] / best_cpu['native']:.2f}), target <= 2.0;  "
-          f"c/a = {best['floor'] / best['native']:.2f} (CPU time {best_cpu['floor'] / best_cpu['native']:.2f});  "
-          f"d/a = {best['subscribed'] / best['native']:.2f} "
-          f"(CPU time {best_cpu['subscribed'] / best_cpu['native']:.2f})")  # fmt: skip
+    for mode, name in (("plugin", "b/a"), ("floor", "c/a"), ("subscribed", "d/a")):
+        paired = [x / a for x, a in zip(times[mode], times["native"])]
+        paired_cpu = [x / a for x, a in zip(cpu[mode], cpu["native"])]
+        target = ", target <= 2.0" if mode == "plugin" else ""
+        print(f"  ratio {name} = {statistics.median(paired):.2f}: median of {repeats} paired repeats "
+              f"(range {min(paired):.2f}-{max(paired):.2f}; CPU time {statistics.median(paired_cpu):.2f}; "
+              f"best-of {best[mode] / best['native']:.2f}){target}")  # fmt: skip
 
 
 def runs_per_second(n_runs: int) -> None:
@@ -195,8 +202,8 @@ def runs_per_second(n_runs: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--steps", type=int, default=200, help="timed steps per run (default 200)")
-    parser.add_argument("--repeats", type=int, default=5, help="repeats of each variant (default 5)")
+    parser.add_argument("--steps", type=int, default=100, help="timed steps per run (default 100)")
+    parser.add_argument("--repeats", type=int, default=11, help="repeats of each variant (default 11)")
     parser.add_argument("--runs", type=int, default=100, help="cut-in runs to time (default 100)")
     args = parser.parse_args()
     plugin_overhead(args.steps, args.repeats)

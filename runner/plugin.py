@@ -68,6 +68,7 @@ from __future__ import annotations
 import logging
 import math
 import warnings
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 from itertools import repeat
@@ -591,7 +592,7 @@ class AccPlugin:
             empty = np.zeros(0)
             return SensorReadings(empty, empty, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)), t
         get_leader, sensor_range = self._get_leader, self.sensor_range
-        leaders = [get_leader(v, sensor_range) for v in ids]
+        leaders = list(map(get_leader, ids, repeat(sensor_range, n)))  # map: no bytecode per call
         if not self._raw:
             leaders = [ld or _NO_LEADER for ld in leaders]
         lid, gap = zip(*leaders)
@@ -672,9 +673,8 @@ class AccPlugin:
         if not self._ids:
             return np.zeros(0)
         speeds = self.controller.step(readings)
-        set_speed = self._set_speed
-        for v, s in zip(self._ids, speeds.tolist()):
-            set_speed(v, s)
+        # map() drives the calls from C, consumed by a zero-length deque: no bytecode per vehicle.
+        deque(map(self._set_speed, self._ids, speeds.tolist()), 0)
         return speeds
 
     def sensed(self) -> dict[str, str]:
