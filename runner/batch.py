@@ -38,7 +38,6 @@ import logging
 import math
 import multiprocessing
 import os
-import signal
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -50,7 +49,14 @@ from typing import Any, Protocol
 import pandas as pd
 
 from runner.batch_store import ResultsFolder, results_schema
-from runner.batch_tasks import RunRequest, analytic_chunk, sumo_chunk, sumo_packed_chunk, worker_environment
+from runner.batch_tasks import (
+    RunRequest,
+    analytic_chunk,
+    sumo_chunk,
+    sumo_packed_chunk,
+    worker_environment,
+    worker_initializer,
+)
 from runner.versions import software_version, software_versions
 from sumo_scenarios.sweep import RunSpec, SweepSpec, input_columns, iter_runs, spec_fingerprint
 
@@ -158,11 +164,6 @@ class _WorkerLost(Exception):
     """The worker process running a chunk died."""
 
 
-def _ignore_sigint() -> None:
-    """Worker initializer: Ctrl-C is handled by the driver, which shuts the pool down."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 class _LocalPool:
     """``jobs`` spawned worker processes (concurrent.futures)."""
 
@@ -175,7 +176,7 @@ class _LocalPool:
         return cf.ProcessPoolExecutor(
             max_workers=self.jobs,
             mp_context=multiprocessing.get_context("spawn"),
-            initializer=_ignore_sigint,
+            initializer=worker_initializer,
         )
 
     def describe(self) -> dict[str, Any]:

@@ -19,6 +19,7 @@ nor the batch driver, and loads the engines only when a run needs them.
 from __future__ import annotations
 
 import logging
+import signal
 import threading
 import time
 import traceback
@@ -39,6 +40,7 @@ __all__ = [
     "sumo_chunk",
     "sumo_packed_chunk",
     "worker_environment",
+    "worker_initializer",
 ]
 
 logger = logging.getLogger(__name__)
@@ -254,6 +256,11 @@ def sumo_packed_chunk(requests: list[RunRequest]) -> list[dict]:
     for row in run_each(sumo_run, single):
         rows[row["key"]] = row
     return [rows[request.key] for request in requests]
+
+
+def worker_initializer() -> None:
+    """Local pool worker start: Ctrl-C is the driver's (it shuts the pool down)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def worker_environment() -> dict[str, str]:

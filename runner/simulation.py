@@ -38,9 +38,12 @@ import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas is imported where a table is built: batch workers start without it
+    import pandas as pd
 
 from acc_controller.anticipation import IntentPredictor
 from acc_controller.controller import constant_speed_history
@@ -148,6 +151,8 @@ class SumoRun:
     @functools.cached_property
     def trajectories(self) -> pd.DataFrame:
         """The recorded states as a tidy table (built on first access)."""
+        import pandas as pd
+
         return pd.DataFrame(self.columns, columns=list(TRAJECTORY_COLUMNS))
 
     def gap(self) -> pd.Series:
@@ -210,6 +215,8 @@ def delay_line_history(
 
 
 def _parse_ssm(path: Path, start: float) -> pd.DataFrame:
+    import pandas as pd
+
     rows = []
     if path.exists():
         for conflict in ET.parse(path).getroot().iter("conflict"):
@@ -402,7 +409,12 @@ def _run_in(
         files.update(
             {"network": inputs.network, "routes": inputs.routes, "config": inputs.config, **inputs.outputs}
         )
-    fcd_frame = pd.read_parquet(inputs.outputs["fcd"]) if fcd else None
+    if fcd:
+        import pandas as pd
+
+        fcd_frame = pd.read_parquet(inputs.outputs["fcd"])
+    else:
+        fcd_frame = None
     ssm_frame = _parse_ssm(inputs.outputs["ssm"], layout.start) if ssm else None
     return SumoRun(**result, vehicle_length=layout.length, files=files, fcd=fcd_frame, ssm=ssm_frame)
 

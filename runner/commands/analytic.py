@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
-from analysis.exact import evaluate
-from analysis.outcome import CutInOutcome
-from analysis.stochastic import StochasticMeasures, stochastic_measures
 from runner.commands.common import add_scenario_arguments, print_json, scenario_from_args
-from sumo_scenarios.files import load_catalogue
-from sumo_scenarios.scenario import Scenario
+
+if TYPE_CHECKING:
+    from analysis.outcome import CutInOutcome
+    from analysis.stochastic import StochasticMeasures
+    from sumo_scenarios.scenario import Scenario
 
 __all__ = ["add_parser", "run", "add_params_argument", "format_outcome", "describe_scenario"]
 
@@ -90,6 +91,12 @@ def format_stochastic(s: Scenario, m: StochasticMeasures) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``analytic``."""
+    # The engines are imported here, not with the module: ``cutin-acc --help`` and the
+    # worker processes of ``cutin-acc batch`` (which import the command line) start fast.
+    from analysis.exact import evaluate
+    from analysis.stochastic import stochastic_measures
+    from sumo_scenarios.files import load_catalogue
+
     scenario = scenario_from_args(args)
     if args.params is None:
         outcome = evaluate(scenario)

@@ -8,12 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.exact import InitialConditions
-from analysis.figures_compare import convergence_figure, overlay_figure
 from runner.commands.analytic import add_params_argument
 from runner.commands.common import add_scenario_arguments, print_json, scenario_from_args
-from runner.compare import compare_scenario, convergence_study, ensemble_comparison
-from sumo_scenarios.files import load_catalogue
 
 __all__ = ["add_parser", "run"]
 
@@ -66,6 +62,8 @@ def add_parser(subparsers) -> None:
 
 
 def _write(out: Path, name: str, comparison) -> None:
+    from analysis.figures_compare import overlay_figure
+
     out.mkdir(parents=True, exist_ok=True)
     comparison.data.to_csv(out / f"{name}.csv", index=False)
     fig = overlay_figure(
@@ -77,7 +75,12 @@ def _write(out: Path, name: str, comparison) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``compare``."""
+    # Imported here, not with the module, so that the command line starts fast.
+    from analysis.exact import InitialConditions
+    from analysis.figures_compare import convergence_figure
     from runner.cli import UserError
+    from runner.compare import compare_scenario, convergence_study, ensemble_comparison
+    from sumo_scenarios.files import load_catalogue
 
     scenario = scenario_from_args(args)
     out = Path(args.out) if args.out else None
