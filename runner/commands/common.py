@@ -11,7 +11,7 @@ from typing import Any
 from sumo_scenarios.files import example_names, load_scenario, parse_overrides
 from sumo_scenarios.scenario import Scenario
 
-__all__ = ["add_scenario_arguments", "scenario_from_args", "print_json"]
+__all__ = ["add_scenario_arguments", "scenario_from_args", "print_json", "json_ready"]
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,17 +41,18 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return load_scenario(args.scenario, parse_overrides(args.overrides))
 
 
-def _clean(value: Any) -> Any:
+def json_ready(value: Any) -> Any:
+    """``value`` with non-finite floats as ``None`` (strict JSON), containers walked."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
+        return [json_ready(v) for v in value]
     return value
 
 
 def print_json(obj: dict) -> None:
     """Print ``obj`` as one JSON object (non-finite floats become null)."""
-    json.dump(_clean(obj), sys.stdout, indent=2)
+    json.dump(json_ready(obj), sys.stdout, indent=2)
     sys.stdout.write("\n")

@@ -1,0 +1,82 @@
+"""``cutin-acc reproduce`` end to end: the files, the JSON, the printed table, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from runner.cli import main
+from runner.commands.reproduce import FILES
+
+CATALOGUE = (
+    "ks,kv,ka,lag,time_gap,standstill\n"
+    "0.26,0.71,-1.31,0.37,1.18,7.64\n"
+    "0.10,0.30,-1.00,0.50,1.00,5.00\n"
+    "0.40,0.90,-0.50,0.30,1.40,8.00\n"
+)
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("reproduce")
+    params = folder / "sets.csv"
+    params.write_text(CATALOGUE)
+    return folder, params
+
+
+def test_quick_writes_every_file_and_a_consistent_summary(reproduced, capsys):
+    folder, params = reproduced
+    out = folder / "out"
+    code = main(["reproduce", "--quick", "--out", str(out), "--params", str(params), "--json"])
+    stdout, stderr = capsys.readouterr()
+    assert code == 0
+    for name in FILES:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    summary = json.loads(stdout)
+    assert summary == json.loads((out / "summary.json").read_text())
+    assert summary["catalogue"]["n_sets"] == 3 and summary["quick"] is True
+    headline = pd.read_csv(out / "headline.csv")
+    assert len(headline) == 15 and len(summary["headline"]) == 15
+    # The headline rows are the curves' values at those cases.
+    curves = pd.read_csv(out / "curves.csv")
+    merged = headline.merge(curves, on=["response", "delay_s", "anticipation_s"], suffixes=("", "_curve"))
+    assert len(merged) == 15
+    assert (merged.collision_probability == merged.collision_probability_curve).all()
+    assert "curves:" in stderr  # progress
+
+
+def test_readable_table_names_the_study(reproduced, capsys):
+    folder, params = reproduced
+    code = main(["reproduce", "--quick", "--out", str(folder / "text"), "--params", str(params)])
+    stdout, _ = capsys.readouterr()
+    assert code == 0
+    assert "study reports" in stdout and "up to ~0.8" in stdout and "-91 %" in stdout
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--params", "no-such.csv"], "no-such.csv"),
+        (["--set", "sensing.dealy=0.3"], "sensing.dealy"),
+        (["--dpi", "0"], "--dpi"),
+        (["--scenario", "no-such-scenario"], "no-such-scenario"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(reproduced, capsys, argv, message):
+    folder, _ = reproduced
+    code = main(["reproduce", "--quick", "--out", str(folder / "bad"), *argv])
+    _, stderr = capsys.readouterr()
+    assert code == 2
+    assert message in stderr and len(stderr.strip().splitlines()) == 1
+
+
+def test_out_that_is_a_file_is_refused(reproduced, capsys):
+    folder, _ = reproduced
+    target = folder / "a-file"
+    target.write_text("keep me")
+    code = main(["reproduce", "--quick", "--out", str(target)])
+    _, stderr = capsys.readouterr()
+    assert code == 2 and "not a folder" in stderr
+    assert target.read_text() == "keep me"
