@@ -12,13 +12,13 @@ import argparse
 import sys
 
 from acc_controller.validation import ParameterError
-from runner.commands import analytic, batch, compare, report, reproduce, run, stability
+from runner.commands import analytic, batch, compare, plug, report, reproduce, run, stability
 from sumo_scenarios.files import ScenarioError
 
 __all__ = ["main", "build_parser", "UserError"]
 
 #: The sub-command modules, in the order ``--help`` lists them.
-COMMANDS = (analytic, run, compare, stability, batch, report, reproduce)
+COMMANDS = (analytic, run, compare, stability, batch, report, reproduce, plug)
 
 
 class UserError(Exception):

@@ -276,6 +276,8 @@ class AccPlugin:
         # vehicles) of the last step; reused while the leader ids do not change.
         self._leader_cache: tuple | None = None
         self._warned: set[str] = set()
+        #: The sensor readings of the last :meth:`step` (row order of :attr:`vehicle_ids`).
+        self.readings: SensorReadings | None = None
         self.vtypes = tuple(vtypes)
         known_types = set(conn.vehicletype.getIDList())
         for vtype in self.vtypes:
@@ -670,6 +672,7 @@ class AccPlugin:
             :attr:`vehicle_ids`.
         """
         readings, _ = self.read()
+        self.readings = readings
         if not self._ids:
             return np.zeros(0)
         speeds = self.controller.step(readings)

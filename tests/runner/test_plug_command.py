@@ -1,0 +1,112 @@
+"""``cutin-acc plug``: a user's SUMO configuration driven by the external ACC (real SUMO)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from acc_controller.parameters import EXAMPLE_CONTROLLER
+from runner.cli import main
+from sumo_scenarios.network import HighwaySpec, highway_network
+
+LEAD_SPEED = 15.0  # m/s
+N_ACC = 4
+START_SPACING = 40.0  # m front to front, more than the equilibrium 25.34 m at 15 m/s
+
+
+@pytest.fixture(scope="module")
+def config(tmp_path_factory):
+    """A 1-lane 3 km road: a SUMO-driven lead vehicle at 15 m/s, then four vehicles of vType ``acc``."""
+    folder = tmp_path_factory.mktemp("plug")
+    net = highway_network(HighwaySpec(length=3000.0, lanes=1, speed_limit=33.33))
+    vehicles = [
+        f'    <vehicle id="lead" type="lead" route="r" depart="0" departPos="{10 + START_SPACING * N_ACC}" '
+        f'departSpeed="{LEAD_SPEED}"/>'
+    ]
+    for i in range(N_ACC):
+        pos = 10 + START_SPACING * (N_ACC - 1 - i)
+        vehicles.append(
+            f'    <vehicle id="acc{i}" type="acc" route="r" depart="0" departPos="{pos}" '
+            f'departSpeed="{LEAD_SPEED}"/>'
+        )
+    routes = folder / "platoon.rou.xml"
+    routes.write_text(
+        "<routes>\n"
+        f'    <vType id="lead" length="5" minGap="2.5" maxSpeed="{LEAD_SPEED}" speedDev="0" sigma="0"/>\n'
+        '    <vType id="acc" length="5" minGap="2.5" speedDev="0" sigma="0"/>\n'
+        '    <route id="r" edges="highway"/>\n' + "\n".join(vehicles) + "\n</routes>\n"
+    )
+    cfg = folder / "platoon.sumocfg"
+    cfg.write_text(
+        "<configuration>\n"
+        f'  <input><net-file value="{net}"/><route-files value="{routes}"/></input>\n'
+        '  <time><step-length value="0.1"/><end value="80"/></time>\n'
+        '  <processing><collision.action value="warn"/></processing>\n'
+        "</configuration>\n"
+    )
+    return cfg
+
+
+def test_platoon_settles_at_the_constant_time_gap_spacing(config, tmp_path, capsys):
+    """Physical outcome: behind a lead at constant speed the first ACC vehicle settles at the
+    law's equilibrium spacing s* = l0 + τ·v (closed form: u = 0 with Δv = 0 and a_f = 0)."""
+    out = tmp_path / "out"
+    code = main(["plug", str(config), "--vtype", "acc", "--out", str(out), "--end", "60", "--json"])
+    stdout, _ = capsys.readouterr()
+    assert code == 0
+    summary = json.loads(stdout)
+    assert summary["controlled_vehicles"] == N_ACC and summary["collisions"] == 0
+    assert summary["end_time"] == pytest.approx(60.0)
+    for name in ("states.parquet", "collisions.csv", "overview.png", "summary.json"):
+        assert (out / name).is_file()
+    states = pd.read_parquet(out / "states.parquet")
+    assert set(states.vehicle) == {f"acc{i}" for i in range(N_ACC)}
+    assert len(states) == N_ACC * summary["steps"]
+    first = states[states.vehicle == "acc0"].sort_values("time")
+    assert (first.target == "lead").all()
+    s_star = EXAMPLE_CONTROLLER.standstill + EXAMPLE_CONTROLLER.time_gap * LEAD_SPEED
+    # 55 s after a 15 m spacing error decaying with the closed loop's slowest mode: within 5 cm
+    assert first.spacing_m.iloc[-1] == pytest.approx(s_star, abs=0.05)
+    assert first.speed_mps.iloc[-1] == pytest.approx(LEAD_SPEED, abs=0.01)
+    # the followers behind sense the ACC vehicle in front of them
+    second = states[states.vehicle == "acc1"]
+    assert (second.target == "acc0").all()
+
+
+def test_record_every_thins_the_states(config, tmp_path, capsys):
+    code = main(
+        ["plug", str(config), "--vtype", "acc", "--out", str(tmp_path), "--end", "5", "--record-every", "10"]
+    )
+    capsys.readouterr()
+    assert code == 0
+    states = pd.read_parquet(tmp_path / "states.parquet")
+    times = np.unique(states.time)
+    assert len(times) == 5 and np.allclose(np.diff(times), 1.0)
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--vtype", "truck"], "unknown vType 'truck'"),
+        (["--vehicle", "nobody"], "unknown vehicle 'nobody'"),
+        ([], "give --vtype ID and/or --vehicle ID"),
+        (["--vtype", "acc", "--set", "time.step=0.2"], "time.step"),
+        (["--vtype", "acc", "--set", "sensing.delay=-1"], "delay"),
+        (["--vtype", "acc", "--record-every", "0"], "record_every"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(config, tmp_path, capsys, argv, message):
+    code = main(["plug", str(config), "--out", str(tmp_path / "o"), "--end", "1", *argv])
+    _, stderr = capsys.readouterr()
+    assert code == 2
+    assert message in stderr and len(stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()  # nothing written for a refused run
+
+
+def test_missing_configuration_is_a_clear_error(tmp_path, capsys):
+    code = main(["plug", str(tmp_path / "none.sumocfg"), "--vtype", "acc", "--out", str(tmp_path / "o")])
+    _, stderr = capsys.readouterr()
+    assert code == 2 and "none.sumocfg" in stderr
