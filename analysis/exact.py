@@ -111,6 +111,28 @@ class InitialConditions:
         )
 
     @classmethod
+    def cutin_grid(
+        cls, scenario: Scenario, spacing_deviations: np.ndarray, speed_differences: np.ndarray
+    ) -> InitialConditions:
+        """The scenario's follower and leader with every Δs_c × Δv_c of the two axes.
+
+        Condition ``g = i·len(speed_differences) + j`` has ``Δs_c = spacing_deviations[i]`` (m)
+        and ``Δv_c = speed_differences[j]`` (m/s).
+        """
+        ds, dv = np.meshgrid(
+            np.asarray(spacing_deviations, dtype=float),
+            np.asarray(speed_differences, dtype=float),
+            indexing="ij",
+        )
+        return cls(
+            scenario.follower_speed,
+            scenario.leader.spacing_deviation,
+            scenario.leader.speed_difference,
+            ds.ravel(),
+            dv.ravel(),
+        )
+
+    @classmethod
     def of(cls, scenario: Scenario) -> InitialConditions:
         """The scenario's own initial condition (G = 1)."""
         return cls(

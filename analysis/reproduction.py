@@ -161,6 +161,11 @@ def _measures(
     )
 
 
+def _pooled(m: StochasticMeasures) -> dict[str, float]:
+    """The two pooled measures of a table row."""
+    return {"collision_probability": m.collision_probability, "mean_inverse_ttc_per_s": m.mean_inverse_ttc}
+
+
 def _evaluate(
     base: Scenario,
     catalogue: ParameterCatalogue,
@@ -204,8 +209,7 @@ def collision_curves(
                     "response": label,
                     "delay_s": delay,
                     "anticipation_s": anticipation,
-                    "collision_probability": m.collision_probability,
-                    "mean_inverse_ttc_per_s": m.mean_inverse_ttc,
+                    **_pooled(m),
                     "n_sets": m.n_sets,
                 }
             )
@@ -269,14 +273,7 @@ def severity_map(
         ``collision_probability``, ``mean_inverse_ttc_per_s``.
     """
     values = np.asarray(plan.severity_values, dtype=float)
-    ds, dv = np.meshgrid(values, values, indexing="ij")
-    conditions = InitialConditions(
-        base.follower_speed,
-        base.leader.spacing_deviation,
-        base.leader.speed_difference,
-        ds.ravel(),
-        dv.ravel(),
-    )
+    conditions = InitialConditions.cutin_grid(base, values, values)
     pairs = [(plan.headline_delay, a) for a in plan.severity_anticipations]
     p = base.sensing.prediction_accuracy
     rows = []
@@ -291,10 +288,9 @@ def severity_map(
                     {
                         "response": label,
                         "anticipation_s": anticipation,
-                        "cutin_spacing_deviation_m": float(ds.ravel()[g]),
-                        "cutin_speed_difference_mps": float(dv.ravel()[g]),
-                        "collision_probability": m.collision_probability,
-                        "mean_inverse_ttc_per_s": m.mean_inverse_ttc,
+                        "cutin_spacing_deviation_m": float(conditions.cutin_spacing_deviation[g]),
+                        "cutin_speed_difference_mps": float(conditions.cutin_speed_difference[g]),
+                        **_pooled(m),
                     }
                 )
     return pd.DataFrame(rows)

@@ -11,7 +11,7 @@ from typing import Any
 from sumo_scenarios.files import example_names, load_scenario, parse_overrides
 from sumo_scenarios.scenario import Scenario
 
-__all__ = ["add_scenario_arguments", "scenario_from_args", "print_json", "json_ready"]
+__all__ = ["add_scenario_arguments", "add_set_argument", "scenario_from_args", "print_json", "json_ready"]
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,19 +21,20 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="SCENARIO",
         help=f"a scenario TOML file, or a shipped example: {', '.join(example_names())}",
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help=(
-            "override a dotted scenario key; VALUE is read as TOML, else as a string "
-            "(e.g. --set sensing.delay=0.3 --set response.mode=max-braking "
-            "--set response.max_braking=-3.5 --set 'cutin.accel=[[0.0,-2.0]]')"
-        ),
+    add_set_argument(
+        parser,
+        "override a dotted scenario key; VALUE is read as TOML, else as a string "
+        "(e.g. --set sensing.delay=0.3 --set response.mode=max-braking "
+        "--set response.max_braking=-3.5 --set 'cutin.accel=[[0.0,-2.0]]')",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def add_set_argument(parser: argparse.ArgumentParser, help: str) -> None:
+    """``--set KEY=VALUE`` (repeatable) into ``args.overrides``."""
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=help
+    )
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:

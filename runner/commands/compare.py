@@ -90,14 +90,7 @@ def run(args: argparse.Namespace) -> int:
         catalogue = load_catalogue(None if args.params in (None, "default") else args.params)
         catalogue = catalogue.subset(slice(0, args.n_sets))
         values = np.linspace(-5.0, 0.0, args.grid)
-        ds, dv = np.meshgrid(values, values, indexing="ij")
-        conditions = InitialConditions(
-            scenario.follower_speed,
-            scenario.leader.spacing_deviation,
-            scenario.leader.speed_difference,
-            ds.ravel(),
-            dv.ravel(),
-        )
+        conditions = InitialConditions.cutin_grid(scenario, values, values)
         total = len(catalogue) * len(conditions)
 
         def progress(done: int) -> None:

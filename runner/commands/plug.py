@@ -10,7 +10,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from runner.commands.analytic import add_params_argument
-from runner.commands.common import json_ready, print_json
+from runner.commands.common import add_set_argument, json_ready, print_json
 
 __all__ = ["add_parser", "run", "overview_figure"]
 
@@ -49,13 +49,9 @@ def add_parser(subparsers) -> None:
         "--vehicle", dest="vehicles", action="append", default=[], metavar="ID", help="control this vehicle"
     )
     parser.add_argument("--out", metavar="DIR", required=True, help="folder for the results")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="a controller.*, sensing.* or response.* key of the scenario file "
+    add_set_argument(
+        parser,
+        "a controller.*, sensing.* or response.* key of the scenario file "
         "(e.g. --set sensing.delay=0.2 --set response.mode=max-braking --set controller.time_gap=1.5)",
     )
     add_params_argument(parser)

@@ -11,7 +11,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from runner.commands.analytic import add_params_argument
-from runner.commands.common import json_ready, print_json
+from runner.commands.common import add_set_argument, json_ready, print_json
 
 __all__ = ["add_parser", "run", "format_headline"]
 
@@ -54,13 +54,9 @@ def add_parser(subparsers) -> None:
         help="the base cut-in: a scenario TOML file or a shipped example (default: aggressive, "
         "the study's aggressive case Δs_c = Δv_c = -5, Δs_l = Δv_l = 5)",
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a dotted key of the base scenario (e.g. --set sensing.prediction_accuracy=0.8); "
+    add_set_argument(
+        parser,
+        "override a dotted key of the base scenario (e.g. --set sensing.prediction_accuracy=0.8); "
         "sensing delay, anticipation and response are the experiments' axes",
     )
     add_params_argument(parser)
