@@ -396,6 +396,16 @@ class AccController:
         return v_next
 
     # ------------------------------------------------------------------ views
+    def last_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Own speed (m/s) and realised acceleration (m/s²) when the last readings were taken, ``(n,)`` each.
+
+        The state the last :meth:`step` started from (its newest delay-line
+        sample), as opposed to :attr:`speed` and :attr:`accel`, which are the
+        state at the end of that step.
+        """
+        newest, _ = self.delay_line.newest()
+        return newest[:, _SPEED].copy(), newest[:, _ACCEL].copy()
+
     def gains(self) -> np.ndarray:
         """Feedback gains ``[ks, kv, ka]`` per row, shape ``(n, 3)``."""
         return np.stack([self._p["ks"], self._p["kv"], self._p["ka"]], axis=1)

@@ -13,16 +13,13 @@ import sys
 
 from acc_controller.validation import ParameterError
 from runner.commands import analytic, batch, compare, plug, report, reproduce, run, stability
+from runner.commands.common import UserError
 from sumo_scenarios.files import ScenarioError
 
 __all__ = ["main", "build_parser", "UserError"]
 
 #: The sub-command modules, in the order ``--help`` lists them.
 COMMANDS = (analytic, run, compare, stability, batch, report, reproduce, plug)
-
-
-class UserError(Exception):
-    """An error in what the user asked for; reported in one line, exit code 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -2,10 +2,11 @@
 
 :func:`run_plugged` starts the configuration (``sumo -c FILE``), attaches an
 :class:`~runner.plugin.AccPlugin` to the given vTypes and vehicle ids, and
-steps until the configuration ends (no vehicle left, or its ``end`` time) or
+steps until the configuration ends (its ``end`` time, or no vehicle left) or
 until ``end``. Every ``record_every`` steps it records each controlled
-vehicle's commanded speed, realised acceleration, demand, the sensed vehicle
-and the spacing to it; SUMO's collisions are collected every step.
+vehicle's speed and acceleration, the sensed vehicle and the spacing to it,
+the demand and the commanded speed; SUMO's collisions are collected every
+step, each once.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from acc_controller.anticipation import IntentPredictor
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
@@ -35,12 +37,14 @@ STATE_COLUMNS = (
     "vehicle",
     "speed_mps",
     "accel_mps2",
-    "demand_mps2",
     "target",
     "spacing_m",
+    "demand_mps2",
+    "commanded_speed_mps",
 )
 #: Columns of :attr:`PlugResult.collisions`.
 COLLISION_COLUMNS = ("time", "collider", "victim", "collider_type", "victim_type", "type", "lane", "pos")
+_STATE_DTYPES = {"vehicle": object, "target": object}
 
 
 @dataclass
@@ -50,13 +54,17 @@ class PlugResult:
     Attributes
     ----------
     states : pandas.DataFrame
-        One row per recorded step and controlled vehicle (:data:`STATE_COLUMNS`):
-        SUMO time (s, ``simulation.getTime()`` after the step), vehicle id,
-        commanded speed for the next step (m/s), realised acceleration and
-        demand (m/s²), the sensed vehicle (``""`` for none) and the
-        front-to-front spacing to it (m, NaN for none).
+        One row per recorded step and controlled vehicle (:data:`STATE_COLUMNS`),
+        all quantities of the state SUMO labels ``time`` (s; its FCD output's
+        timestep): the vehicle's speed (m/s) and realised acceleration (m/s²),
+        the sensed vehicle (``""`` for none) and the front-to-front spacing to
+        it (m, NaN for none); then what the controller made of it: the demand
+        (m/s², from the readings θ earlier) and the speed commanded for the
+        next step (m/s).
     collisions : pandas.DataFrame
-        SUMO's collisions (:data:`COLLISION_COLUMNS`), with the SUMO time of the step.
+        SUMO's collisions (:data:`COLLISION_COLUMNS`), each once: the first step
+        a pair (collider, victim) is reported, with that step's time (s, as
+        SUMO's collision output labels it).
     n_steps : int
         Simulation steps run.
     end_time : float
@@ -85,6 +93,7 @@ def run_plugged(
     end: float | None = None,
     sensor_range: float = 200.0,
     desired_speed: float = math.inf,
+    intent: IntentPredictor | None = None,
     record_every: int = 1,
     backend: str = "libsumo",
     gui: bool = False,
@@ -104,9 +113,11 @@ def run_plugged(
         Controller parameters (a catalogue is assigned cyclically), sensing
         delay / anticipation, response (see :class:`~runner.plugin.AccPlugin`).
     end : float, optional
-        Stop at this SUMO time (s); default: when the configuration ends.
-    sensor_range, desired_speed
-        As in :class:`~runner.plugin.AccPlugin`.
+        Stop at this SUMO time (s); default: the configuration's own end time,
+        or when no vehicle is left if it sets none.
+    sensor_range, desired_speed, intent
+        As in :class:`~runner.plugin.AccPlugin`; ``intent`` anticipates the
+        cut-ins of adjacent-lane vehicles from their lateral motion.
     record_every : int
         Record the states every this many steps (``>= 1``).
     backend, gui
@@ -120,6 +131,10 @@ def run_plugged(
     ------
     PluginError
         Unknown vType or vehicle; nothing to control.
+    ParameterError
+        A bad ``end``, ``record_every`` or controller setting.
+    FileNotFoundError
+        No file at ``config``.
     SumoError
         SUMO refused the configuration.
     """
@@ -137,7 +152,7 @@ def run_plugged(
         raise FileNotFoundError(f"no SUMO configuration at {config}")
     args = ["-c", str(config), "--no-step-log", "true", *sumo_args]
     columns: dict[str, list] = {name: [] for name in STATE_COLUMNS}
-    collisions: list[tuple] = []
+    collisions: dict[tuple[str, str], tuple] = {}
     controlled: dict[str, None] = {}
     with Session(args, backend=backend, gui=gui) as session:
         conn = session.conn
@@ -150,45 +165,50 @@ def run_plugged(
             vtypes=vtypes,
             sensor_range=sensor_range,
             desired_speed=desired_speed,
+            intent=intent,
         )
+        config_end = float(conn.simulation.getEndTime())
+        stop = min(t for t in (end, config_end if config_end >= 0 else None, math.inf) if t is not None)
         step = 0
-        while conn.simulation.getMinExpectedNumber() > 0:
-            if end is not None and conn.simulation.getTime() >= end - 1e-9:
-                break
+        while conn.simulation.getMinExpectedNumber() > 0 and conn.simulation.getTime() < stop - 1e-9:
             conn.simulationStep()
-            speeds = plugin.step()
+            commanded = plugin.step().copy()
             step += 1
-            now = float(conn.simulation.getTime())
+            state_time = float(plugin.readings_time)
             for c in conn.simulation.getCollisions():
-                collisions.append(
-                    (now, c.collider, c.victim, c.colliderType, c.victimType, c.type, c.lane, c.pos)
+                collisions.setdefault(
+                    (c.collider, c.victim),
+                    (state_time, c.collider, c.victim, c.colliderType, c.victimType, c.type, c.lane, c.pos),
                 )
             ids = plugin.vehicle_ids
             controlled.update(dict.fromkeys(ids))
             if ids and step % record_every == 0:
                 readings = plugin.readings
-                ctl = plugin.controller
+                speed, accel = plugin.controller.last_state()
                 sensed = plugin.sensed()
                 n = len(ids)
-                columns["time"].append(np.full(n, now))
+                columns["time"].append(np.full(n, state_time))
                 columns["vehicle"].append(np.asarray(ids, dtype=object))
-                columns["speed_mps"].append(np.asarray(speeds, dtype=float))
-                columns["accel_mps2"].append(ctl.accel.copy())
-                columns["demand_mps2"].append(ctl.demand.copy())
+                columns["speed_mps"].append(speed)
+                columns["accel_mps2"].append(accel)
                 columns["target"].append(np.asarray([sensed[v] for v in ids], dtype=object))
-                spacing = np.where(readings.target >= 0, readings.spacing, np.nan)
-                columns["spacing_m"].append(spacing)
+                columns["spacing_m"].append(np.where(readings.target >= 0, readings.spacing, np.nan))
+                columns["demand_mps2"].append(plugin.controller.demand.copy())
+                columns["commanded_speed_mps"].append(commanded)
             if progress is not None and step % 100 == 0:
-                progress(now, len(ids))
+                progress(float(conn.simulation.getTime()), len(ids))
         end_time = float(conn.simulation.getTime())
         version = session.version()
     states = pd.DataFrame(
-        {name: np.concatenate(parts) if parts else np.zeros(0) for name, parts in columns.items()},
+        {
+            name: np.concatenate(parts) if parts else np.zeros(0, dtype=_STATE_DTYPES.get(name, float))
+            for name, parts in columns.items()
+        },
         columns=list(STATE_COLUMNS),
     )
     return PlugResult(
         states=states,
-        collisions=pd.DataFrame(collisions, columns=list(COLLISION_COLUMNS)),
+        collisions=pd.DataFrame(list(collisions.values()), columns=list(COLLISION_COLUMNS)),
         n_steps=step,
         end_time=end_time,
         controlled=list(controlled),

@@ -276,8 +276,10 @@ class AccPlugin:
         # vehicles) of the last step; reused while the leader ids do not change.
         self._leader_cache: tuple | None = None
         self._warned: set[str] = set()
-        #: The sensor readings of the last :meth:`step` (row order of :attr:`vehicle_ids`).
+        #: The sensor readings of the last :meth:`step` (row order of :attr:`vehicle_ids`) and
+        #: the SUMO time (s) of the state they were taken from (``simulation.getTime()`` minus one step).
         self.readings: SensorReadings | None = None
+        self.readings_time: float | None = None
         self.vtypes = tuple(vtypes)
         known_types = set(conn.vehicletype.getIDList())
         for vtype in self.vtypes:
@@ -671,7 +673,7 @@ class AccPlugin:
             The speeds (m/s) commanded for the next step, in the order of
             :attr:`vehicle_ids`.
         """
-        readings, _ = self.read()
+        readings, self.readings_time = self.read()
         self.readings = readings
         if not self._ids:
             return np.zeros(0)

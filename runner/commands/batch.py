@@ -125,7 +125,7 @@ def _interrupt_on_sigterm():
 def run(args: argparse.Namespace) -> int:
     """Run ``batch``."""
     from runner.batch import BatchError, run_batch
-    from runner.cli import UserError
+    from runner.commands.common import UserError
     from sumo_scenarios.sweep import load_sweep
 
     if args.jobs is not None and args.scheduler is not None:

@@ -11,7 +11,22 @@ from typing import Any
 from sumo_scenarios.files import example_names, load_scenario, parse_overrides
 from sumo_scenarios.scenario import Scenario
 
-__all__ = ["add_scenario_arguments", "add_set_argument", "scenario_from_args", "print_json", "json_ready"]
+__all__ = [
+    "UserError",
+    "add_scenario_arguments",
+    "add_set_argument",
+    "scenario_from_args",
+    "print_json",
+    "json_ready",
+]
+
+
+class UserError(Exception):
+    """An error in what the user asked for; reported in one line, exit code 2.
+
+    Defined here, not in :mod:`runner.cli`, so that it is one class also when
+    the command line runs as ``python -m runner.cli`` (module ``__main__``).
+    """
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:

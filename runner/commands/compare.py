@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     # Imported here, not with the module, so that the command line starts fast.
     from analysis.exact import InitialConditions
     from analysis.figures_compare import convergence_figure
-    from runner.cli import UserError
+    from runner.commands.common import UserError
     from runner.compare import compare_scenario, convergence_study, ensemble_comparison
     from sumo_scenarios.files import load_catalogue
 

@@ -8,9 +8,14 @@ import math
 import sys
 from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from runner.commands.analytic import add_params_argument
 from runner.commands.common import add_set_argument, json_ready, print_json
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
 
 __all__ = ["add_parser", "run", "overview_figure"]
 
@@ -32,7 +37,9 @@ def add_parser(subparsers) -> None:
             "Writes states.parquet (per recorded step and controlled vehicle: speed, acceleration, "
             "demand, sensed vehicle, spacing), collisions.csv, summary.json and overview.png into --out. "
             "Defaults: the study's example controller (ks 0.26, kv 0.71, ka -1.31, τ 1.18 s, "
-            "l0 7.64 m, T_L 0.37 s), θ = 0.3 s, φ = 0, linear response."
+            "l0 7.64 m, T_L 0.37 s), θ = 0.3 s, φ = 0, linear response. With --set "
+            "sensing.anticipation=φ the intent predictor anticipates adjacent-lane vehicles whose "
+            "lateral motion takes them into the follower's lane within φ."
         ),
         epilog="example: cutin-acc plug my.sumocfg --vtype acc --set sensing.delay=0.2 --out results/plug",
     )
@@ -80,20 +87,32 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _settings(overrides: list[str]):
-    """Controller, sensing and response from the scenario-file defaults with ``--set``."""
-    from runner.cli import UserError
+def _settings(overrides: list[str], catalogue: bool):
+    """Controller, sensing and response from the scenario-file defaults with ``--set``.
+
+    Refused, rather than ignored: keys outside :data:`_SECTIONS`, ``controller.*``
+    with a catalogue, and a prediction accuracy (the intent predictor has none).
+    """
+    from runner.commands.common import UserError
     from sumo_scenarios.files import load_scenario, parse_overrides
 
     parsed = parse_overrides(overrides)
     for key in parsed:
-        if key.split(".")[0] not in _SECTIONS:
+        section = key.split(".")[0]
+        if section not in _SECTIONS:
             raise UserError(f"--set {key}: plug takes only {', '.join(s + '.*' for s in _SECTIONS)} keys")
+        if section == "controller" and catalogue:
+            raise UserError(f"--set {key} with --params: the catalogue gives the controller parameters")
+        if key == "sensing.prediction_accuracy":
+            raise UserError(
+                f"--set {key}: plug anticipates with the intent predictor (sensing.anticipation is its "
+                "horizon φ), which has no prediction accuracy"
+            )
     base = load_scenario("table1", parsed)
     return base.controller, base.sensing, base.response
 
 
-def overview_figure(states, collisions, title: str):
+def overview_figure(states: pd.DataFrame, collisions: pd.DataFrame, title: str) -> Figure:
     """Speeds of the controlled vehicles (median and 5-95 %) and the smallest spacing against time."""
     import matplotlib
 
@@ -123,7 +142,10 @@ def overview_figure(states, collisions, title: str):
 
 def run(args: argparse.Namespace) -> int:
     """Run ``plug``."""
-    from runner.cli import UserError
+    import matplotlib.pyplot as plt
+
+    from acc_controller.anticipation import IntentPredictor
+    from runner.commands.common import UserError
     from runner.plug import run_plugged
     from runner.session import SessionError, SumoError
     from runner.versions import software_versions
@@ -131,10 +153,15 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.vtypes and not args.vehicles:
         raise UserError("give --vtype ID and/or --vehicle ID: the vehicles the ACC drives")
+    if not args.record_every >= 1:
+        raise UserError(f"--record-every must be >= 1, got {args.record_every}")
+    if args.end is not None and not args.end > 0:
+        raise UserError(f"--end must be > 0 s, got {args.end}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {args.out} exists and is not a folder")
-    controller, sensing, response = _settings(args.overrides)
+    controller, sensing, response = _settings(args.overrides, catalogue=args.params is not None)
+    intent = IntentPredictor(sensing.anticipation) if sensing.anticipation > 0 else None
     params = controller
     if args.params is not None:
         params = load_catalogue(None if args.params == "default" else args.params)
@@ -154,6 +181,7 @@ def run(args: argparse.Namespace) -> int:
             end=args.end,
             sensor_range=args.sensor_range,
             desired_speed=args.desired_speed,
+            intent=intent,
             record_every=args.record_every,
             backend="traci" if args.gui else "libsumo",
             gui=args.gui,
@@ -163,11 +191,18 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if not args.json:
         print(file=sys.stderr)
+    if not result.controlled:
+        print(
+            "cutin-acc plug: warning: no vehicle was driven by the ACC (none of the given vTypes or "
+            "vehicles was in the network before the end)",
+            file=sys.stderr,
+        )
     out.mkdir(parents=True, exist_ok=True)
     result.states.to_parquet(out / "states.parquet", index=False)
     result.collisions.to_csv(out / "collisions.csv", index=False)
     fig = overview_figure(result.states, result.collisions, f"{Path(args.config).name}: ACC vehicles")
     fig.savefig(out / "overview.png", dpi=120)
+    plt.close(fig)
     spacing = result.states.spacing_m
     summary = {
         "config": str(Path(args.config).resolve()),
@@ -179,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
         "steps": result.n_steps,
         "end_time": result.end_time,
         "controlled_vehicles": len(result.controlled),
-        "collisions": len(result.collisions),
+        "collisions": len(result.collisions),  # distinct (collider, victim) pairs
         "min_spacing_m": float(spacing.min()) if spacing.notna().any() else None,
         "sumo_version": result.sumo_version,
         "versions": software_versions(),

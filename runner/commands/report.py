@@ -46,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
 
     from analysis.batch_report import collision_probability, report_contents, run_counts
     from runner.batch_store import ResultsFolder
-    from runner.cli import UserError
+    from runner.commands.common import UserError
 
     folder = ResultsFolder(args.results)
     if not folder.exists():

@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     # Imported here, not with the module, so that the command line starts fast.
     from analysis.figures_reproduction import anticipation_figure, delay_figure, severity_figure
     from analysis.reproduction import FULL_PLAN, QUICK_PLAN, collision_curves, headline_table, severity_map
-    from runner.cli import UserError
+    from runner.commands.common import UserError
     from runner.versions import software_versions
     from sumo_scenarios.files import load_catalogue, load_scenario, parse_overrides, scenario_to_dict
 

@@ -110,7 +110,7 @@ def plot_run(result, path: Path, title: str = "") -> Path:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``run``."""
-    from runner.cli import UserError
+    from runner.commands.common import UserError
     from runner.session import SessionError, SumoError
     from runner.simulation import run_cutin
 

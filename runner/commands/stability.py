@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
         stability_lambertw,
         stability_spectral,
     )
-    from runner.cli import UserError
+    from runner.commands.common import UserError
     from sumo_scenarios.files import load_catalogue
 
     delay = require_delay(args.delay)
@@ -180,7 +180,7 @@ def _plot(path, catalogue, delay, stable, margin) -> None:
     try:
         fig.savefig(path, dpi=120)
     except OSError as exc:
-        from runner.cli import UserError
+        from runner.commands.common import UserError
 
         raise UserError(f"cannot write plot {path}: {exc}") from None
     print(f"cutin-acc stability: figure written to {path}", file=sys.stderr)

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from acc_controller.parameters import EXAMPLE_CONTROLLER
+from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
 from runner.cli import main
 from sumo_scenarios.network import HighwaySpec, highway_network
 
@@ -95,7 +95,9 @@ def test_record_every_thins_the_states(config, tmp_path, capsys):
         ([], "give --vtype ID and/or --vehicle ID"),
         (["--vtype", "acc", "--set", "time.step=0.2"], "time.step"),
         (["--vtype", "acc", "--set", "sensing.delay=-1"], "delay"),
-        (["--vtype", "acc", "--record-every", "0"], "record_every"),
+        (["--vtype", "acc", "--record-every", "0"], "--record-every must be >= 1"),
+        (["--vtype", "acc", "--set", "sensing.prediction_accuracy=0.5"], "no prediction accuracy"),
+        (["--vtype", "acc", "--params", "--set", "controller.ks=0.3"], "the catalogue gives"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(config, tmp_path, capsys, argv, message):
@@ -110,3 +112,107 @@ def test_missing_configuration_is_a_clear_error(tmp_path, capsys):
     code = main(["plug", str(tmp_path / "none.sumocfg"), "--vtype", "acc", "--out", str(tmp_path / "o")])
     _, stderr = capsys.readouterr()
     assert code == 2 and "none.sumocfg" in stderr
+
+
+def test_stops_at_the_configurations_end_time(config, tmp_path, capsys):
+    """No --end: the run ends at the configuration's <end value="80"/>, not when vehicles leave."""
+    code = main(
+        ["plug", str(config), "--vtype", "acc", "--out", str(tmp_path), "--record-every", "50", "--json"]
+    )
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert summary["end_time"] == pytest.approx(80.0) and summary["steps"] == 800
+
+
+def _fcd(path):
+    """SUMO's FCD output as {(time, vehicle): (pos, speed)}."""
+    import xml.etree.ElementTree as ET
+
+    out = {}
+    for step in ET.parse(path).getroot().iter("timestep"):
+        t = round(float(step.get("time")), 6)
+        for v in step.iter("vehicle"):
+            out[t, v.get("id")] = (float(v.get("pos")), float(v.get("speed")))
+    return out
+
+
+def test_states_carry_the_time_sumo_gives_that_state(config, tmp_path):
+    """Reference: SUMO's own FCD output. The row stamped t holds the speed SUMO reports at t and
+    the spacing between the FCD positions at t (FCD's pos is the front's lane position; one edge)."""
+    from runner.plug import run_plugged
+
+    fcd_path = tmp_path / "fcd.xml"
+    result = run_plugged(
+        config,
+        vtypes=["acc"],
+        params=EXAMPLE_CONTROLLER,
+        sensing=SensingParams(delay=0.3),
+        response=ResponseParams(),
+        end=10.0,
+        sumo_args=["--fcd-output", str(fcd_path), "--precision", "6"],
+    )
+    fcd = _fcd(fcd_path)
+    rows = result.states[result.states.vehicle == "acc0"]
+    assert len(rows) == 100
+    for row in rows.itertuples():
+        t = round(row.time, 6)
+        pos, speed = fcd[t, "acc0"]
+        lead_pos, _ = fcd[t, "lead"]
+        # FCD printed with 6 decimals: each value within 5e-7, a difference of two within 1e-6
+        assert row.speed_mps == pytest.approx(speed, abs=1e-6)
+        assert row.spacing_m == pytest.approx(lead_pos - pos, abs=2e-6)
+
+
+@pytest.fixture(scope="module")
+def crash_config(tmp_path_factory):
+    """An ACC vehicle at 20 m/s 15 m behind a vehicle standing at a stop: no law can avoid it."""
+    folder = tmp_path_factory.mktemp("crash")
+    net = highway_network(HighwaySpec(length=3000.0, lanes=1, speed_limit=33.33))
+    routes = folder / "crash.rou.xml"
+    routes.write_text(
+        "<routes>\n"
+        '    <vType id="car" length="5" minGap="2.5" speedDev="0" sigma="0"/>\n'
+        '    <vType id="acc" length="5" minGap="2.5" speedDev="0" sigma="0"/>\n'
+        '    <route id="r" edges="highway"/>\n'
+        '    <vehicle id="standing" type="car" route="r" depart="0" departPos="200" departSpeed="0">\n'
+        '        <stop lane="highway_0" endPos="205" duration="1000"/>\n'
+        "    </vehicle>\n"
+        '    <vehicle id="acc0" type="acc" route="r" depart="0" departPos="185" departSpeed="20" insertionChecks="none"/>\n'
+        "</routes>\n"
+    )
+    cfg = folder / "crash.sumocfg"
+    cfg.write_text(
+        "<configuration>\n"
+        f'  <input><net-file value="{net}"/><route-files value="{routes}"/></input>\n'
+        '  <time><step-length value="0.1"/><end value="10"/></time>\n'
+        '  <processing><collision.action value="warn"/></processing>\n'
+        "</configuration>\n"
+    )
+    return cfg
+
+
+def test_a_collision_is_reported_once_at_the_time_sumo_gives_it(crash_config, tmp_path):
+    """Reference: SUMO's collision output. With collision.action=warn SUMO reports the overlap in
+    every step it lasts; the result lists the pair once, at SUMO's time of its first report."""
+    import xml.etree.ElementTree as ET
+
+    from runner.plug import run_plugged
+
+    out = tmp_path / "collisions.xml"
+    result = run_plugged(
+        crash_config,
+        vehicles=["acc0"],
+        params=EXAMPLE_CONTROLLER,
+        sensing=SensingParams(delay=0.3),
+        response=ResponseParams(),
+        sumo_args=["--collision-output", str(out)],
+    )
+    sumo = [
+        (float(c.get("time")), c.get("collider"), c.get("victim"))
+        for c in ET.parse(out).getroot().iter("collision")
+    ]
+    assert sumo, "the scenario must collide"
+    assert len(result.collisions) == 1
+    first = result.collisions.iloc[0]
+    assert (first.collider, first.victim) == ("acc0", "standing")
+    assert first.time == pytest.approx(min(t for t, _, _ in sumo), abs=1e-9)
