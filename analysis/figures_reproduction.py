@@ -65,6 +65,16 @@ def anticipation_figure(curves: pd.DataFrame, delay: float, title: str) -> Figur
         ax.plot(mine.anticipation_s, mine.collision_probability, "o-", ms=3, color=f"C{k}", label=label)
     points = _study_points(delay=delay)
     ax.plot([x for x, _ in points], [y for _, y in points], "kx", ms=8, mew=2, label="study")
+    at_delay = curves[np.isclose(curves.delay_s, delay)]
+    limit = float(at_delay.effective_anticipation_s.max()) if len(at_delay) else np.inf
+    top = float(at_delay.anticipation_s.max()) if len(at_delay) else 0.0
+    if limit < top:
+        # Beyond θ - t_start the switch would come before the run's start: it acts at the start.
+        ax.axvspan(limit, top, color="0.85", zorder=0)
+        ax.text(
+            0.5 * (limit + top), 0.55, f"acts as φ = {limit:g} s\n(switch before\nthe run's start)",
+            ha="center", fontsize=8, color="0.3",
+        )  # fmt: skip
     ax.set_xlabel("anticipation φ (s)")
     ax.set_ylabel("collision probability")
     ax.set_ylim(-0.02, 1.02)

@@ -31,7 +31,7 @@ from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
 from analysis.exact import CatalogueOutcomes, InitialConditions, evaluate_configurations
-from analysis.stochastic import StochasticMeasures, inverse_ttc
+from analysis.stochastic import StochasticMeasures
 from sumo_scenarios.scenario import Scenario
 
 __all__ = [
@@ -71,11 +71,13 @@ class ReproductionPlan:
     Attributes
     ----------
     delays : tuple of float
-        Sensing delays θ (s) of the delay curves; must contain 0, 0.1 and the headline delay.
+        Sensing delays θ (s) of the delay curves; must contain 0, 0.1 and 0.3 (the
+        study's headline cases, :data:`HEADLINE_CASES`).
     delay_curve_anticipations : tuple of float
-        Anticipations φ (s), one delay curve each.
+        Anticipations φ (s), one delay curve each; must contain 0.
     headline_delay : float
-        θ (s) of the anticipation curve, the headline and the severity map.
+        θ (s) of the anticipation curve and the severity map; must be 0.3 (the
+        study's headline delay).
     anticipations : tuple of float
         Anticipations φ (s) of the anticipation curve; must contain 0, 0.6 and 2.
     severity_values : tuple of float
@@ -107,6 +109,11 @@ class ReproductionPlan:
                     f"the plan must contain the headline case θ={theta:g} s, φ={phi:g} s "
                     f"(delays {self.delays}, anticipations {self.anticipations})"
                 )
+        if not any(np.isclose(self.delay_curve_anticipations, 0.0)):
+            raise ParameterError(
+                "the delay curves must include φ = 0 (the unanticipated case every relative change "
+                f"refers to), got {self.delay_curve_anticipations}"
+            )
         if self.n_sets is not None and not self.n_sets >= 1:
             raise ParameterError(f"n_sets must be >= 1 or None, got {self.n_sets!r}")
 
@@ -150,15 +157,7 @@ def _measures(
     p: float,
     g: int,
 ) -> StochasticMeasures:
-    anticipated = outcomes[delay, anticipation]
-    plain = outcomes[delay, 0.0]
-    return StochasticMeasures(
-        inverse_ttc_anticipated=inverse_ttc(anticipated.ttc[:, g]),
-        inverse_ttc_unanticipated=inverse_ttc(plain.ttc[:, g]),
-        min_gap_anticipated=anticipated.min_gap[:, g],
-        min_gap_unanticipated=plain.min_gap[:, g],
-        prediction_accuracy=p,
-    )
+    return StochasticMeasures.from_outcomes(outcomes[delay, anticipation], outcomes[delay, 0.0], p, g)
 
 
 def _pooled(m: StochasticMeasures) -> dict[str, float]:
@@ -193,8 +192,10 @@ def collision_curves(
     -------
     pandas.DataFrame
         One row per response and (θ, φ): ``response``, ``delay_s``,
-        ``anticipation_s``, ``collision_probability``, ``mean_inverse_ttc_per_s``,
-        ``n_sets``.
+        ``anticipation_s``, ``effective_anticipation_s`` (``min(φ, θ - t_start)``:
+        a switch before the run's start acts at the start, see
+        :attr:`sumo_scenarios.scenario.Scenario.effective_anticipation`),
+        ``collision_probability``, ``mean_inverse_ttc_per_s``, ``n_sets``.
     """
     pairs = plan.curve_configurations()
     rows = []
@@ -209,6 +210,7 @@ def collision_curves(
                     "response": label,
                     "delay_s": delay,
                     "anticipation_s": anticipation,
+                    "effective_anticipation_s": min(anticipation, delay - base.time.start),
                     **_pooled(m),
                     "n_sets": m.n_sets,
                 }
@@ -223,7 +225,7 @@ def headline_table(curves: pd.DataFrame) -> pd.DataFrame:
     -------
     pandas.DataFrame
         One row per response and headline case (θ, φ): ``response``,
-        ``delay_s``, ``anticipation_s``, ``collision_probability``,
+        ``delay_s``, ``anticipation_s``, ``effective_anticipation_s``, ``collision_probability``,
         ``change_vs_no_anticipation`` (relative change against φ = 0 at the
         same θ; NaN where φ = 0 or that is 0), ``study_reports``,
         ``study_collision_probability`` (NaN where the study gives no value).
@@ -241,6 +243,9 @@ def headline_table(curves: pd.DataFrame) -> pd.DataFrame:
                     "response": label,
                     "delay_s": delay,
                     "anticipation_s": anticipation,
+                    "effective_anticipation_s": _column(
+                        mine, delay, anticipation, "effective_anticipation_s"
+                    ),
                     "collision_probability": value,
                     "change_vs_no_anticipation": change,
                     "study_reports": claim,
@@ -251,10 +256,14 @@ def headline_table(curves: pd.DataFrame) -> pd.DataFrame:
 
 
 def _lookup(curves: pd.DataFrame, delay: float, anticipation: float) -> float:
+    return _column(curves, delay, anticipation, "collision_probability")
+
+
+def _column(curves: pd.DataFrame, delay: float, anticipation: float, column: str) -> float:
     hit = curves[np.isclose(curves.delay_s, delay) & np.isclose(curves.anticipation_s, anticipation)]
     if hit.empty:
         raise ParameterError(f"the curves hold no value for θ={delay:g} s, φ={anticipation:g} s")
-    return float(hit.collision_probability.iloc[0])
+    return float(hit[column].iloc[0])
 
 
 def severity_map(

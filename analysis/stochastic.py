@@ -22,7 +22,7 @@ import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import SensingParams
-from analysis.exact import evaluate_catalogue
+from analysis.exact import CatalogueOutcomes, evaluate_catalogue
 from sumo_scenarios.scenario import Scenario
 
 __all__ = ["StochasticMeasures", "stochastic_measures", "inverse_ttc"]
@@ -54,6 +54,23 @@ class StochasticMeasures:
     min_gap_anticipated: np.ndarray
     min_gap_unanticipated: np.ndarray
     prediction_accuracy: float
+
+    @classmethod
+    def from_outcomes(
+        cls,
+        anticipated: CatalogueOutcomes,
+        unanticipated: CatalogueOutcomes,
+        prediction_accuracy: float,
+        g: int = 0,
+    ) -> StochasticMeasures:
+        """The measures of initial condition ``g`` from the outcomes with the anticipation and with none."""
+        return cls(
+            inverse_ttc_anticipated=inverse_ttc(anticipated.ttc[:, g]),
+            inverse_ttc_unanticipated=inverse_ttc(unanticipated.ttc[:, g]),
+            min_gap_anticipated=anticipated.min_gap[:, g],
+            min_gap_unanticipated=unanticipated.min_gap[:, g],
+            prediction_accuracy=prediction_accuracy,
+        )
 
     @property
     def n_sets(self) -> int:
@@ -113,10 +130,4 @@ def stochastic_measures(scenario: Scenario, catalogue: ParameterCatalogue) -> St
     else:
         plain = replace(scenario, sensing=SensingParams(delay=scenario.sensing.delay, anticipation=0.0))
         unanticipated = evaluate_catalogue(plain, catalogue)
-    return StochasticMeasures(
-        inverse_ttc_anticipated=inverse_ttc(anticipated.ttc[:, 0]),
-        inverse_ttc_unanticipated=inverse_ttc(unanticipated.ttc[:, 0]),
-        min_gap_anticipated=anticipated.min_gap[:, 0],
-        min_gap_unanticipated=unanticipated.min_gap[:, 0],
-        prediction_accuracy=scenario.sensing.prediction_accuracy,
-    )
+    return StochasticMeasures.from_outcomes(anticipated, unanticipated, scenario.sensing.prediction_accuracy)

@@ -54,6 +54,12 @@ def describe_scenario(s: Scenario) -> str:
         f"sensing delay θ={s.sensing.delay:g} s, anticipation φ={s.sensing.anticipation:g} s, "
         f"response {s.response.mode}"
         + (f" (u_b={s.response.max_braking:g} m/s²)" if s.response.mode == "max-braking" else "")
+        + (
+            f"\nthe anticipation acts as φ={s.effective_anticipation:g} s: the run starts at "
+            f"t={s.time.start:g} s and a switch before the start acts at the start"
+            if s.effective_anticipation < s.sensing.anticipation
+            else ""
+        )
     )
 
 

@@ -9,11 +9,18 @@ import sys
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from runner.commands.analytic import add_params_argument
 from runner.commands.common import add_set_argument, json_ready, print_json
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 __all__ = ["add_parser", "run", "format_headline"]
+
+#: Scenario keys that are the experiments' axes (``--set`` refuses them, as well as ``response.*``).
+_AXES = ("sensing.delay", "sensing.anticipation")
 
 #: The files written into ``--out``.
 FILES = (
@@ -67,7 +74,7 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def format_headline(headline, n_sets: int, source: str, scenario: str) -> str:
+def format_headline(headline: pd.DataFrame, n_sets: int, source: str, scenario: str) -> str:
     """The headline table as text: a row per response, a column per (θ, φ), the study's claims below."""
     cases = list(dict.fromkeys(zip(headline.delay_s, headline.anticipation_s)))
     names = [f"θ={d:g}" + (f" φ={a:g}" if a else "") for d, a in cases]
@@ -92,6 +99,8 @@ def format_headline(headline, n_sets: int, source: str, scenario: str) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run ``reproduce``."""
     # Imported here, not with the module, so that the command line starts fast.
+    import matplotlib.pyplot as plt
+
     from analysis.figures_reproduction import anticipation_figure, delay_figure, severity_figure
     from analysis.reproduction import FULL_PLAN, QUICK_PLAN, collision_curves, headline_table, severity_map
     from runner.commands.common import UserError
@@ -103,7 +112,14 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {args.out} exists and is not a folder")
-    base = load_scenario(args.scenario, parse_overrides(args.overrides))
+    overrides = parse_overrides(args.overrides)
+    for key in overrides:
+        if key in _AXES or key.startswith("response."):
+            raise UserError(
+                f"--set {key}: the sensing delay, the anticipation and the response are the experiments' "
+                "axes here; set the other keys (e.g. sensing.prediction_accuracy, time.start)"
+            )
+    base = load_scenario(args.scenario, overrides)
     catalogue = load_catalogue(None if args.params in (None, "default") else args.params)
     source = "shipped catalogue" if args.params in (None, "default") else str(args.params)
     plan = QUICK_PLAN if args.quick else FULL_PLAN
@@ -133,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
     }
     for name, fig in figures.items():
         fig.savefig(out / name, dpi=args.dpi)
+        plt.close(fig)
     progress("tables and figures written")
     summary = {
         "scenario": scenario_to_dict(base),
@@ -149,5 +166,16 @@ def run(args: argparse.Namespace) -> int:
         print_json(summary)
     else:
         print(format_headline(headline, len(catalogue), source, base.name))
+        saturated = headline[headline.effective_anticipation_s < headline.anticipation_s - 1e-12]
+        for delay, phi, acting in (
+            saturated[["delay_s", "anticipation_s", "effective_anticipation_s"]]
+            .drop_duplicates()
+            .itertuples(index=False)
+        ):
+            print(
+                f"note: θ={delay:g} φ={phi:g} acts as φ={acting:g} s: the run starts at t={base.time.start:g} s "
+                "and a switch before the start acts at the start (to anticipate earlier, start earlier: "
+                "--set time.start=...; the initial deviations are those at the start)"
+            )
         print(f"\nwritten to {out}: {', '.join(FILES)}")
     return 0

@@ -134,8 +134,25 @@ def test_severity_cell_of_the_base_case_equals_its_curve_value(catalogue, curves
         ({"anticipations": (0.0, 0.6)}, "θ=0.3 s, φ=2 s"),
         ({"headline_delay": 0.2}, "θ=0.3 s, φ=0.6 s"),
         ({"n_sets": 0}, "n_sets must be >= 1"),
+        ({"delay_curve_anticipations": (0.6,)}, "must include φ = 0"),
     ],
 )
 def test_a_plan_without_the_headline_cases_is_refused(change, message):
     with pytest.raises(ParameterError, match=message):
         replace(PLAN, **change)
+
+
+def test_anticipation_beyond_the_runs_start_acts_as_theta_minus_start(catalogue, curves):
+    """A switch θ - φ before t_start acts at t_start (Scenario.effective_anticipation): with
+    t_start = -1 s and θ = 0.3 s, φ = 2 s is the run of φ = 1.3 s, evaluated here directly."""
+    from analysis.stochastic import stochastic_measures
+
+    base = load_scenario("aggressive")
+    for label, response in RESPONSES:
+        row = curves[(curves.response == label) & np.isclose(curves.anticipation_s, 2.0)]
+        assert row.effective_anticipation_s.iloc[0] == pytest.approx(1.3)
+        at_1_3 = stochastic_measures(
+            replace(base, sensing=replace(base.sensing, anticipation=1.3), response=response), catalogue
+        )
+        assert row.collision_probability.iloc[0] == pytest.approx(at_1_3.collision_probability, abs=1e-12)
+        assert row.mean_inverse_ttc_per_s.iloc[0] == pytest.approx(at_1_3.mean_inverse_ttc, abs=1e-12)

@@ -62,6 +62,8 @@ def test_readable_table_names_the_study(reproduced, capsys):
         (["--set", "sensing.dealy=0.3"], "sensing.dealy"),
         (["--dpi", "0"], "--dpi"),
         (["--scenario", "no-such-scenario"], "no-such-scenario"),
+        (["--set", "sensing.delay=0.2"], "the experiments' axes"),
+        (["--set", "response.mode=max-braking"], "the experiments' axes"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(reproduced, capsys, argv, message):
@@ -70,6 +72,7 @@ def test_bad_input_is_one_line_and_exit_2(reproduced, capsys, argv, message):
     _, stderr = capsys.readouterr()
     assert code == 2
     assert message in stderr and len(stderr.strip().splitlines()) == 1
+    assert not (folder / "bad").exists()  # refused before anything is written
 
 
 def test_out_that_is_a_file_is_refused(reproduced, capsys):
