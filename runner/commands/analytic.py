@@ -8,11 +8,19 @@ from typing import TYPE_CHECKING
 from runner.commands.common import add_scenario_arguments, print_json, scenario_from_args
 
 if TYPE_CHECKING:
+    from acc_controller.catalogue import ParameterCatalogue
     from analysis.outcome import CutInOutcome
     from analysis.stochastic import StochasticMeasures
     from sumo_scenarios.scenario import Scenario
 
-__all__ = ["add_parser", "run", "add_params_argument", "format_outcome", "describe_scenario"]
+__all__ = [
+    "add_parser",
+    "run",
+    "add_params_argument",
+    "catalogue_from_args",
+    "format_outcome",
+    "describe_scenario",
+]
 
 
 def add_params_argument(parser: argparse.ArgumentParser) -> None:
@@ -25,6 +33,13 @@ def add_params_argument(parser: argparse.ArgumentParser) -> None:
         help="a parameter catalogue CSV with header ks,kv,ka,lag,time_gap,standstill; "
         "'--params' alone uses the shipped default catalogue (334 sets)",
     )
+
+
+def catalogue_from_args(args: argparse.Namespace) -> ParameterCatalogue:
+    """The catalogue ``--params`` names: the shipped one for ``--params`` alone (or when absent)."""
+    from sumo_scenarios.files import load_catalogue
+
+    return load_catalogue(None if args.params in (None, "default") else args.params)
 
 
 def add_parser(subparsers) -> None:
@@ -101,7 +116,6 @@ def run(args: argparse.Namespace) -> int:
     # worker processes of ``cutin-acc batch`` (which import the command line) start fast.
     from analysis.exact import evaluate
     from analysis.stochastic import stochastic_measures
-    from sumo_scenarios.files import load_catalogue
 
     scenario = scenario_from_args(args)
     if args.params is None:
@@ -111,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(format_outcome(scenario, outcome))
         return 0
-    catalogue = load_catalogue(None if args.params == "default" else args.params)
+    catalogue = catalogue_from_args(args)
     measures = stochastic_measures(scenario, catalogue)
     if args.json:
         print_json({"scenario": scenario.name, **measures.to_json()})

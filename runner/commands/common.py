@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from sumo_scenarios.files import example_names, load_scenario, parse_overrides
@@ -27,6 +28,14 @@ class UserError(Exception):
     Defined here, not in :mod:`runner.cli`, so that it is one class also when
     the command line runs as ``python -m runner.cli`` (module ``__main__``).
     """
+
+
+def output_folder(path: str) -> Path:
+    """``--out``: a folder (created later, when there is something to write); an existing file is refused."""
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"--out {path} exists and is not a folder")
+    return folder
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:

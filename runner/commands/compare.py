@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from runner.commands.analytic import add_params_argument
+from runner.commands.analytic import add_params_argument, catalogue_from_args
 from runner.commands.common import add_scenario_arguments, print_json, scenario_from_args
 
 __all__ = ["add_parser", "run"]
@@ -80,14 +80,13 @@ def run(args: argparse.Namespace) -> int:
     from analysis.figures_compare import convergence_figure
     from runner.commands.common import UserError
     from runner.compare import compare_scenario, convergence_study, ensemble_comparison
-    from sumo_scenarios.files import load_catalogue
 
     scenario = scenario_from_args(args)
     out = Path(args.out) if args.out else None
     if args.ensemble:
         if not args.n_sets >= 1 or not args.grid >= 1:
             raise UserError(f"--n-sets and --grid must be >= 1, got {args.n_sets} and {args.grid}")
-        catalogue = load_catalogue(None if args.params in (None, "default") else args.params)
+        catalogue = catalogue_from_args(args)
         catalogue = catalogue.subset(slice(0, args.n_sets))
         values = np.linspace(-5.0, 0.0, args.grid)
         conditions = InitialConditions.cutin_grid(scenario, values, values)

@@ -10,8 +10,8 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from runner.commands.analytic import add_params_argument
-from runner.commands.common import add_set_argument, json_ready, print_json
+from runner.commands.analytic import add_params_argument, catalogue_from_args
+from runner.commands.common import add_set_argument, json_ready, output_folder, print_json
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -149,7 +149,6 @@ def run(args: argparse.Namespace) -> int:
     from runner.plug import run_plugged
     from runner.session import SessionError, SumoError
     from runner.versions import software_versions
-    from sumo_scenarios.files import load_catalogue
 
     if not args.vtypes and not args.vehicles:
         raise UserError("give --vtype ID and/or --vehicle ID: the vehicles the ACC drives")
@@ -157,14 +156,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--record-every must be >= 1, got {args.record_every}")
     if args.end is not None and not args.end > 0:
         raise UserError(f"--end must be > 0 s, got {args.end}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {args.out} exists and is not a folder")
+    out = output_folder(args.out)
     controller, sensing, response = _settings(args.overrides, catalogue=args.params is not None)
     intent = IntentPredictor(sensing.anticipation) if sensing.anticipation > 0 else None
     params = controller
     if args.params is not None:
-        params = load_catalogue(None if args.params == "default" else args.params)
+        params = catalogue_from_args(args)
 
     def progress(now: float, n: int) -> None:
         if not args.json:

@@ -8,11 +8,10 @@ import math
 import sys
 import time
 from dataclasses import asdict
-from pathlib import Path
 from typing import TYPE_CHECKING
 
-from runner.commands.analytic import add_params_argument
-from runner.commands.common import add_set_argument, json_ready, print_json
+from runner.commands.analytic import add_params_argument, catalogue_from_args
+from runner.commands.common import add_set_argument, json_ready, output_folder, print_json
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -105,13 +104,11 @@ def run(args: argparse.Namespace) -> int:
     from analysis.reproduction import FULL_PLAN, QUICK_PLAN, collision_curves, headline_table, severity_map
     from runner.commands.common import UserError
     from runner.versions import software_versions
-    from sumo_scenarios.files import load_catalogue, load_scenario, parse_overrides, scenario_to_dict
+    from sumo_scenarios.files import load_scenario, parse_overrides, scenario_to_dict
 
     if not args.dpi >= 10:
         raise UserError(f"--dpi must be >= 10, got {args.dpi}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {args.out} exists and is not a folder")
+    out = output_folder(args.out)
     overrides = parse_overrides(args.overrides)
     for key in overrides:
         if key in _AXES or key.startswith("response."):
@@ -120,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
                 "axes here; set the other keys (e.g. sensing.prediction_accuracy, time.start)"
             )
     base = load_scenario(args.scenario, overrides)
-    catalogue = load_catalogue(None if args.params in (None, "default") else args.params)
+    catalogue = catalogue_from_args(args)
     source = "shipped catalogue" if args.params in (None, "default") else str(args.params)
     plan = QUICK_PLAN if args.quick else FULL_PLAN
     if plan.n_sets is not None and plan.n_sets < len(catalogue):
