@@ -6,7 +6,9 @@ into chunks (large ones for the vectorized analytic engine, small ones for
 SUMO) and sends them to
 
 * a local :class:`concurrent.futures.ProcessPoolExecutor` of ``jobs``
-  processes (spawned, so no worker inherits a libsumo session), or
+  processes, forked from a fork server that has the worker code loaded
+  (:mod:`runner.worker_start`; no worker inherits the driver's state or a
+  libsumo session), or
 * a Dask distributed cluster (``scheduler`` address, or a
   :class:`distributed.Client`).
 
@@ -36,7 +38,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import logging
 import math
-import multiprocessing
 import os
 import time
 from collections import deque
@@ -58,6 +59,7 @@ from runner.batch_tasks import (
     worker_initializer,
 )
 from runner.versions import software_version, software_versions
+from runner.worker_start import worker_context
 from sumo_scenarios.sweep import RunSpec, SweepSpec, input_columns, iter_runs, spec_fingerprint
 
 __all__ = [
@@ -165,7 +167,7 @@ class _WorkerLost(Exception):
 
 
 class _LocalPool:
-    """``jobs`` spawned worker processes (concurrent.futures)."""
+    """``jobs`` worker processes from the fork server (concurrent.futures)."""
 
     def __init__(self, jobs: int) -> None:
         self.jobs = jobs
@@ -175,7 +177,7 @@ class _LocalPool:
     def _new_executor(self) -> cf.ProcessPoolExecutor:
         return cf.ProcessPoolExecutor(
             max_workers=self.jobs,
-            mp_context=multiprocessing.get_context("spawn"),
+            mp_context=worker_context(),
             initializer=worker_initializer,
         )
 

@@ -124,6 +124,11 @@ def _interrupt_on_sigterm():
 
 def run(args: argparse.Namespace) -> int:
     """Run ``batch``."""
+    if args.scheduler is None:
+        from runner.worker_start import start_worker_server
+
+        # The local pool's fork server loads the worker code while this process imports the driver.
+        start_worker_server()
     from runner.batch import BatchError, run_batch
     from runner.commands.common import UserError
     from sumo_scenarios.sweep import load_sweep

@@ -1,0 +1,15 @@
+"""Imported by the local pool's fork server (:mod:`runner.worker_start`): the code every worker runs.
+
+Importing it loads the batch tasks, both SUMO runners and libsumo (with its
+pyarrow version notice logged, not printed), so that forked workers start
+their first run at once.
+"""
+
+from __future__ import annotations
+
+import runner.batch_tasks  # noqa: F401
+import runner.packed  # noqa: F401
+import runner.simulation  # noqa: F401
+from runner.session import import_libsumo
+
+import_libsumo()
