@@ -7,7 +7,7 @@ fresh results folder, in two modes:
 
 * ``packed`` (the default of ``cutin-acc batch``): the cut-ins that share a
   time grid, sensing and response run together in one SUMO simulation
-  (:mod:`runner.packed`), up to 200 per simulation;
+  (:mod:`runner.packed`), up to 100 per simulation;
 * ``single`` (``--no-packing``): one SUMO simulation per run
   (:func:`runner.simulation.run_cutin`).
 

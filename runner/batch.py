@@ -88,9 +88,12 @@ DEFAULT_TASKS: dict[str, Callable[[list[RunRequest]], list[dict]]] = {
 #: The SUMO task with ``packing=False``: one simulation per run.
 UNPACKED_SUMO_TASK = sumo_chunk
 #: Largest chunk per engine: vectorized analytic runs and packed SUMO runs go
-#: in large chunks (one packed simulation holds up to 256 cut-ins); chunks are
-#: also cut to at least four per worker, to balance the load.
-DEFAULT_CHUNK_SIZES = {"analytic": 2000, "sumo": 200}
+#: in large chunks; chunks are also cut to at least four per worker, to balance
+#: the load. One packed simulation could hold 256 cut-ins, but 100 per
+#: simulation was measured faster (2.23 against 2.37 ms per run on one worker,
+#: 50 per simulation: 2.29 ms) and less slowed down by a second worker on the
+#: other core (+6 % against +10 %): a smaller simulation stays in the cache.
+DEFAULT_CHUNK_SIZES = {"analytic": 2000, "sumo": 100}
 #: Largest SUMO chunk without packing (little is lost when a worker dies).
 UNPACKED_SUMO_CHUNK = 25
 #: A run that took its worker process down this many times, running alone, is recorded as failed.
