@@ -23,13 +23,20 @@ its share of the simulation), the CPU the worker processes got (their CPU
 time over the wall time: 2.0 means two full cores; on a shared machine the
 scaling cannot exceed it) and whether every batch gave identical results.
 
-Run: ``python benchmarks/batch.py [--runs 2000] [--jobs 1 2] [--modes packed single]``.
+Each mode runs ``--repeats`` times (default 3) with the pool sizes
+alternating; the scaling ratio is the median of the repeats' paired ratios,
+with their range and how much longer a run took in a worker with both cores
+busy (on this shared 2-core machine that varies from a few per cent to over
+15 % from minute to minute, and caps the ratio at 2 / (1 + that)).
+
+Run: ``python benchmarks/batch.py [--runs 2000] [--jobs 1 2] [--modes packed single] [--repeats 3]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import sys
 import tempfile
 import threading
@@ -111,6 +118,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=2000, help="SUMO runs per measurement (default 2000)")
     parser.add_argument("--jobs", type=int, nargs="+", default=[1, 2], help="pool sizes (default 1 2)")
+    parser.add_argument("--repeats", type=int, default=3, help="paired repeats per mode (default 3)")
     parser.add_argument(
         "--modes",
         nargs="+",
@@ -143,46 +151,58 @@ def main() -> int:
         f"{spec.n_runs} SUMO runs (aggressive cut-in, step 0.1 s); "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start"
     )
-    measured = {}
+    measured: dict[tuple[str, int], list[tuple[float, float, float, float]]] = {}
     frames = {}
     with tempfile.TemporaryDirectory(prefix="cutin-acc-bench-") as tmp:
         for mode in args.modes:
-            for jobs in args.jobs:
-                with _WorkerCpu() as cpu:
-                    start = time.perf_counter()
-                    summary = run_batch(
-                        spec, Path(tmp) / f"{mode}{jobs}", jobs=jobs, packing=mode == "packed"
+            for repeat in range(args.repeats):
+                # Pool sizes alternate within each repeat (and their order flips every repeat), so
+                # that a slow minute of this shared machine hits both sides of a paired ratio.
+                order = args.jobs if repeat % 2 == 0 else args.jobs[::-1]
+                for jobs in order:
+                    with _WorkerCpu() as cpu:
+                        start = time.perf_counter()
+                        summary = run_batch(
+                            spec, Path(tmp) / f"{mode}{jobs}-{repeat}", jobs=jobs, packing=mode == "packed"
+                        )
+                        wall = time.perf_counter() - start
+                    if summary.n_failed:
+                        error = summary.results.loc[summary.results.status == "failed", "error"].iloc[0]
+                        print(f"  {mode}, jobs {jobs}: {summary.n_failed} runs failed, e.g. {error}")
+                    per_run = summary.results["wall_time_s"].median()
+                    measured.setdefault((mode, jobs), []).append(
+                        (wall, spec.n_runs / wall, per_run, cpu.seconds / wall)
                     )
-                    wall = time.perf_counter() - start
-                cores = cpu.seconds / wall
-                if summary.n_failed:
-                    error = summary.results.loc[summary.results.status == "failed", "error"].iloc[0]
-                    print(f"  {mode}, jobs {jobs}: {summary.n_failed} runs failed, e.g. {error}")
-                per_run = summary.results["wall_time_s"].median()
-                measured[mode, jobs] = (wall, spec.n_runs / wall, per_run, cores)
-                frames[mode, jobs] = summary.results.drop(columns=["wall_time_s"])
+                    frames[mode, jobs, repeat] = summary.results.drop(columns=["wall_time_s"])
     print()
     print(
         f"{'mode':>6}  {'jobs':>4}  {'wall (s)':>9}  {'runs/s':>8}  {'one run in a worker (ms)':>25}  "
-        f"{'CPU the workers got (cores)':>28}"
+        f"{'CPU the workers got (cores)':>28}   (median of {args.repeats} repeats)"
     )
-    for (mode, jobs), (wall, rate, per_run, cores) in measured.items():
-        print(f"{mode:>6}  {jobs:>4}  {wall:>9.1f}  {rate:>8.1f}  {1e3 * per_run:>25.2f}  {cores:>28.2f}")
+    median = {key: [statistics.median(column) for column in zip(*rows)] for key, rows in measured.items()}
+    for (mode, jobs), (wall, rate, per_run, cores) in median.items():
+        print(f"{mode:>6}  {jobs:>4}  {wall:>9.2f}  {rate:>8.1f}  {1e3 * per_run:>25.2f}  {cores:>28.2f}")
     print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     print()
     for mode in args.modes:
         if (mode, 1) in measured and (mode, 2) in measured:
-            rate2 = measured[mode, 2][1]
-            scaling = rate2 / measured[mode, 1][1]
+            one, two = measured[mode, 1], measured[mode, 2]
+            ratios = [b[1] / a[1] for a, b in zip(one, two)]
+            slower = [b[2] / a[2] - 1.0 for a, b in zip(one, two)]
+            rate2 = median[mode, 2][1]
+            scaling = statistics.median(ratios)
             print(
                 f"{mode}: {rate2:.1f} runs/s with 2 jobs (target >= {TARGET_RUNS_PER_S:.0f}: "
                 f"{'met' if rate2 >= TARGET_RUNS_PER_S else 'NOT met'}); scaling 2 jobs / 1 job "
-                f"{scaling:.2f}x (target >= {TARGET_SCALING}x: {'met' if scaling >= TARGET_SCALING else 'NOT met'})"
+                f"{scaling:.2f}x, median of {len(ratios)} paired repeats (range {min(ratios):.2f}-"
+                f"{max(ratios):.2f}; target >= {TARGET_SCALING}x: {'met' if scaling >= TARGET_SCALING else 'NOT met'}); "
+                f"a run in a worker took {100 * statistics.median(slower):+.0f} % "
+                f"({100 * min(slower):+.0f} to {100 * max(slower):+.0f} %) with both cores busy"
             )
     if "packed" in args.modes and "single" in args.modes:
         for jobs in args.jobs:
-            if ("packed", jobs) in measured and ("single", jobs) in measured:
-                gain = measured["packed", jobs][1] / measured["single", jobs][1]
+            if ("packed", jobs) in median and ("single", jobs) in median:
+                gain = median["packed", jobs][1] / median["single", jobs][1]
                 print(f"packed / single with {jobs} job(s): {gain:.1f}x")
     if len(frames) > 1:
         first, *others = frames.values()
