@@ -140,7 +140,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="cutin-acc-warmup-") as tmp:
         for k in range(2):
             start = time.perf_counter()
-            run_batch(warm_up, Path(tmp) / str(k), jobs=max(args.jobs))
+            run_batch(warm_up, Path(tmp) / str(k), jobs=max(args.jobs), start_method="forkserver")
             first_and_second.append(time.perf_counter() - start)
     print(
         f"warm-up: the first batch in this process ({warm_up.n_runs} runs, {max(args.jobs)} jobs) took "
@@ -163,7 +163,11 @@ def main() -> int:
                     with _WorkerCpu() as cpu:
                         start = time.perf_counter()
                         summary = run_batch(
-                            spec, Path(tmp) / f"{mode}{jobs}-{repeat}", jobs=jobs, packing=mode == "packed"
+                            spec,
+                            Path(tmp) / f"{mode}{jobs}-{repeat}",
+                            jobs=jobs,
+                            packing=mode == "packed",
+                            start_method="forkserver",  # as `cutin-acc batch`
                         )
                         wall = time.perf_counter() - start
                     if summary.n_failed:

@@ -6,9 +6,10 @@ into chunks (large ones for the vectorized analytic engine, small ones for
 SUMO) and sends them to
 
 * a local :class:`concurrent.futures.ProcessPoolExecutor` of ``jobs``
-  processes, forked from a fork server that has the worker code loaded
-  (:mod:`runner.worker_start`; no worker inherits the driver's state or a
-  libsumo session), or
+  processes, spawned or (``start_method="forkserver"``, what ``cutin-acc
+  batch`` uses) forked from a fork server that has the worker code loaded
+  (:mod:`runner.worker_start`); no worker inherits the driver's state or a
+  libsumo session; or
 * a Dask distributed cluster (``scheduler`` address, or a
   :class:`distributed.Client`).
 
@@ -59,7 +60,7 @@ from runner.batch_tasks import (
     worker_initializer,
 )
 from runner.versions import software_version, software_versions
-from runner.worker_start import worker_context
+from runner.worker_start import START_METHODS, worker_context
 from sumo_scenarios.sweep import RunSpec, SweepSpec, input_columns, iter_runs, spec_fingerprint
 
 __all__ = [
@@ -170,18 +171,20 @@ class _WorkerLost(Exception):
 
 
 class _LocalPool:
-    """``jobs`` worker processes from the fork server (concurrent.futures)."""
+    """``jobs`` worker processes (concurrent.futures), spawned or from the fork server."""
 
-    def __init__(self, jobs: int) -> None:
+    def __init__(self, jobs: int, start_method: str = "spawn") -> None:
         self.jobs = jobs
         self.generation = 0
+        self.start_method = start_method
         self._executor = self._new_executor()
 
     def _new_executor(self) -> cf.ProcessPoolExecutor:
         return cf.ProcessPoolExecutor(
             max_workers=self.jobs,
-            mp_context=worker_context(),
+            mp_context=worker_context(self.start_method),
             initializer=worker_initializer,
+            initargs=(os.getpid(),),
         )
 
     def describe(self) -> dict[str, Any]:
@@ -489,6 +492,7 @@ def run_batch(
     max_part_rows: int = 20_000,
     connect_timeout_s: float = 30.0,
     packing: bool = True,
+    start_method: str = "spawn",
 ) -> BatchSummary:
     """Run every run of ``spec`` not yet in ``out_dir``.
 
@@ -523,6 +527,11 @@ def run_batch(
     packing : bool
         Pack SUMO runs that share time grid, sensing and response into shared
         simulations (default); ``False``: one simulation per run.
+    start_method : {"spawn", "forkserver"}
+        How the local pool's workers start (:mod:`runner.worker_start`):
+        spawned (default: fresh interpreters that see the current code and
+        environment) or forked in milliseconds from a fork server that keeps
+        the code and environment of its first start (``cutin-acc batch``).
 
     Returns
     -------
@@ -539,6 +548,8 @@ def run_batch(
         raise BatchError("give either jobs (a local pool) or a Dask scheduler, not both")
     if jobs is not None and not jobs >= 1:
         raise BatchError(f"jobs must be >= 1, got {jobs!r}")
+    if start_method not in START_METHODS:
+        raise BatchError(f"start_method must be one of {START_METHODS}, got {start_method!r}")
     defaults = dict(DEFAULT_TASKS)
     limits = dict(DEFAULT_CHUNK_SIZES)
     if not packing:
@@ -557,7 +568,7 @@ def run_batch(
     if n_todo == 0:
         backend = _Idle()
     elif scheduler is None:
-        backend = _LocalPool(jobs or default_jobs())
+        backend = _LocalPool(jobs or default_jobs(), start_method)
     else:
         backend = _DaskPool(scheduler, connect_timeout_s)
     session_backend = backend.describe()

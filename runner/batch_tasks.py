@@ -19,6 +19,7 @@ nor the batch driver, and loads the engines only when a run needs them.
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import threading
 import time
@@ -258,9 +259,27 @@ def sumo_packed_chunk(requests: list[RunRequest]) -> list[dict]:
     return [rows[request.key] for request in requests]
 
 
-def worker_initializer() -> None:
-    """Local pool worker start: Ctrl-C is the driver's (it shuts the pool down)."""
+def worker_initializer(driver_pid: int | None = None) -> None:
+    """Local pool worker start: Ctrl-C is the driver's (it shuts the pool down); exit with the driver.
+
+    With ``driver_pid`` a daemon thread checks every second that the driver
+    process still exists and ends the worker when it does not (a killed
+    driver would otherwise leave its workers waiting forever).
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if driver_pid is not None:
+        threading.Thread(target=_exit_with, args=(driver_pid,), name="driver-watch", daemon=True).start()
+
+
+def _exit_with(driver_pid: int) -> None:
+    while True:
+        time.sleep(1.0)
+        try:
+            os.kill(driver_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # pragma: no cover - a new process with the old pid
+            os._exit(1)
 
 
 def worker_environment() -> dict[str, str]:

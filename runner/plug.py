@@ -113,8 +113,9 @@ def run_plugged(
         Controller parameters (a catalogue is assigned cyclically), sensing
         delay / anticipation, response (see :class:`~runner.plugin.AccPlugin`).
     end : float, optional
-        Stop at this SUMO time (s); default: the configuration's own end time,
-        or when no vehicle is left if it sets none.
+        Stop at this SUMO time (s), which replaces the configuration's own end
+        time (SUMO's ``--end``); default: that end time. Either way the run
+        also stops when no vehicle is left or expected.
     sensor_range, desired_speed, intent
         As in :class:`~runner.plugin.AccPlugin`; ``intent`` anticipates the
         cut-ins of adjacent-lane vehicles from their lateral motion.
@@ -150,7 +151,7 @@ def run_plugged(
     config = Path(config)
     if not config.is_file():
         raise FileNotFoundError(f"no SUMO configuration at {config}")
-    args = ["-c", str(config), "--no-step-log", "true", *sumo_args]
+    args = ["-c", str(config), "--no-step-log", "true", *(["--end", repr(float(end))] if end else []), *sumo_args]
     columns: dict[str, list] = {name: [] for name in STATE_COLUMNS}
     collisions: dict[tuple[str, str], tuple] = {}
     controlled: dict[str, None] = {}
@@ -174,7 +175,7 @@ def run_plugged(
             conn.simulationStep()
             commanded = plugin.step().copy()
             step += 1
-            state_time = float(plugin.readings_time)
+            state_time = round(float(plugin.readings_time), 6)  # SUMO's times, without float noise
             for c in conn.simulation.getCollisions():
                 collisions.setdefault(
                     (c.collider, c.victim),

@@ -1,8 +1,8 @@
 """Imported by the local pool's fork server (:mod:`runner.worker_start`): the code every worker runs.
 
-Importing it loads the batch tasks, both SUMO runners and libsumo (with its
-pyarrow version notice logged, not printed), so that forked workers start
-their first run at once.
+Importing it loads the batch tasks, both SUMO runners and libsumo (whose
+pyarrow version notice is captured, not printed), so that forked workers
+start their first run at once.
 """
 
 from __future__ import annotations

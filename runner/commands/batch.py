@@ -127,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler is None:
         from runner.worker_start import start_worker_server
 
-        # The local pool's fork server loads the worker code while this process imports the driver.
+        # The local pool's fork server loads the worker code while this process imports the driver
+        # (runner/worker_start.py).
         start_worker_server()
     from runner.batch import BatchError, run_batch
     from runner.commands.common import UserError
@@ -151,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
                 resume=args.resume,
                 progress=progress,
                 packing=not args.no_packing,
+                start_method="forkserver",  # one batch per process: the fork server cannot go stale
             )
     except BatchError as exc:
         raise UserError(str(exc)) from None

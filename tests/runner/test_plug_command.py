@@ -216,3 +216,24 @@ def test_a_collision_is_reported_once_at_the_time_sumo_gives_it(crash_config, tm
     first = result.collisions.iloc[0]
     assert (first.collider, first.victim) == ("acc0", "standing")
     assert first.time == pytest.approx(min(t for t, _, _ in sumo), abs=1e-9)
+
+
+def test_end_later_than_the_configurations_end_is_honoured(config, tmp_path, capsys):
+    """--end replaces the configuration's end time (80 s), also when it is later."""
+    code = main(
+        [
+            "plug",
+            str(config),
+            "--vtype",
+            "acc",
+            "--out",
+            str(tmp_path),
+            "--end",
+            "90",
+            "--record-every",
+            "100",
+            "--json",
+        ]
+    )
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["end_time"] == pytest.approx(90.0)
