@@ -237,3 +237,17 @@ def test_end_later_than_the_configurations_end_is_honoured(config, tmp_path, cap
     )
     summary = json.loads(capsys.readouterr().out)
     assert code == 0 and summary["end_time"] == pytest.approx(90.0)
+
+
+def test_intent_anticipation_without_adjacent_lanes_changes_nothing(config, tmp_path, capsys):
+    """--set sensing.anticipation runs the intent predictor every step; on a one-lane road it has
+    no candidate, so the states equal those without anticipation (bit for bit)."""
+    runs = {}
+    for phi in ("0", "1.0"):
+        out = tmp_path / phi
+        argv = ["plug", str(config), "--vtype", "acc", "--out", str(out), "--end", "10"]
+        code = main([*argv, "--set", f"sensing.anticipation={phi}", "--json"])
+        summary = json.loads(capsys.readouterr().out)
+        assert code == 0 and summary["sensing"]["anticipation"] == float(phi)
+        runs[phi] = pd.read_parquet(out / "states.parquet")
+    pd.testing.assert_frame_equal(runs["0"], runs["1.0"])
