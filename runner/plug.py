@@ -151,7 +151,14 @@ def run_plugged(
     config = Path(config)
     if not config.is_file():
         raise FileNotFoundError(f"no SUMO configuration at {config}")
-    args = ["-c", str(config), "--no-step-log", "true", *(["--end", repr(float(end))] if end else []), *sumo_args]
+    args = [
+        "-c",
+        str(config),
+        "--no-step-log",
+        "true",
+        *(["--end", repr(float(end))] if end else []),
+        *sumo_args,
+    ]
     columns: dict[str, list] = {name: [] for name in STATE_COLUMNS}
     collisions: dict[tuple[str, str], tuple] = {}
     controlled: dict[str, None] = {}
