@@ -251,3 +251,57 @@ def test_intent_anticipation_without_adjacent_lanes_changes_nothing(config, tmp_
         assert code == 0 and summary["sensing"]["anticipation"] == float(phi)
         runs[phi] = pd.read_parquet(out / "states.parquet")
     pd.testing.assert_frame_equal(runs["0"], runs["1.0"])
+
+
+@pytest.fixture(scope="module")
+def cutin_config(tmp_path_factory):
+    """Two lanes; a vehicle in the left lane, 30 m ahead of the ACC vehicle, moves into its lane
+    (SUMO's strategic lane change, lanechange.duration 3 s: constant lateral speed)."""
+    folder = tmp_path_factory.mktemp("cutin")
+    net = highway_network(HighwaySpec(length=3000.0, lanes=2, speed_limit=33.33))
+    routes = folder / "cutin.rou.xml"
+    routes.write_text(
+        "<routes>\n"
+        '    <vType id="car" length="5" minGap="2.5" speedDev="0" sigma="0" lcStrategic="10"/>\n'
+        '    <vType id="acc" length="5" minGap="2.5" speedDev="0" sigma="0" lcStrategic="-1"/>\n'
+        '    <route id="r" edges="highway"/>\n'
+        '    <vehicle id="acc0" type="acc" route="r" depart="0" departPos="100" departLane="0" departSpeed="20"/>\n'
+        '    <vehicle id="cutter" type="car" route="r" depart="0" departPos="130" departLane="1" '
+        'departSpeed="20" arrivalLane="0"/>\n'
+        "</routes>\n"
+    )
+    cfg = folder / "cutin.sumocfg"
+    cfg.write_text(
+        "<configuration>\n"
+        f'  <input><net-file value="{net}"/><route-files value="{routes}"/></input>\n'
+        '  <time><step-length value="0.1"/><end value="20"/></time>\n'
+        '  <processing><lanechange.duration value="3"/><collision.action value="warn"/></processing>\n'
+        "</configuration>\n"
+    )
+    return cfg
+
+
+def test_intent_anticipation_senses_a_cut_in_phi_earlier(cutin_config, tmp_path, capsys):
+    """With a constant lateral speed the predicted crossing time is exact, so the sensor reports the
+    cut-in vehicle φ = 1 s before it does without anticipation (to one step, 0.1 s)."""
+    first = {}
+    for phi in (0.0, 1.0):
+        out = tmp_path / str(phi)
+        code = main(
+            [
+                "plug",
+                str(cutin_config),
+                "--vehicle",
+                "acc0",
+                "--out",
+                str(out),
+                "--set",
+                f"sensing.anticipation={phi}",
+            ]
+        )
+        capsys.readouterr()
+        assert code == 0
+        states = pd.read_parquet(out / "states.parquet")
+        first[phi] = states[states.target == "cutter"].time.min()
+    assert first[0.0] > 1.0  # the lane change is under way after the start, not at it
+    assert first[0.0] - first[1.0] == pytest.approx(1.0, abs=0.1 + 1e-9)
