@@ -116,6 +116,15 @@ class SensingParams:
         """Paper time ``θ - φ`` (s) from which the controller acts on the cut-in vehicle."""
         return self.delay - self.anticipation
 
+    def effective_anticipation(self, t_start: float) -> float:
+        """The anticipation (s) that acts in a run starting at paper time ``t_start``: ``min(φ, θ - t_start)``.
+
+        A switch before the run's start acts at the start (the sensor reports
+        the cut-in vehicle from the first reading on), so any
+        ``φ >= θ - t_start`` gives the run of ``φ = θ - t_start``.
+        """
+        return min(self.anticipation, self.delay - t_start)
+
 
 @dataclass(frozen=True)
 class ResponseParams:

@@ -210,7 +210,9 @@ def collision_curves(
                     "response": label,
                     "delay_s": delay,
                     "anticipation_s": anticipation,
-                    "effective_anticipation_s": min(anticipation, delay - base.time.start),
+                    "effective_anticipation_s": SensingParams(
+                        delay=delay, anticipation=anticipation
+                    ).effective_anticipation(base.time.start),
                     **_pooled(m),
                     "n_sets": m.n_sets,
                 }

@@ -276,9 +276,7 @@ def _exit_with(driver_pid: int) -> None:
         time.sleep(1.0)
         try:
             os.kill(driver_pid, 0)
-        except ProcessLookupError:
-            os._exit(1)
-        except PermissionError:  # pragma: no cover - a new process with the old pid
+        except (ProcessLookupError, PermissionError):  # gone (or its pid reused by another user)
             os._exit(1)
 
 

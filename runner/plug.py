@@ -176,7 +176,7 @@ def run_plugged(
             intent=intent,
         )
         config_end = float(conn.simulation.getEndTime())
-        stop = min(t for t in (end, config_end if config_end >= 0 else None, math.inf) if t is not None)
+        stop = config_end if config_end >= 0 else math.inf  # ``end`` is SUMO's --end here
         step = 0
         while conn.simulation.getMinExpectedNumber() > 0 and conn.simulation.getTime() < stop - 1e-9:
             conn.simulationStep()
@@ -193,13 +193,12 @@ def run_plugged(
             if ids and step % record_every == 0:
                 readings = plugin.readings
                 speed, accel = plugin.controller.last_state()
-                sensed = plugin.sensed()
                 n = len(ids)
                 columns["time"].append(np.full(n, state_time))
                 columns["vehicle"].append(np.asarray(ids, dtype=object))
                 columns["speed_mps"].append(speed)
                 columns["accel_mps2"].append(accel)
-                columns["target"].append(np.asarray([sensed[v] for v in ids], dtype=object))
+                columns["target"].append(plugin.sensed_ids())
                 columns["spacing_m"].append(np.where(readings.target >= 0, readings.spacing, np.nan))
                 columns["demand_mps2"].append(plugin.controller.demand.copy())
                 columns["commanded_speed_mps"].append(commanded)

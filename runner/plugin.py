@@ -682,6 +682,12 @@ class AccPlugin:
         deque(map(self._set_speed, self._ids, speeds.tolist()), 0)
         return speeds
 
+    def sensed_ids(self) -> np.ndarray:
+        """Ids of the vehicles the sensors currently report, in row order ('' for none), object array ``(n,)``."""
+        names = np.array([*self._names, ""], dtype=object)
+        codes = self._last_target  # negative: no target, or no reading yet
+        return names[np.where(codes >= 0, codes, len(self._names))]
+
     def sensed(self) -> dict[str, str]:
         """The vehicle each controlled vehicle's sensor currently reports ('' for none)."""
-        return {v: ("" if c < 0 else self._names[c]) for v, c in zip(self._ids, self._last_target.tolist())}
+        return dict(zip(self._ids, self.sensed_ids().tolist()))

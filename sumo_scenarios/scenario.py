@@ -171,16 +171,13 @@ class Scenario:
 
     @property
     def effective_anticipation(self) -> float:
-        """The anticipation (s) that acts: ``min(φ, θ - t_start)``.
+        """The anticipation (s) that acts in this run: ``min(φ, θ - t_start)``.
 
-        The controller acts on the cut-in vehicle from ``θ - φ``; a switch
-        before the run's start acts at the start (the sensor reports the
-        cut-in vehicle from the first reading on), so any ``φ >= θ - t_start``
-        gives the same run as ``φ = θ - t_start`` (1.3 s for θ = 0.3 s and the
-        default start of -1 s). To anticipate earlier, start the run earlier:
-        the initial deviations are those at the start.
+        See :meth:`acc_controller.parameters.SensingParams.effective_anticipation`
+        (1.3 s for θ = 0.3 s and the default start of -1 s). To anticipate
+        earlier, start the run earlier: the initial deviations are those at the start.
         """
-        return min(self.sensing.anticipation, self.sensing.delay - self.time.start)
+        return self.sensing.effective_anticipation(self.time.start)
 
     def initial_spacing(self, which: str) -> float:
         """Front-to-front spacing (m) at the start from the follower to ``leader`` or ``cutin``."""
