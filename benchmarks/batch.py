@@ -29,7 +29,8 @@ with their range and how much longer a run took in a worker with both cores
 busy (on this shared 2-core machine that varies from a few per cent to over
 15 % from minute to minute, and caps the ratio at 2 / (1 + that)).
 
-Run: ``python benchmarks/batch.py [--runs 2000] [--jobs 1 2] [--modes packed single] [--repeats 3]``.
+Run: ``python benchmarks/batch.py [--runs 2000] [--jobs 1 2] [--modes packed single] [--repeats 3]
+[--pack-size N]``.
 """
 
 from __future__ import annotations
@@ -120,6 +121,11 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, nargs="+", default=[1, 2], help="pool sizes (default 1 2)")
     parser.add_argument("--repeats", type=int, default=3, help="paired repeats per mode (default 3)")
     parser.add_argument(
+        "--pack-size",
+        type=int,
+        help="cut-ins per packed SUMO simulation (default: the batch's own, DEFAULT_CHUNK_SIZES['sumo'])",
+    )
+    parser.add_argument(
         "--modes",
         nargs="+",
         choices=("packed", "single"),
@@ -151,6 +157,7 @@ def main() -> int:
         f"{spec.n_runs} SUMO runs (aggressive cut-in, step 0.1 s); "
         f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at start"
     )
+    pack_sizes = None if args.pack_size is None else {"sumo": args.pack_size}
     measured: dict[tuple[str, int], list[tuple[float, float, float, float]]] = {}
     frames = {}
     with tempfile.TemporaryDirectory(prefix="cutin-acc-bench-") as tmp:
@@ -167,6 +174,7 @@ def main() -> int:
                             Path(tmp) / f"{mode}{jobs}-{repeat}",
                             jobs=jobs,
                             packing=mode == "packed",
+                            chunk_sizes=pack_sizes,
                             start_method="forkserver",  # as `cutin-acc batch`
                         )
                         wall = time.perf_counter() - start
