@@ -21,13 +21,13 @@ took against the same batch again. Prints runs per second for each, the scaling 
 time of one run inside a worker (median of ``wall_time_s``; for a packed run
 its share of the simulation), the CPU the worker processes got (their CPU
 time over the wall time: 2.0 means two full cores; on a shared machine the
-scaling cannot exceed it) and whether every batch gave identical results.
+scaling cannot exceed it; read after each batch, see :class:`_WorkerCpu`) and whether every batch gave identical results.
 
 Each mode runs ``--repeats`` times (default 3) with the pool sizes
 alternating; the scaling ratio is the median of the repeats' paired ratios,
 with their range and how much longer a run took in a worker with both cores
-busy (on this shared 2-core machine that varies from a few per cent to over
-15 % from minute to minute, and caps the ratio at 2 / (1 + that)).
+busy (which caps the ratio at 2 / (1 + that); 0 to 3 % on this shared 2-core
+machine when nothing else in the benchmark's process competes for the cores).
 
 Run: ``python benchmarks/batch.py [--runs 2000] [--jobs 1 2] [--modes packed single] [--repeats 3]
 [--pack-size N]``.
@@ -37,10 +37,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -73,46 +73,42 @@ catalogue = {{ source = "default", n_sets = {n_sets} }}
 
 
 class _WorkerCpu:
-    """CPU time (s) of this process's descendants, sampled every 20 ms while a batch runs.
+    """CPU time (s) of the worker processes of the batches run inside the ``with`` block.
 
-    The pool's workers are children of the fork server, not of this process,
-    so ``getrusage(RUSAGE_CHILDREN)`` does not see them; psutil (installed
-    with Dask) reads each descendant's CPU time while it lives. A worker's
-    last 20 ms before it exits may be missed.
+    Read when the workers have ended, from the kernel's accounts of reaped
+    children: this process's own (spawned workers are its children) and those
+    of its children that exist when the block starts (forked workers are
+    children of the fork server, which reaps them as they exit; psutil reads
+    its ``children_user``/``children_system`` times). Nothing samples while the
+    batch runs: a sampler in the driver took CPU from the workers it measured
+    (a 20 ms psutil sampler slowed a run by several per cent with both cores busy).
     """
 
     def __init__(self) -> None:
         import psutil
 
         self._me = psutil.Process()
-        self._seen: dict[int, float] = {}
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._sample, daemon=True)
 
-    def _sample(self) -> None:
+    def _reaped_s(self) -> float:
         import psutil
 
-        while not self._stop.wait(0.02):
-            for child in self._me.children(recursive=True):
-                try:
-                    times = child.cpu_times()
-                except psutil.Error:
-                    continue
-                self._seen[child.pid] = times.user + times.system
+        own = resource.getrusage(resource.RUSAGE_CHILDREN)
+        total = own.ru_utime + own.ru_stime
+        for child in self._parents:
+            try:
+                times = child.cpu_times()
+            except psutil.Error:
+                continue
+            total += times.children_user + times.children_system
+        return total
 
     def __enter__(self) -> _WorkerCpu:
-        before = {c.pid for c in self._me.children(recursive=True)}
-        self._skip = before  # the fork server (idle) and anything older
-        self._thread.start()
+        self._parents = self._me.children()  # the fork server (and multiprocessing's resource tracker)
+        self._before = self._reaped_s()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
-
-    @property
-    def seconds(self) -> float:
-        return sum(t for pid, t in self._seen.items() if pid not in self._skip)
+        self.seconds = self._reaped_s() - self._before
 
 
 def main() -> int:
