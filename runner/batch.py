@@ -91,7 +91,7 @@ UNPACKED_SUMO_TASK = sumo_chunk
 #: Largest chunk per engine: vectorized analytic runs and packed SUMO runs go
 #: in large chunks; chunks are also cut to at least four per worker, to balance
 #: the load. One packed simulation could hold 256 cut-ins, but 100 per
-#: simulation was measured faster per run (2.25 against 2.39 ms with 200;
+#: simulation was measured faster per run (2.25 against 2.37 ms with 200;
 #: ``python benchmarks/batch.py --modes packed [--pack-size 200]``).
 DEFAULT_CHUNK_SIZES = {"analytic": 2000, "sumo": 100}
 #: Largest SUMO chunk without packing (little is lost when a worker dies).
