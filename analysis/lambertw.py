@@ -497,23 +497,32 @@ def _zero_delay(A, Ad, branch, method="zero-delay"):
     )
 
 
-def _continuation(A, b, k, delay, branch, steps, residual_tol, max_iter):
-    """Follow the branch-k solutions from ``delay/steps`` to ``delay`` in equal steps.
+#: Smallest continuation step, as a fraction of the equal step ``θ/steps``, before a set is given up.
+_MIN_STEP_FRACTION = 1.0 / 64.0
 
-    Vectorized over the sets; a set whose solve fails at some step drops out.
-    Returns ``(q, iterations)`` with NaN rows for the sets that dropped out.
+
+def _continuation(A, b, k, delay, branch, steps, residual_tol, max_iter):
+    """Follow the branch-k solutions from ``delay/steps`` to ``delay``.
+
+    Vectorized over the sets in equal steps ``h = delay/steps``. A set whose
+    solve fails at some step goes on alone from its last solution with the
+    step halved after each failure and doubled (up to ``h``) after each
+    success, and is given up when the step falls below
+    ``h·``:data:`_MIN_STEP_FRACTION`. Returns ``(q, iterations)`` with NaN
+    rows for the sets given up.
     """
     n_sets, n = b.shape
     q = np.full((n_sets, n), np.nan + 0j)
     iterations = np.zeros(n_sets, dtype=int)
     alive = np.arange(n_sets)
     q_prev = None
+    step = delay / steps
     for j in range(1, steps + 1):
         sol = solve_branch_rank_one(
             A[alive],
             b[alive],
             k[alive],
-            delay * j / steps,
+            step * j,
             branch,
             q0=q_prev,
             residual_tol=residual_tol,
@@ -521,13 +530,46 @@ def _continuation(A, b, k, delay, branch, steps, residual_tol, max_iter):
             continuation_steps=0,
         )
         iterations[alive] += sol.iterations
-        keep = sol.success
-        alive = alive[keep]
+        q_new = np.einsum("mi,mij->mj", k[alive], sol.Q)
+        if j > 1:  # no branch-k solution to go on from before the first step
+            for i, m in zip(alive[~sol.success], np.flatnonzero(~sol.success)):
+                q[i], iterations[i] = _refine(
+                    A[i], b[i], k[i], step * (j - 1), q_prev[m], delay, branch, step, residual_tol, max_iter
+                )
+        alive = alive[sol.success]
         if alive.size == 0:
             return q, iterations
-        q_prev = np.einsum("mi,mij->mj", k[alive], sol.Q[keep])
+        q_prev = q_new[sol.success]
     q[alive] = q_prev
     return q, iterations
+
+
+def _refine(A, b, k, delay_from, q_from, delay, branch, step, residual_tol, max_iter):
+    """One set's continuation from ``delay_from`` (solution ``q_from``) to ``delay``, adaptive step."""
+    h, iterations = step / 2.0, 0
+    at, q = delay_from, q_from
+    while h >= step * _MIN_STEP_FRACTION:
+        target = min(delay, at + h)
+        sol = solve_branch_rank_one(
+            A,
+            b,
+            k,
+            target,
+            branch,
+            q0=q[None],
+            residual_tol=residual_tol,
+            max_iter=max_iter,
+            continuation_steps=0,
+        )
+        iterations += int(sol.iterations[0])
+        if not sol.success[0]:
+            h /= 2.0
+            continue
+        at, q = target, k @ sol.Q[0]
+        if at >= delay:
+            return q, iterations
+        h = min(step, 2.0 * h)
+    return np.full_like(q_from, np.nan), iterations
 
 
 def solve_branch_rank_one(
@@ -562,7 +604,9 @@ def solve_branch_rank_one(
         commuting solution ``Q = e^{-Aθ}`` (exact when ``A`` and ``Ad``
         commute); ``Q = I``; and a continuation in the delay, solving at
         ``θ·j/continuation_steps`` for ``j = 1, 2, ...`` from the previous
-        solution. The message of each set names the start that converged.
+        solution (a set that fails a step goes on from its last solution
+        with the step halved, see :func:`_continuation`). The message of
+        each set names the start that converged.
     residual_tol : float
         A set succeeds when ``‖S - A - Ad e^{-Sθ}‖_F <= residual_tol``.
     max_iter : int

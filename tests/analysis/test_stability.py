@@ -8,8 +8,8 @@ import pytest
 from acc_controller.catalogue import ParameterCatalogue, stable_without_delay
 from acc_controller.parameters import EXAMPLE_CONTROLLER
 from acc_controller.validation import ParameterError
-from analysis.acc_dde import quasi_polynomial
-from analysis.lambertw import RESIDUAL_TOL
+from analysis.acc_dde import delay_system, quasi_polynomial
+from analysis.lambertw import RESIDUAL_TOL, solve_branch_rank_one
 from analysis.stability import (
     AGREEMENT_DELAYS,
     compare_at,
@@ -122,14 +122,34 @@ def test_bad_delay_and_method():
 
 
 def test_a_failed_branch_is_listed_with_the_reason(catalogue):
-    # Default catalogue at θ = 1.5 s: set 128's principal branch is not found
-    # by any start (measured); the set must be listed, naming branch 0 and its
-    # residual, while the solved branches ±1 still hold the rightmost root.
-    _, lw, row = compare_at(catalogue.subset(np.array([128])), 1.5)
+    # Default catalogue at θ = 1.5 s: set 171's branch 1 is not found by any
+    # start (measured). The triple the continuation follows crosses into the
+    # range of W_2 between θ = 1.2 and 1.25 s, so no continuation in θ reaches
+    # a branch-1 solution. The set must be listed, naming branch 1 and its
+    # residual, while the solved branches still hold the rightmost root.
+    sp, lw, row = compare_at(catalogue.subset(np.array([171])), 1.5)
     (d,) = row.disagreements
     assert d.kind == "lambertw incomplete"
-    assert d.explanation.startswith("branch 0 failed: Newton stopped") and "residual" in d.explanation
-    assert not lw.complete[0] and np.isnan(lw.solutions[0].S).all()
+    assert d.explanation.startswith("branch 1 failed: Newton stopped") and "residual" in d.explanation
+    assert not lw.complete[0] and np.isnan(lw.solutions[1].S).all()
+    assert lw.rightmost_real[0] == pytest.approx(sp.rightmost_real[0], abs=1e-9)
+
+
+def test_adaptive_continuation_follows_a_branch_equal_steps_lose(catalogue):
+    # Set 128's principal branch at θ = 1.5 s: Newton from the commuting and
+    # identity starts fails, and a continuation in 64 equal steps loses the
+    # branch on the way (measured); with the step halved after a failure it
+    # arrives. Independent check: the three eigenvalues of S_0 are roots of
+    # the quasi-polynomial found by the spectral method (Chebyshev collocation).
+    sub = catalogue.subset(np.array([128]))
+    system = delay_system(sub)
+    solution = solve_branch_rank_one(system.A, system.B, system.K, 1.5, 0)
+    assert solution.success[0] and solution.residual[0] <= RESIDUAL_TOL
+    assert "continuation" in solution.message[0]
+    spectral_roots = stability_spectral(sub, 1.5).roots.roots[0]
+    spectral_roots = spectral_roots[np.isfinite(spectral_roots)]
+    for root in solution.eigenvalues[0]:
+        assert np.min(np.abs(spectral_roots - root)) <= 1e-8 * (1 + abs(root))
 
 
 def test_a_missed_root_is_listed_with_its_branch(catalogue):
