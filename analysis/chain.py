@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 from scipy.optimize import brentq
+from scipy.sparse.linalg import expm_multiply
 
 from acc_controller.catalogue import ParameterCatalogue
 from analysis.blas import single_blas_thread
@@ -47,6 +48,31 @@ REVERSE_TOLERANCE = 1e-10
 _J_EXO = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]])
 
 
+#: Stacked states up to this size are propagated with a dense ``expm``; larger
+#: ones (the stack grows by 7 per segment) with ``expm_multiply``, which forms
+#: only the action on the state vector (10x faster at size 318, same result to 1e-14 m).
+DENSE_EXPM_MAX_SIZE = 24
+
+
+def _propagate(F: np.ndarray, z: np.ndarray, h: float) -> np.ndarray:
+    """``expm(F h) @ z``."""
+    if F.shape[0] <= DENSE_EXPM_MAX_SIZE:
+        return expm(F * h) @ z
+    return expm_multiply(F * h, z)
+
+
+def _propagate_grid(F: np.ndarray, z: np.ndarray, h: float, n: int) -> np.ndarray:
+    """``expm(F k h) @ z`` for ``k = 0 .. n``, shape ``(n + 1, len(z))``."""
+    if F.shape[0] > DENSE_EXPM_MAX_SIZE:
+        return expm_multiply(F, z, start=0.0, stop=n * h, num=n + 1, endpoint=True)
+    step = expm(F * h)
+    out = np.empty((n + 1, z.size))
+    out[0] = z
+    for k in range(1, n + 1):
+        out[k] = step @ out[k - 1]
+    return out
+
+
 @dataclass(frozen=True)
 class Segment:
     """One exactly solved piece ``z(t) = expm(F (t - t_a)) z_a`` on ``[t_a, t_b]``.
@@ -63,7 +89,7 @@ class Segment:
 
     def state(self, t: float) -> np.ndarray:
         """The stacked state at ``t``."""
-        return expm(self.F * (t - self.t_a)) @ self.z_a
+        return _propagate(self.F, self.z_a, t - self.t_a)
 
     def follower(self, t: float) -> np.ndarray:
         """``y(t) = [p_f, v_f, a_f]``."""
@@ -159,8 +185,14 @@ def solve_chain(
                 return seg
         return history
 
+    def switched(t: float) -> bool:
+        # Segment starts are sums of θ-steps and carry round-off: a start a hair
+        # before the switch is at the switch (else a whole segment of length θ
+        # would still act on the original leader).
+        return t >= switch_time - SNAP
+
     def track_for(t: float) -> Track:
-        return leader if t < switch_time else cutin
+        return cutin if switched(t) else leader
 
     def exo_state(track: Track, r: float) -> np.ndarray:
         p, v, a = track.state(np.array([r]), side=1, snap=SNAP)
@@ -172,7 +204,7 @@ def solve_chain(
 
     def demand(t: float) -> float:
         """The controller's demand u(t) (m/s²) from the solution so far."""
-        if mode == "max-braking" and t >= switch_time:
+        if mode == "max-braking" and switched(t):
             return max_braking
         r = t - theta
         y = lookup(r).follower(r)
@@ -192,14 +224,14 @@ def solve_chain(
             t = t_b
             stopped = False
             continue
-        if mode == "max-braking" and t >= switch_time:
+        if mode == "max-braking" and switched(t):
             F = np.zeros((4, 4))
             F[:3, :3] = m3
             F[:3, 3] = b * max_braking
             z = np.concatenate([y, [1.0]])
             kind = "max-braking"
         else:
-            if t < switch_time:
+            if not switched(t):
                 ends.append(switch_time)
             track = track_for(t)
             if theta > 0:
@@ -244,26 +276,24 @@ def _stop_time(F: np.ndarray, z: np.ndarray, t_a: float, t_b: float) -> float | 
     """First time in ``(t_a, t_b]`` at which the follower's speed falls to 0, or None."""
     n = max(1, int(np.ceil((t_b - t_a) / EVENT_SCAN_STEP)))
     h = (t_b - t_a) / n
-    step = expm(F * h)
-    zk = z.copy()
-    for k in range(1, n + 1):
-        z_next = step @ zk
-        if z_next[1] < -REVERSE_TOLERANCE:
-            t_lo, t_hi = t_a + (k - 1) * h, t_a + k * h
+    speeds = _propagate_grid(F, z, h, n)[:, 1]
+    below = np.flatnonzero(speeds[1:] < -REVERSE_TOLERANCE)
+    if below.size == 0:
+        return None
+    k = int(below[0]) + 1
+    t_lo, t_hi = t_a + (k - 1) * h, t_a + k * h
 
-            def speed(t: float) -> float:
-                return float((expm(F * (t - t_a)) @ z)[1])
+    def speed(t: float) -> float:
+        return float(_propagate(F, z, t - t_a)[1])
 
-            if speed(t_lo) <= 0.0:
-                return t_lo
-            return brentq(speed, t_lo, t_hi, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
-        zk = z_next
-    return None
+    if speed(t_lo) <= 0.0:
+        return t_lo
+    return brentq(speed, t_lo, t_hi, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
 
 
 def _restart_time(demand, t_a: float, t_end: float, switch_time: float, mode: str) -> float:
     """First time after ``t_a`` at which a stopped follower's demand is positive (else t_end)."""
-    if mode == "max-braking" and t_a >= switch_time:
+    if mode == "max-braking" and t_a >= switch_time - SNAP:
         return t_end
     n = max(1, int(np.ceil((t_end - t_a) / EVENT_SCAN_STEP)))
     times = np.linspace(t_a, t_end, n + 1)

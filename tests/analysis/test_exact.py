@@ -8,15 +8,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from scipy.linalg import expm
+from scipy.optimize import brentq
 
 from acc_controller.catalogue import ParameterCatalogue, stable_without_delay
-from acc_controller.parameters import ControllerParams, SensingParams
+from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
 from analysis.chain import solve_chain
 from analysis.exact import InitialConditions, evaluate, evaluate_catalogue, evaluate_many, solve
 from analysis.kernel import KernelTable, tabulate_fundamental
 from analysis.tracks import scenario_tracks, timing_of
 from sumo_scenarios.files import load_catalogue, load_scenario
-from sumo_scenarios.scenario import Manoeuvre
+from sumo_scenarios.scenario import Manoeuvre, Scenario, TimeGrid
 from tests.analysis.dde_reference import solve_reference
 
 
@@ -170,6 +171,59 @@ def test_standstill_is_handled_by_the_event_solver():
     s = _stopping_scenario("linear")
     out = evaluate_catalogue(s, ParameterCatalogue.from_params(s.controller))
     assert out.used_events[0, 0]
+
+
+#: Delays and anticipations whose segment starts (sums of θ-steps from the
+#: start) fall a hair before the switch θ - φ.
+_ROUND_OFF_SWITCHES = [(0.1, 0.0), (0.1, 0.3), (0.2, 0.6)]
+
+
+def _slow_stopping_cutin(delay, anticipation, mode):
+    """The cut-in vehicle brakes to a stop at -4 m/s² in front of a follower at 8 m/s."""
+    return Scenario(
+        time=TimeGrid(-1.0, 3.5, 0.1),
+        follower_speed=8.0,
+        leader=Manoeuvre(spacing_deviation=5.0),
+        cutin=Manoeuvre(spacing_deviation=-8.0, speed_difference=-3.0, accel=((0.0, -4.0),)),
+        sensing=SensingParams(delay, anticipation),
+        response=ResponseParams(mode=mode),
+    )
+
+
+@pytest.mark.parametrize("mode", ["linear", "max-braking"])
+@pytest.mark.parametrize("delay, anticipation", _ROUND_OFF_SWITCHES)
+def test_event_solver_switches_at_the_switch_time(delay, anticipation, mode):
+    """The event solver's trajectory equals solve_ivp's to 1e-9 m where round-off meets the switch.
+
+    A segment starting a hair before the switch must act on the cut-in vehicle
+    (and, under max-braking, brake), not one segment of θ later (that error
+    was 0.9-1.8 m). Reference: solve_ivp with the switch and stop as events.
+    """
+    s = _slow_stopping_cutin(delay, anticipation, mode)
+    leader, cutin = scenario_tracks(s)
+    chain = solve_chain(ParameterCatalogue.from_params(s.controller), 8.0, leader, cutin, **timing_of(s))
+    follower = _reference_for(s)
+    times = np.linspace(s.time.start, s.time.end, 91)
+    expected = np.array([follower(t)[0] for t in times])
+    np.testing.assert_allclose(chain.follower_on(times)[:, 0], expected, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("delay, anticipation", _ROUND_OFF_SWITCHES)
+def test_ttc_of_a_stopping_case_is_that_of_solve_ivp(delay, anticipation):
+    """A linear case that stops goes through the event solver; its TTC is solve_ivp's to 1e-8 s."""
+    s = _slow_stopping_cutin(delay, anticipation, "linear")
+    out = evaluate_catalogue(s, ParameterCatalogue.from_params(s.controller))
+    assert out.used_events[0, 0] and out.collision[0, 0]
+    _, cutin = scenario_tracks(s)
+    follower = _reference_for(s)
+
+    def gap(t: float) -> float:
+        return cutin.state(np.array([t]))[0][0] - follower(t)[0] - s.vehicle.length
+
+    times = np.linspace(1e-6, s.time.end, 2001)
+    first = np.argmax(np.array([gap(t) for t in times]) <= 0)
+    assert first > 0
+    assert out.ttc[0, 0] == pytest.approx(brentq(gap, times[first - 1], times[first], xtol=1e-13), abs=1e-8)
 
 
 def test_chain_solver_agrees_with_superposition():
