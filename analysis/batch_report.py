@@ -67,10 +67,12 @@ def ok_runs(results: pd.DataFrame) -> pd.DataFrame:
 
 
 def inverse_ttc(results: pd.DataFrame) -> pd.Series:
-    """``1/t*`` per run (1/s): 0 without collision (``t* = ∞``), NaN for a failed run."""
+    """``1/t*`` per run (1/s): 0 without collision (``t* = ∞``), ``inf`` for a collision at the
+    cut-in instant (``t* = 0``, as in :func:`analysis.stochastic.inverse_ttc`), NaN for a failed run."""
     ttc = pd.to_numeric(results["ttc"], errors="coerce").astype(float)
     collision = results["collision"].astype("boolean")
-    value = pd.Series(np.where(ttc.notna() & (ttc > 0), 1.0 / ttc, 0.0), index=results.index)
+    with np.errstate(divide="ignore"):
+        value = pd.Series(np.where(ttc.notna(), 1.0 / ttc.to_numpy(), 0.0), index=results.index)
     value[~collision.fillna(False).astype(bool)] = 0.0
     value[results["status"] != "ok"] = np.nan
     return value
@@ -283,20 +285,23 @@ def inverse_ttc_cdf_figure(results: pd.DataFrame, by: str | None = None) -> Figu
     """Empirical CDF of the inverse TTC, ``C(γ) = #{1/t* <= γ}/M``, per engine (and value of ``by``).
 
     ``C(0)`` is the fraction of runs without collision; the curve reaches 1
-    at the largest ``1/t*``.
+    at the largest ``1/t*``, or stays below 1 by the fraction of collisions at
+    the cut-in instant (``1/t* = ∞``).
     """
     ok = ok_runs(results).assign(_inverse_ttc=lambda d: inverse_ttc(d))
     fig = Figure(figsize=(6.0, 4.0), layout="constrained")
     ax = fig.add_subplot()
     keys = ["engine"] if by is None else ["engine", by]
     groups = list(ok.groupby(keys, sort=True))
-    gamma_max = max([float(ok["_inverse_ttc"].max()) if len(ok) else 0.0, 1e-3]) * 1.05
+    finite = ok["_inverse_ttc"][np.isfinite(ok["_inverse_ttc"])]
+    gamma_max = max([float(finite.max()) if len(finite) else 0.0, 1e-3]) * 1.05
     for i, (key, part) in enumerate(groups):
         key = key if isinstance(key, tuple) else (key,)
         values = np.sort(part["_inverse_ttc"].to_numpy(dtype=float))
-        cdf = np.arange(1, values.size + 1) / values.size
-        xs = np.concatenate([[0.0], values, [gamma_max]])
-        ys = np.concatenate([[np.mean(values <= 0.0)], cdf, [1.0]])
+        finite_values = values[np.isfinite(values)]
+        cdf = np.arange(1, finite_values.size + 1) / values.size
+        xs = np.concatenate([[0.0], finite_values, [gamma_max]])
+        ys = np.concatenate([[np.mean(values <= 0.0)], cdf, [finite_values.size / values.size]])
         label = key[0] if by is None else f"{key[0]}, {by} = {_label(key[1])}"
         ax.step(
             xs, ys, where="post", linestyle=_ENGINE_STYLE.get(key[0], "-"), color=f"C{i % 10}", label=label

@@ -25,6 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
+from acc_controller.validation import ParameterError
 from analysis.blas import single_blas_thread
 from analysis.chain import ChainSolution, solve_chain
 from analysis.kernel import KernelTable, build_kernel
@@ -33,6 +34,9 @@ from analysis.roots import bracketed_newton
 from analysis.superposition import CaseGroup, GroupSolution, forcing_breakpoints, solve_group
 from analysis.tracks import Track, TrackBank, build_track
 from sumo_scenarios.scenario import Scenario
+
+#: Times this close (s) outside the horizon still count as in it (round-off of time grids).
+_HORIZON_SLACK_S = 1e-9
 
 __all__ = [
     "AnalyticSolution",
@@ -295,11 +299,11 @@ class _IntervalState:
     def __init__(self, evaluator, t0: np.ndarray, j: np.ndarray | None, m: np.ndarray, g: np.ndarray):
         self.evaluator, self.t0, self.m, self.g = evaluator, t0, m, g
         self.poly = None
-        self.braking = np.zeros(t0.size, dtype=bool)
+        self.t_braking = np.inf  # from then on (s) the follower brakes at u_b: the polynomials do not hold
         if j is not None and isinstance(evaluator, GroupSolution) and evaluator.anchor_offsets() is not None:
             self.poly = evaluator.interval_polynomials(j, m, g)
             if evaluator.group.mode == "max-braking":
-                self.braking = t0 >= evaluator.t_switch_effective - 1e-12
+                self.t_braking = evaluator.t_switch_effective - 1e-12
 
     def __call__(self, delta: np.ndarray, idx: np.ndarray) -> np.ndarray:
         t = self.t0[idx] + delta
@@ -309,7 +313,7 @@ class _IntervalState:
         y = poly[:, -1]
         for n in range(poly.shape[1] - 2, -1, -1):
             y = y * delta[:, None] + poly[:, n]
-        brake = self.braking[idx]
+        brake = t >= self.t_braking  # also inside an interval that holds the switch
         if brake.any():
             y[brake] = self.evaluator._braking(t[brake], self.m[idx][brake], self.g[idx][brake])
         return y
@@ -641,8 +645,21 @@ def follower_trajectories(
 
 @single_blas_thread
 def solve(scenario: Scenario, times: np.ndarray | None = None) -> AnalyticSolution:
-    """Exact trajectories of one scenario on ``times`` (default: its time grid)."""
+    """Exact trajectories of one scenario on ``times`` (default: its time grid).
+
+    Raises
+    ------
+    ParameterError
+        A time outside the scenario's horizon ``[time.start, time.end]``.
+    """
     times = scenario.time.times() if times is None else np.asarray(times, dtype=float)
+    start, end = scenario.time.start, scenario.time.end
+    outside = ~((times >= start - _HORIZON_SLACK_S) & (times <= end + _HORIZON_SLACK_S))
+    if np.any(outside):
+        raise ParameterError(
+            f"times must lie in the scenario's horizon [{start!r}, {end!r}] s, got {times[outside][0]!r}; "
+            "set time.start / time.end to cover them"
+        )
     catalogue = ParameterCatalogue.from_params(scenario.controller)
     conditions = InitialConditions.of(scenario)
     kernel = build_kernel(catalogue, scenario.sensing.delay, scenario.time.end - scenario.time.start)

@@ -51,5 +51,7 @@ class CutInOutcome:
 
     @property
     def inverse_ttc(self) -> float:
-        """1/t* (1/s), 0 when there is no collision."""
-        return 0.0 if self.ttc is None else 1.0 / self.ttc
+        """1/t* (1/s), 0 when there is no collision, ``inf`` for a collision at the cut-in instant."""
+        if self.ttc is None:
+            return 0.0
+        return math.inf if self.ttc == 0 else 1.0 / self.ttc

@@ -1,7 +1,7 @@
 """Stochastic surrogate safety measures over a catalogue of parameter sets.
 
-For M parameter sets with TTCs ``t*_m`` (``1/t* = 0`` without collision) the
-study's measures are
+For M parameter sets with TTCs ``t*_m`` (``1/t* = 0`` without collision,
+``inf`` for a collision at the cut-in instant, ``t* = 0``) the study's measures are
 
 * ``E[1/t*] = (1/M) Σ_m 1/t*_m``,
 * the CDF ``C(γ) = #{m : 1/t*_m <= γ} / M`` (so ``C(0) = 1 - P(collision)``),
@@ -77,8 +77,9 @@ class StochasticMeasures:
         return int(self.inverse_ttc_anticipated.shape[0])
 
     def _mix(self, anticipated: float, unanticipated: float) -> float:
+        """``p·anticipated + (1-p)·unanticipated``, a branch of weight 0 left out (it may be ``inf``)."""
         p = self.prediction_accuracy
-        return float(p * anticipated + (1.0 - p) * unanticipated)
+        return float(sum(w * x for w, x in ((p, anticipated), (1.0 - p, unanticipated)) if w > 0))
 
     @property
     def collision_probability(self) -> float:

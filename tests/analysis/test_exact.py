@@ -314,3 +314,38 @@ def test_anticipation_equal_to_delay_reacts_to_the_cutin_from_zero():
     du = c.ks * (-5.0 - (-1.0))
     expected = du * (1.0 - np.exp(-0.05 / c.lag))
     assert a1.follower_accel[3] - a2.follower_accel[3] == pytest.approx(expected, abs=1e-9)
+
+
+def test_times_outside_the_horizon_are_refused():
+    """The kernel is tabulated for the horizon only: a time beyond it is an error, not an extrapolation."""
+    from acc_controller.validation import ParameterError
+
+    s = load_scenario("aggressive")
+    for t in (s.time.end + 1.0, s.time.start - 0.5):
+        with pytest.raises(ParameterError, match=r"times must lie in the scenario's horizon \[-1.0, 5.0\] s"):
+            solve(s, np.array([0.0, t]))
+    assert solve(s, np.array([s.time.start, s.time.end])).t.size == 2
+
+
+def test_max_braking_ttc_in_the_scan_interval_that_holds_the_switch():
+    """θ = 0.3, φ = 0.25: the switch (t = 0.05 s) lies inside a scan interval, and so does the TTC.
+
+    The braking law must hold from the switch on inside that interval (the
+    pre-switch polynomial there gave 7.5e-8 s). Reference: solve_ivp.
+    """
+    base = load_scenario("aggressive")
+    s = replace(
+        base,
+        cutin=replace(base.cutin, spacing_deviation=-11.25, speed_difference=-15.0),
+        sensing=SensingParams(0.3, 0.25),
+        response=ResponseParams("max-braking", -5.0),
+    )
+    out = evaluate(s)
+    leader, cutin = scenario_tracks(s)
+    follower = _reference_for(s)
+
+    def gap(t: float) -> float:
+        return cutin.state(np.array([t]))[0][0] - follower(t)[0] - s.vehicle.length
+
+    assert s.sensing.switch_time < out.ttc < 0.1
+    assert out.ttc == pytest.approx(brentq(gap, 1e-6, 0.2, xtol=1e-14), abs=1e-9)

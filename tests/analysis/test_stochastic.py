@@ -9,7 +9,7 @@ import pytest
 
 from acc_controller.parameters import SensingParams
 from analysis.exact import evaluate
-from analysis.stochastic import stochastic_measures
+from analysis.stochastic import StochasticMeasures, inverse_ttc, stochastic_measures
 from sumo_scenarios.files import load_catalogue, load_scenario
 
 
@@ -49,3 +49,26 @@ def test_anticipation_reduces_collision_probability(catalogue):
     ).collision_probability
     assert base > 0
     assert anticipated < base
+
+
+@pytest.mark.parametrize(
+    "p, expected",
+    [(1.0, 10.0), (0.5, np.inf), (0.0, np.inf)],
+)
+def test_a_collision_at_the_cutin_instant_weighs_only_with_its_branch(p, expected):
+    """1/t* = inf for t* = 0 (a collision when the cut-in happens) counts only where its branch has weight.
+
+    Reference: the definition E[1/t*] = p·E_anticipated + (1-p)·E_unanticipated
+    with the weight-0 branch absent (0·inf is no number, not a mean).
+    """
+    measures = StochasticMeasures(
+        inverse_ttc_anticipated=np.array([10.0, 10.0]),
+        inverse_ttc_unanticipated=inverse_ttc(np.array([0.0, 0.1])),
+        min_gap_anticipated=np.array([-1.0, -1.0]),
+        min_gap_unanticipated=np.array([-2.0, -2.0]),
+        prediction_accuracy=p,
+    )
+    assert measures.mean_inverse_ttc == expected
+    assert measures.collision_probability == 1.0
+    gamma, c = measures.cdf_grid()
+    assert np.all(np.isfinite(gamma)) and c[-1] == pytest.approx(p + (1 - p) * 0.5)

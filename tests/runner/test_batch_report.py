@@ -76,6 +76,21 @@ def test_inverse_ttc_is_zero_without_collision_and_nan_when_failed(results):
     assert values[results["status"] == "failed"].isna().all()
 
 
+def test_a_collision_at_the_cutin_instant_has_infinite_inverse_ttc(results):
+    """t* = 0 gives 1/t* = inf (as analysis.stochastic.inverse_ttc), not 0: the worst case is no safe run."""
+    frame = results.copy()
+    hit = frame.index[frame["collision"].fillna(False).astype(bool)][0]
+    frame.loc[hit, "ttc"] = 0.0
+    assert inverse_ttc(frame)[hit] == np.inf
+    table = collision_probability(frame, ["sensing.delay"])
+    row = table[(table.engine == frame.loc[hit, "engine"]) & (table["sensing.delay"] == 0.3)].iloc[0]
+    assert row["mean_inverse_ttc"] == np.inf
+    # The CDF stays below 1 by the share of infinite values (1 of the engine's 8 runs).
+    figure = inverse_ttc_cdf_figure(frame)
+    ys = figure.axes[0].get_lines()[0].get_ydata()
+    assert np.all(np.isfinite(figure.axes[0].get_xlim())) and ys[-1] == pytest.approx(7 / 8)
+
+
 def test_engine_agreement_pairs_cases(results):
     agreement = engine_agreement(results).iloc[0]
     # 7 cases have both engines ok (one SUMO run failed); the toy engines agree on all.
