@@ -49,7 +49,7 @@ import numpy as np
 
 from acc_controller.validation import ParameterError, require_in_range, require_nonnegative
 
-__all__ = ["ScheduledPredictor", "IntentPredictor"]
+__all__ = ["ScheduledPredictor", "IntentPredictor", "single_cutin_predicted"]
 
 
 class ScheduledPredictor:
@@ -199,3 +199,22 @@ class IntentPredictor:
         if self.require_signal:
             ok &= np.asarray(signalling, dtype=bool)
         return ok
+
+
+def single_cutin_predicted(anticipation: float, prediction_accuracy: float, seed: int) -> bool:
+    """Whether the one cut-in of a single run is predicted.
+
+    The first draw of a :class:`ScheduledPredictor` seeded with ``seed``: what
+    :meth:`runner.plugin.AccPlugin.schedule_cutin` draws in ``cutin-acc run
+    --seed SEED``, so that an analytic run with the same seed anticipates (or
+    not) the same cut-in.
+
+    Examples
+    --------
+    >>> single_cutin_predicted(0.6, 1.0, seed=0), single_cutin_predicted(0.6, 0.0, seed=0)
+    (True, False)
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
+    predictor = ScheduledPredictor(anticipation, prediction_accuracy, np.random.default_rng(seed))
+    return bool(predictor.draw(1)[0])

@@ -540,8 +540,18 @@ def _concatenate(parts: list[CatalogueOutcomes]) -> CatalogueOutcomes:
     )
 
 
+def _require_resolved_prediction(scenario: Scenario) -> None:
+    if scenario.sensing.prediction_accuracy < 1.0:
+        raise ParameterError(
+            f"sensing.prediction_accuracy is {scenario.sensing.prediction_accuracy:g}: one run either "
+            "anticipates its cut-in or not; draw it first with Scenario.resolve_prediction(seed) (the "
+            "draw of `cutin-acc run --seed`), or use analysis.stochastic, which mixes both outcomes exactly"
+        )
+
+
 def evaluate(scenario: Scenario) -> CutInOutcome:
-    """The exact outcome of one scenario."""
+    """The exact outcome of one scenario (prediction accuracy 1: see :meth:`Scenario.resolve_prediction`)."""
+    _require_resolved_prediction(scenario)
     return evaluate_catalogue(scenario, ParameterCatalogue.from_params(scenario.controller)).outcome(0, 0)
 
 
@@ -650,8 +660,10 @@ def solve(scenario: Scenario, times: np.ndarray | None = None) -> AnalyticSoluti
     Raises
     ------
     ParameterError
-        A time outside the scenario's horizon ``[time.start, time.end]``.
+        A time outside the scenario's horizon ``[time.start, time.end]``, or
+        a prediction accuracy below 1 (see :meth:`Scenario.resolve_prediction`).
     """
+    _require_resolved_prediction(scenario)
     times = scenario.time.times() if times is None else np.asarray(times, dtype=float)
     start, end = scenario.time.start, scenario.time.end
     outside = ~((times >= start - _HORIZON_SLACK_S) & (times <= end + _HORIZON_SLACK_S))

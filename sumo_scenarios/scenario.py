@@ -9,10 +9,11 @@ response and vehicle parameters. See DESIGN.md §4 for the file format.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from acc_controller.anticipation import single_cutin_predicted
 from acc_controller.parameters import (
     EXAMPLE_CONTROLLER,
     ControllerParams,
@@ -168,6 +169,19 @@ class Scenario:
                         f"{name}.lane_change of {m.lane_change!r} s does not fit the horizon "
                         f"[{self.time.start!r}, {self.time.end!r}]: the manoeuvre is centred on t = 0"
                     )
+
+    def resolve_prediction(self, seed: int = 0) -> tuple[Scenario, bool]:
+        """This scenario with the prediction of its cut-in drawn, as one run makes it.
+
+        With prediction accuracy ``p < 1`` a single run anticipates its cut-in
+        with probability ``p`` (:func:`acc_controller.anticipation.single_cutin_predicted`,
+        the draw of ``cutin-acc run --seed SEED``). Returns the scenario with
+        ``p = 1`` and the anticipation φ if predicted, 0 if not, and whether it was.
+        """
+        s = self.sensing
+        predicted = single_cutin_predicted(s.anticipation, s.prediction_accuracy, seed)
+        sensing = SensingParams(s.delay, s.anticipation if predicted else 0.0, 1.0)
+        return replace(self, sensing=sensing), predicted
 
     @property
     def effective_anticipation(self) -> float:

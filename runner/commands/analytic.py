@@ -17,7 +17,11 @@ __all__ = [
     "add_parser",
     "run",
     "add_params_argument",
+    "add_seed_argument",
     "catalogue_from_args",
+    "refuse_overrides",
+    "resolved_prediction",
+    "describe_prediction",
     "format_outcome",
     "describe_scenario",
 ]
@@ -33,6 +37,44 @@ def add_params_argument(parser: argparse.ArgumentParser) -> None:
         help="a parameter catalogue CSV with header ks,kv,ka,lag,time_gap,standstill; "
         "'--params' alone uses the shipped default catalogue (334 sets)",
     )
+
+
+def add_seed_argument(parser: argparse.ArgumentParser) -> None:
+    """``--seed``: the draw that decides whether a single run's cut-in is predicted (p < 1)."""
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="with sensing.prediction_accuracy p < 1: seed of the draw that decides whether this run's "
+        "cut-in is predicted (the same draw as `cutin-acc run --seed`; default 0)",
+    )
+
+
+def resolved_prediction(scenario: Scenario, seed: int) -> tuple[Scenario, bool | None]:
+    """The scenario with its prediction drawn when p < 1, and whether it was predicted (None: p = 1)."""
+    from runner.commands.common import UserError
+
+    if scenario.sensing.prediction_accuracy == 1.0:
+        return scenario, None
+    if not seed >= 0:
+        raise UserError(f"--seed must be >= 0, got {seed}")
+    return scenario.resolve_prediction(seed)
+
+
+def describe_prediction(scenario: Scenario, seed: int, predicted: bool) -> str:
+    """How the prediction draw of a single run went, in one line."""
+    how = "predicted: φ applies" if predicted else "missed: no anticipation (φ = 0)"
+    return f"prediction accuracy p={scenario.sensing.prediction_accuracy:g}, seed {seed}: cut-in {how}"
+
+
+def refuse_overrides(args: argparse.Namespace, prefixes: tuple[str, ...], why: str) -> None:
+    """Refuse, rather than ignore, ``--set`` keys equal to or under one of ``prefixes``."""
+    from runner.commands.common import UserError
+    from sumo_scenarios.files import parse_overrides
+
+    for key in parse_overrides(args.overrides):
+        if any(key == p or key.startswith(p + ".") for p in prefixes):
+            raise UserError(f"--set {key}: {why}")
 
 
 def catalogue_from_args(args: argparse.Namespace) -> ParameterCatalogue:
@@ -57,6 +99,7 @@ def add_parser(subparsers) -> None:
     )
     add_scenario_arguments(parser)
     add_params_argument(parser)
+    add_seed_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -119,12 +162,17 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = scenario_from_args(args)
     if args.params is None:
-        outcome = evaluate(scenario)
+        resolved, predicted = resolved_prediction(scenario, args.seed)
+        outcome = evaluate(resolved)
+        draw = {} if predicted is None else {"seed": args.seed, "predicted": predicted}
         if args.json:
-            print_json({"scenario": scenario.name, **outcome.to_json()})
+            print_json({"scenario": scenario.name, **draw, **outcome.to_json()})
         else:
+            if predicted is not None:
+                print(describe_prediction(scenario, args.seed, predicted))
             print(format_outcome(scenario, outcome))
         return 0
+    refuse_overrides(args, ("controller",), "with --params the catalogue gives the controller parameters")
     catalogue = catalogue_from_args(args)
     measures = stochastic_measures(scenario, catalogue)
     if args.json:

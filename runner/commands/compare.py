@@ -8,7 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from runner.commands.analytic import add_params_argument, catalogue_from_args
+from runner.commands.analytic import (
+    add_params_argument,
+    add_seed_argument,
+    catalogue_from_args,
+    describe_prediction,
+    refuse_overrides,
+    resolved_prediction,
+)
 from runner.commands.common import add_scenario_arguments, print_json, scenario_from_args
 
 __all__ = ["add_parser", "run"]
@@ -52,13 +59,17 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--band",
         type=float,
-        default=0.5,
         metavar="M",
         help="ensemble: cases with |analytic min gap| below M metres are reported as near the "
         "boundary (default 0.5 m: 3× the largest min-gap difference of the step-0.1 s convergence "
         "study, see README)",
     )
+    add_seed_argument(parser)
     parser.set_defaults(func=run)
+
+
+#: ``--band`` without a value (m).
+DEFAULT_BAND_M = 0.5
 
 
 def _write(out: Path, name: str, comparison) -> None:
@@ -78,15 +89,36 @@ def run(args: argparse.Namespace) -> int:
     # Imported here, not with the module, so that the command line starts fast.
     from analysis.exact import InitialConditions
     from analysis.figures_compare import convergence_figure
-    from runner.commands.common import UserError
+    from runner.commands.common import UserError, output_folder
     from runner.compare import compare_scenario, convergence_study, ensemble_comparison
 
-    scenario = scenario_from_args(args)
-    out = Path(args.out) if args.out else None
+    if args.ensemble and args.convergence:
+        raise UserError("--ensemble and --convergence are two different studies: give one")
+    if args.band is not None and not args.ensemble:
+        raise UserError("--band applies to --ensemble only")
+    band = DEFAULT_BAND_M if args.band is None else args.band
+    if not band > 0:
+        raise UserError(f"--band must be > 0 m, got {args.band}")
+    # Both engines get the same draw of the prediction (p < 1), the one `cutin-acc run --seed` makes.
+    scenario, predicted = resolved_prediction(scenario_from_args(args), args.seed)
+    if predicted is not None and not args.json:
+        print(describe_prediction(scenario_from_args(args), args.seed, predicted))
+    draw = {} if predicted is None else {"seed": args.seed, "predicted": predicted}
+    out = output_folder(args.out) if args.out else None
     if args.ensemble:
         if not args.n_sets >= 1 or not args.grid >= 1:
             raise UserError(f"--n-sets and --grid must be >= 1, got {args.n_sets} and {args.grid}")
+        refuse_overrides(
+            args, ("controller",), "with --ensemble the catalogue gives the controller parameters"
+        )
+        refuse_overrides(
+            args,
+            ("cutin.spacing_deviation", "cutin.speed_difference"),
+            "with --ensemble the grid (--grid) gives the cut-in's Δs and Δv",
+        )
         catalogue = catalogue_from_args(args)
+        if args.n_sets > len(catalogue):
+            raise UserError(f"--n-sets {args.n_sets}: the catalogue has {len(catalogue)} sets")
         catalogue = catalogue.subset(slice(0, args.n_sets))
         values = np.linspace(-5.0, 0.0, args.grid)
         conditions = InitialConditions.cutin_grid(scenario, values, values)
@@ -96,13 +128,13 @@ def run(args: argparse.Namespace) -> int:
             if not args.json and (done % 50 == 0 or done == total):
                 print(f"\r  SUMO runs {done}/{total}", end="", file=sys.stderr, flush=True)
 
-        result = ensemble_comparison(scenario, catalogue, conditions, args.band, progress)
+        result = ensemble_comparison(scenario, catalogue, conditions, band, progress)
         if not args.json:
             print(file=sys.stderr)
         if out:
             out.mkdir(parents=True, exist_ok=True)
             result.cases.to_parquet(out / "ensemble.parquet", index=False)
-        data = {"scenario": scenario.name, "step": scenario.time.step, **result.to_json()}
+        data = {"scenario": scenario.name, "step": scenario.time.step, **draw, **result.to_json()}
         if args.json:
             print_json(data)
         else:
@@ -121,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{scenario.name}: SUMO → analytic",
             )
             fig.savefig(out / "convergence.png", dpi=120)
-        data = {"scenario": scenario.name, **study.to_json()}
+        data = {"scenario": scenario.name, **draw, **study.to_json()}
         if args.json:
             print_json(data)
         else:
@@ -139,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
     if out:
         _write(out, "compare", comparison)
     if args.json:
-        print_json(comparison.to_json())
+        print_json({**draw, **comparison.to_json()})
     else:
         _print_single(comparison)
     return 0

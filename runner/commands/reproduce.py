@@ -10,7 +10,7 @@ import time
 from dataclasses import asdict
 from typing import TYPE_CHECKING
 
-from runner.commands.analytic import add_params_argument, catalogue_from_args
+from runner.commands.analytic import add_params_argument, catalogue_from_args, refuse_overrides
 from runner.commands.common import add_set_argument, json_ready, output_folder, print_json
 
 if TYPE_CHECKING:
@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 
 __all__ = ["add_parser", "run", "format_headline"]
 
-#: Scenario keys that are the experiments' axes (``--set`` refuses them, as well as ``response.*``).
+#: Scenario keys that are the experiments' axes (``--set`` refuses them, as well as ``response.*`` and ``controller.*``).
 _AXES = ("sensing.delay", "sensing.anticipation")
 
 #: The files written into ``--out``.
@@ -110,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--dpi must be >= 10, got {args.dpi}")
     out = output_folder(args.out)
     overrides = parse_overrides(args.overrides)
+    refuse_overrides(args, ("controller",), "the catalogue (--params) gives the controller parameters")
     for key in overrides:
         if key in _AXES or key.startswith("response."):
             raise UserError(

@@ -71,6 +71,14 @@ def test_readable_output(capsys):
         (["analytic", "table1", "--set", "controller.lag=nan"], "controller.lag must be finite"),
         (["analytic", "table1", "--set", "novalue"], "--set expects KEY=VALUE"),
         (["analytic", "table1", "--params", "/no/such.csv"], "cannot read catalogue"),
+        (
+            ["analytic", "table1", "--params", "--set", "controller.ka=5"],
+            "the catalogue gives the controller",
+        ),
+        (
+            ["analytic", "table1", "--set", "sensing.prediction_accuracy=0.5", "--seed", "-1"],
+            "--seed must be >= 0",
+        ),
     ],
 )
 def test_user_errors_exit_2_with_one_line(capsys, argv, message):
@@ -90,3 +98,36 @@ def test_console_entry_point_in_a_fresh_process():
     )
     assert proc.returncode == 2
     assert "vehicle.length must be > 0" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_single_run_draws_its_prediction_as_sumo_does(capsys):
+    """p < 1: the analytic run anticipates its cut-in exactly when SUMO's run with the same seed does.
+
+    Reference: the plugin's scheduled draw in a real SUMO run (runner.simulation.run_cutin).
+    With the draw resolved the engines agree; before, the analytic engine ignored p.
+    """
+    from runner.simulation import run_cutin
+    from sumo_scenarios.files import load_scenario
+
+    overrides = ["--set", "sensing.prediction_accuracy=0.5", "--set", "sensing.anticipation=0.6"]
+    scenario = load_scenario("aggressive", {"sensing.prediction_accuracy": 0.5, "sensing.anticipation": 0.6})
+    seen = set()
+    for seed in range(6):
+        code, out, _ = _run(capsys, "analytic", "aggressive", *overrides, "--seed", str(seed), "--json")
+        data = json.loads(out)
+        sumo = run_cutin(scenario, seed=seed)
+        assert code == 0 and data["seed"] == seed
+        assert data["predicted"] == sumo.anticipated
+        assert abs(data["min_gap"] - sumo.outcome.min_gap) < 0.5  # 4.4 m apart when p was ignored
+        seen.add(data["predicted"])
+    assert seen == {True, False}  # both outcomes of the draw are exercised
+
+
+def test_single_run_engine_refuses_an_undrawn_prediction():
+    from acc_controller.validation import ParameterError
+    from analysis.exact import evaluate
+    from sumo_scenarios.files import load_scenario
+
+    scenario = load_scenario("aggressive", {"sensing.prediction_accuracy": 0.5, "sensing.anticipation": 0.6})
+    with pytest.raises(ParameterError, match="resolve_prediction"):
+        evaluate(scenario)

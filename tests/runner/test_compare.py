@@ -70,3 +70,36 @@ def test_cli_json_keys(capsys, tmp_path):
     assert data["ttc_difference"] is None
     assert (tmp_path / "compare.png").stat().st_size > 0
     assert (tmp_path / "compare.csv").stat().st_size > 0
+
+
+def test_both_engines_get_the_same_prediction_draw(capsys):
+    """p = 0: no run anticipates; before, the analytic side used φ and differed from SUMO by 4.4 m."""
+    argv = [
+        "compare",
+        "aggressive",
+        "--set",
+        "sensing.prediction_accuracy=0",
+        "--set",
+        "sensing.anticipation=0.6",
+    ]
+    code = main([*argv, "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0 and data["predicted"] is False
+    assert abs(data["min_gap_difference"]) < 0.5
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--ensemble", "--convergence"], "two different studies"),
+        (["--band", "1"], "--band applies to --ensemble only"),
+        (["--ensemble", "--band", "-1"], "--band must be > 0"),
+        (["--ensemble", "--set", "controller.ka=5"], "the catalogue gives the controller parameters"),
+        (["--ensemble", "--set", "cutin.speed_difference=-1"], "the grid (--grid) gives the cut-in"),
+        (["--ensemble", "--n-sets", "1000"], "the catalogue has 334 sets"),
+    ],
+)
+def test_options_that_would_be_ignored_are_refused(capsys, extra, message):
+    code = main(["compare", "aggressive", *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1

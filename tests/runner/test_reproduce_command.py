@@ -64,6 +64,7 @@ def test_readable_table_names_the_study(reproduced, capsys):
         (["--scenario", "no-such-scenario"], "no-such-scenario"),
         (["--set", "sensing.delay=0.2"], "the experiments' axes"),
         (["--set", "response.mode=max-braking"], "the experiments' axes"),
+        (["--set", "controller.ks=5"], "the catalogue (--params) gives the controller parameters"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(reproduced, capsys, argv, message):
