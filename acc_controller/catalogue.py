@@ -26,6 +26,11 @@ __all__ = [
 CATALOGUE_COLUMNS = ("ks", "kv", "ka", "lag", "time_gap", "standstill")
 
 
+def _set_name(index: int) -> str:
+    """How an error names set ``index``: counted from 0 as everywhere in the package, and as a data row."""
+    return f"set {index} (data row {index + 1})"
+
+
 @dataclass(frozen=True)
 class ParameterCatalogue:
     """M controller parameter sets as arrays of shape ``(M,)``.
@@ -60,7 +65,7 @@ class ParameterCatalogue:
             bad = np.flatnonzero(~np.isfinite(value))
             if bad.size:
                 raise ParameterError(
-                    f"catalogue column {name} must be finite, got {value[bad[0]]!r} in set {bad[0]}"
+                    f"catalogue column {name} must be finite, got {float(value[bad[0]])!r} in {_set_name(bad[0])}"
                 )
             value.setflags(write=False)
             object.__setattr__(self, name, value)
@@ -68,13 +73,13 @@ class ParameterCatalogue:
             bad = np.flatnonzero(~(arrays[name] > low))
             if bad.size:
                 raise ParameterError(
-                    f"catalogue column {name} must be > {low}, got {arrays[name][bad[0]]!r} in set {bad[0]}"
+                    f"catalogue column {name} must be > {low}, got {float(arrays[name][bad[0]])!r} in {_set_name(bad[0])}"
                 )
         for name in ("time_gap", "standstill"):
             bad = np.flatnonzero(~(arrays[name] >= 0))
             if bad.size:
                 raise ParameterError(
-                    f"catalogue column {name} must be >= 0, got {arrays[name][bad[0]]!r} in set {bad[0]}"
+                    f"catalogue column {name} must be >= 0, got {float(arrays[name][bad[0]])!r} in {_set_name(bad[0])}"
                 )
 
     def __len__(self) -> int:

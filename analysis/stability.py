@@ -95,6 +95,15 @@ class StabilityResult:
         """Number of stable sets."""
         return int(self.stable.sum())
 
+    @property
+    def decided(self) -> np.ndarray:
+        """Bool per set: the method found a rightmost root (else ``stable`` is False for want of an answer)."""
+        return np.isfinite(self.rightmost_real)
+
+    def verdicts(self) -> list[bool | None]:
+        """Per set: stable (True/False), or None where the method found no root."""
+        return [bool(s) if d else None for s, d in zip(self.stable, self.decided)]
+
 
 @dataclass(frozen=True)
 class SpectralStability(StabilityResult):
@@ -517,7 +526,7 @@ def compare_at(
     """
     sp = stability_spectral(catalogue, delay)
     lw = stability_lambertw(catalogue, delay, branches, continuation_steps=continuation_steps)
-    verdict = sp.stable == lw.stable
+    verdict = (sp.stable == lw.stable) & sp.decided & lw.decided  # no answer agrees with nothing
     match = np.array([_roots_match(a, b) for a, b in zip(sp.rightmost_real, lw.rightmost_real)])
     both = np.isfinite(sp.rightmost_real) & np.isfinite(lw.rightmost_real)
     diff = np.abs(sp.rightmost_real - lw.rightmost_real)

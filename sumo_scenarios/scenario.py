@@ -26,6 +26,13 @@ from acc_controller.validation import ParameterError, require_positive, require_
 __all__ = ["TimeGrid", "Manoeuvre", "Scenario", "accel_profile"]
 
 
+#: Longest run (s): a cut-in plays out in seconds and the follower settles within a minute;
+#: the analytic kernel's memory grows with the horizon (5.8 GB for the 334-set catalogue at 600 s).
+MAX_HORIZON_S = 300.0
+#: Most steps of a run's time grid.
+MAX_STEPS = 1_000_000
+
+
 @dataclass(frozen=True)
 class TimeGrid:
     """Paper time of a run: the cut-in happens at t = 0.
@@ -35,9 +42,9 @@ class TimeGrid:
     start : float
         Start time t^l (s), usually negative.
     end : float
-        End time (s), ``> start``.
+        End time (s), ``> 0``; ``end - start <=`` :data:`MAX_HORIZON_S`.
     step : float
-        Output (and SUMO) step (s), ``> 0``.
+        Output (and SUMO) step (s), ``> 0``; at most :data:`MAX_STEPS` steps.
     """
 
     start: float = -1.0
@@ -52,7 +59,16 @@ class TimeGrid:
             raise ParameterError(f"end must be > start ({self.start!r}), got {self.end!r}")
         if not self.start < 0 < self.end:
             raise ParameterError(
-                f"the cut-in happens at t = 0: need start < 0 < end, got [{self.start!r}, {self.end!r}]"
+                f"start must be < 0 and end > 0 (the cut-in happens at t = 0), got [{self.start!r}, {self.end!r}]"
+            )
+        if not self.end - self.start <= MAX_HORIZON_S:
+            raise ParameterError(
+                f"end - start must be <= {MAX_HORIZON_S:g} s (a run's horizon), got {self.end - self.start!r} s"
+            )
+        if not (self.end - self.start) / self.step <= MAX_STEPS:
+            raise ParameterError(
+                f"step {self.step!r} s gives {(self.end - self.start) / self.step:.3g} steps over "
+                f"[{self.start!r}, {self.end!r}]; at most {MAX_STEPS:,}"
             )
 
     def times(self) -> np.ndarray:
@@ -162,6 +178,13 @@ class Scenario:
             v0 = self.follower_speed + m.speed_difference
             if not v0 >= 0:
                 raise ParameterError(f"{name}.speed_difference gives a negative initial speed {v0!r} m/s")
+            spacing = self.initial_spacing(name)
+            if not spacing - self.vehicle.length > 0:
+                raise ParameterError(
+                    f"{name}.spacing_deviation {m.spacing_deviation!r} m gives a gap of "
+                    f"{spacing - self.vehicle.length:.4g} m at the start (spacing {spacing:.4g} m minus "
+                    f"vehicle.length {self.vehicle.length:g} m): the vehicle must start ahead of the follower"
+                )
             if isinstance(m.lane_change, float):
                 half = 0.5 * m.lane_change
                 if not (half <= -self.time.start and half <= self.time.end):

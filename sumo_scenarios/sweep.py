@@ -733,4 +733,15 @@ def spec_fingerprint(spec: SweepSpec) -> str:
         "engines": list(spec.engines),
         "keep": spec.keep,
     }
-    return _digest(_canonical_json(described))
+    return _digest(_canonical_json(_numbers_as_floats(described)))
+
+
+def _numbers_as_floats(obj: Any) -> Any:
+    """``obj`` with every int (not bool) as a float: ``0`` and ``0.0`` in a sweep file are the same sweep."""
+    if isinstance(obj, bool) or not isinstance(obj, (int, dict, list, tuple)):
+        return obj
+    if isinstance(obj, int):
+        return float(obj)
+    if isinstance(obj, dict):
+        return {k: _numbers_as_floats(v) for k, v in obj.items()}
+    return [_numbers_as_floats(v) for v in obj]

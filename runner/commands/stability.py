@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     for i in range(len(catalogue)):
         entry = {
             "index": i,
-            "stable": bool(main.stable[i]),
+            "stable": main.verdicts()[i],
             "rightmost_real": _num(main.rightmost_real[i]),
             "rightmost_root": _root(main.rightmost_root[i]),
             "delay_margin": _num(margin.margin[i]),
@@ -112,14 +112,14 @@ def run(args: argparse.Namespace) -> int:
         }
         if sp is not None:
             entry["spectral"] = {
-                "stable": bool(sp.stable[i]),
+                "stable": sp.verdicts()[i],
                 "rightmost_real": _num(sp.rightmost_real[i]),
                 "n_right_half_plane": int(sp.n_right_half_plane[i]),
                 "complete": bool(sp.complete[i]),
             }
         if lw is not None:
             entry["lambertw"] = {
-                "stable": bool(lw.stable[i]),
+                "stable": lw.verdicts()[i],
                 "rightmost_real": _num(lw.rightmost_real[i]),
                 "branch": int(lw.branch_of_rightmost[i]) if lw.branch_of_rightmost[i] != -999 else None,
                 "max_residual": _num(lw.max_residual[i]),
@@ -127,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
                 "note": lw.note[i],
             }
         if row is not None:
-            entry["agree"] = bool(sp.stable[i] == lw.stable[i])
+            entry["agree"] = bool(sp.decided[i] and lw.decided[i] and sp.stable[i] == lw.stable[i])
         sets.append(entry)
 
     out = {
@@ -169,6 +169,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _verdict(stable: bool | None) -> str:
+    """A set's verdict in the table: yes, NO, or ? (the method found no root)."""
+    return "?" if stable is None else ("yes" if stable else "NO")
+
+
 def _plot(path, catalogue, delay, stable, margin) -> None:
     from analysis.figures_stability import stability_figure
     from analysis.stability import rightmost_real_curve
@@ -202,7 +207,11 @@ def _table(out: dict, catalogue, row) -> str:
             f"(max |Δσ| {row.max_abscissa_difference:.1e} 1/s); max Lambert W residual {row.max_residual:.1e}"
         )
     else:
-        lines.append(f"stable: {out['n_stable']} of {out['n_sets']}")
+        undecided = sum(s["stable"] is None for s in out["sets"])
+        lines.append(
+            f"stable: {out['n_stable']} of {out['n_sets']}"
+            + (f" ({undecided} undecided: no root found, see the notes)" if undecided else "")
+        )
     lines.append(
         f"delay margin: min {_fmt(out['delay_margin_min'], '.3f')} s, median {_fmt(out['delay_margin_median'], '.3f')} s"
     )
@@ -214,14 +223,14 @@ def _table(out: dict, catalogue, row) -> str:
         i = s["index"]
         line = (
             f"{i:>4} {catalogue.ks[i]:>7.3f} {catalogue.kv[i]:>7.3f} {catalogue.ka[i]:>7.3f} "
-            f"{catalogue.lag[i]:>6.3f} {catalogue.time_gap[i]:>6.3f} {'yes' if s['stable'] else 'NO':>6} "
+            f"{catalogue.lag[i]:>6.3f} {catalogue.time_gap[i]:>6.3f} {_verdict(s['stable']):>6} "
             f"{_fmt(s['rightmost_real']):>10} {_fmt(s['delay_margin'], '.3f') if s['delay_margin'] is not None else 'inf':>7}"
         )
         if "lambertw" in s and (row is not None or out["method"] == "lambertw"):
             lw = s["lambertw"]
             branch = "-" if lw["branch"] is None else str(lw["branch"])
             resid = "-" if lw["max_residual"] is None else f"{lw['max_residual']:.1e}"
-            line += f" {'yes' if lw['stable'] else 'NO':>9} {branch:>9} {resid:>9}"
+            line += f" {_verdict(lw['stable']):>9} {branch:>9} {resid:>9}"
         lines.append(line)
     if row is not None:
         lines.append("")

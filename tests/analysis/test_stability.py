@@ -181,3 +181,12 @@ def test_docstring_examples_run(module):
 
     result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and result.attempted > 0
+
+
+def test_a_method_without_an_answer_is_undecided_not_unstable():
+    """θ = 100 s: every Lambert W branch fails (residuals ~1e100) while the spectral method finds
+    the rightmost root; the Lambert W verdict is None and no agreement is counted."""
+    sub = ParameterCatalogue.from_params(EXAMPLE_CONTROLLER)
+    sp, lw, row = compare_at(sub, 100.0)
+    assert sp.verdicts() == [False] and lw.verdicts() == [None]
+    assert row.n_verdict_agree == 0 and len(row.disagreements) == 1

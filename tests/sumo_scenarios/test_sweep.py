@@ -45,6 +45,18 @@ def test_range_includes_stop_and_rounds_to_the_grid(tmp_path):
     assert spec.axes[0].values == (0.0, 0.1, 0.2, 0.3)
 
 
+def test_integers_and_floats_of_equal_value_are_the_same_sweep(tmp_path):
+    """``0`` and ``0.0`` give the same runs (same keys), so a resume must accept either spelling."""
+    ints = sweep(BASE + "[base.set]\nsensing.anticipation = 0\n[axes]\nsensing.delay = [0, 0.3]\n", tmp_path)
+    floats = sweep(
+        BASE + "[base.set]\nsensing.anticipation = 0.0\n[axes]\nsensing.delay = [0.0, 0.3]\n",
+        tmp_path,
+        "f.toml",
+    )
+    assert [r.key for r in expand_runs(ints)] == [r.key for r in expand_runs(floats)]
+    assert spec_fingerprint(ints) == spec_fingerprint(floats)
+
+
 def test_integer_range_stays_integer(tmp_path):
     spec = sweep(BASE + "[axes]\nseeds = { start = 0, stop = 4, step = 2 }\n", tmp_path)
     assert spec.seeds == (0, 2, 4)
