@@ -124,6 +124,9 @@ def _interrupt_on_sigterm():
 
 def run(args: argparse.Namespace) -> int:
     """Run ``batch``."""
+    from runner.commands.common import UserError, output_folder
+
+    output_folder(args.out)  # before any work starts
     if args.scheduler is None:
         from runner.worker_start import start_worker_server
 
@@ -131,7 +134,6 @@ def run(args: argparse.Namespace) -> int:
         # (runner/worker_start.py).
         start_worker_server()
     from runner.batch import BatchError, run_batch
-    from runner.commands.common import UserError
     from sumo_scenarios.sweep import load_sweep
 
     if args.jobs is not None and args.scheduler is not None:

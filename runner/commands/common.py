@@ -14,6 +14,7 @@ from sumo_scenarios.scenario import Scenario
 
 __all__ = [
     "UserError",
+    "output_folder",
     "add_scenario_arguments",
     "add_set_argument",
     "scenario_from_args",
@@ -30,11 +31,32 @@ class UserError(Exception):
     """
 
 
-def output_folder(path: str) -> Path:
-    """``--out``: a folder (created later, when there is something to write); an existing file is refused."""
+def output_folder(path: str | Path, option: str = "--out") -> Path:
+    """An output folder, created later (when there is something to write).
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder; it may be missing, with missing parents.
+    option : str
+        How the error names it (the command-line option).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    UserError
+        ``path`` is an existing file, or lies inside one (``afile/sub``).
+    """
     folder = Path(path)
-    if folder.exists() and not folder.is_dir():
-        raise UserError(f"--out {path} exists and is not a folder")
+    for ancestor in (folder, *folder.parents):
+        if ancestor.is_dir():
+            break
+        if ancestor.exists():
+            what = "exists and is not a folder" if ancestor == folder else f"is inside {ancestor}, a file"
+            raise UserError(f"{option} {path} {what}")
     return folder
 
 

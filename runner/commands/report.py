@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 __all__ = ["add_parser", "run"]
 
@@ -46,11 +45,15 @@ def run(args: argparse.Namespace) -> int:
 
     from analysis.batch_report import collision_probability, report_contents, run_counts
     from runner.batch_store import ResultsFolder
-    from runner.commands.common import UserError
+    from runner.commands.common import UserError, output_folder
 
     folder = ResultsFolder(args.results)
     if not folder.exists():
         raise UserError(f"{args.results} is not a batch results folder (no manifest.json)")
+    if args.out:
+        out = output_folder(args.out)
+    else:
+        out = output_folder(folder.root / "report", option="the report folder")
     manifest = folder.read_manifest()
     if not folder.result_parts():
         raise UserError(f"{args.results} holds no finished runs yet")
@@ -65,7 +68,6 @@ def run(args: argparse.Namespace) -> int:
         axes = args.axes
     if not args.dpi >= 10:
         raise UserError(f"--dpi must be >= 10, got {args.dpi}")
-    out = Path(args.out) if args.out else folder.root / "report"
     out.mkdir(parents=True, exist_ok=True)
     tables, figures = report_contents(results, axes)
     written = []

@@ -7,7 +7,7 @@ import json
 import math
 from pathlib import Path
 
-from runner.commands.common import add_scenario_arguments, print_json, scenario_from_args
+from runner.commands.common import add_scenario_arguments, output_folder, print_json, scenario_from_args
 
 __all__ = ["add_parser", "run", "plot_run"]
 
@@ -117,10 +117,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     if (args.fcd or args.ssm) and not args.out:
         raise UserError("--fcd and --ssm write files: give --out DIR")
-    out = Path(args.out) if args.out else None
+    out = output_folder(args.out) if args.out else None
     if out is not None:
-        if out.exists() and not out.is_dir():
-            raise UserError(f"--out {out}: exists and is not a directory")
         out.mkdir(parents=True, exist_ok=True)
     try:
         result = run_cutin(

@@ -110,3 +110,28 @@ def test_batch_and_report_have_help(capsys):
             main([command, "--help"])
         assert caught.value.code == 0
     assert "--scheduler" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    """A finished analytic batch of the shipped small sweep (54 runs); tests must not change it."""
+    tmp = tmp_path_factory.mktemp("finished")
+    out = tmp / "out"
+    assert main(["batch", str(analytic_only(tmp)), "--out", str(out), "--jobs", "1", "--no-progress"]) == 0
+    return out
+
+
+@pytest.mark.parametrize(("inside", "message"), [(False, "exists and is not a folder"), (True, "a file")])
+def test_out_on_a_file_is_one_line_and_exit_2(tmp_path, capsys, finished, inside, message):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    out = afile / "sub" if inside else afile
+    for argv in (
+        ["batch", str(analytic_only(tmp_path)), "--out", str(out), "--jobs", "1"],
+        ["report", str(finished), "--out", str(out)],
+    ):
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith(f"cutin-acc {argv[0]}: error: --out {out} "), err
+        assert message in err and err.count("\n") == 1
+    assert afile.read_text() == "mine"

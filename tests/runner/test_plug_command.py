@@ -108,6 +108,15 @@ def test_bad_input_is_one_line_and_exit_2(config, tmp_path, capsys, argv, messag
     assert not (tmp_path / "o").exists()  # nothing written for a refused run
 
 
+def test_out_inside_a_file_is_one_line_and_exit_2(config, tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    code = main(["plug", str(config), "--vtype", "acc", "--out", str(afile / "sub"), "--end", "1"])
+    _, stderr = capsys.readouterr()
+    assert code == 2 and f"--out {afile / 'sub'} is inside {afile}, a file" in stderr
+    assert stderr.count("\n") == 1 and afile.read_text() == "mine"
+
+
 def test_missing_configuration_is_a_clear_error(tmp_path, capsys):
     code = main(["plug", str(tmp_path / "none.sumocfg"), "--vtype", "acc", "--out", str(tmp_path / "o")])
     _, stderr = capsys.readouterr()

@@ -47,3 +47,14 @@ def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("cutin-acc run: error:") and match in err
     assert "\n" not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(("inside", "message"), [(False, "exists and is not a folder"), (True, "a file")])
+def test_out_on_a_file_is_one_line_and_exit_2(tmp_path, capsys, inside, message):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    out = afile / "sub" if inside else afile
+    assert main(["run", "table1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"cutin-acc run: error: --out {out} ") and message in err
+    assert err.count("\n") == 1 and afile.read_text() == "mine"
