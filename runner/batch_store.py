@@ -39,6 +39,7 @@ __all__ = [
     "OUTCOME_COLUMNS",
     "results_schema",
     "ResultsFolder",
+    "CorruptResultsError",
     "read_results",
     "read_manifest",
 ]
@@ -85,6 +86,18 @@ def results_schema(input_kinds: Sequence[tuple[str, str]]) -> pa.Schema:
         fields.append(pa.field(name, pa.int64() if kind == "int" else _KIND_TYPES[kind]))
     fields += [pa.field(name, t) for name, t in OUTCOME_COLUMNS.items()]
     return pa.schema(fields)
+
+
+class CorruptResultsError(ValueError):
+    """A file of a results folder cannot be read (a manifest that is no JSON object, a damaged part)."""
+
+
+def _read_part(path: Path, columns: list[str] | None = None, remedy: str = "") -> pa.Table:
+    """One Parquet part; a damaged one raises :class:`CorruptResultsError` naming it and ``remedy``."""
+    try:
+        return pq.read_table(path, columns=columns)
+    except (pa.ArrowException, OSError) as exc:
+        raise CorruptResultsError(f"{path} is damaged ({exc}){remedy}") from None
 
 
 def _write_atomically(table: pa.Table, path: Path) -> None:
@@ -139,8 +152,20 @@ class ResultsFolder:
         return self.manifest_path.is_file()
 
     def read_manifest(self) -> dict[str, Any]:
-        """The manifest as a dict."""
-        return json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        """The manifest as a dict.
+
+        Raises
+        ------
+        CorruptResultsError
+            It is not a JSON object.
+        """
+        try:
+            manifest = json.loads(self.manifest_path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise CorruptResultsError(f"{self.manifest_path} is not valid JSON ({exc})") from None
+        if not isinstance(manifest, dict):
+            raise CorruptResultsError(f"{self.manifest_path} is not a JSON object")
+        return manifest
 
     def write_manifest(self, manifest: dict[str, Any]) -> None:
         """Write the manifest atomically."""
@@ -155,8 +180,14 @@ class ResultsFolder:
         """Keys of every run with a row (ok or failed)."""
         keys: set[str] = set()
         for part in self.result_parts():
-            keys.update(pq.read_table(part, columns=["key"]).column("key").to_pylist())
+            keys.update(self._read_result_part(part, columns=["key"]).column("key").to_pylist())
         return keys
+
+    def _read_result_part(self, part: Path, columns: list[str] | None = None) -> pa.Table:
+        # Runs are finished when their key is in a results part: without the part, --resume redoes them
+        # (and clean() removes the trajectory parts of the same name).
+        remedy = f"; delete it to redo its runs with: cutin-acc batch SPEC --out {self.root} --resume"
+        return _read_part(part, columns, remedy)
 
     def clean(self) -> int:
         """Remove leftover temporary files and orphaned trajectory parts; return how many."""
@@ -214,7 +245,7 @@ class ResultsFolder:
         parts = self.result_parts()
         if not parts:
             raise FileNotFoundError(f"{self.root} holds no results (no results/part-*.parquet)")
-        table = pa.concat_tables([pq.read_table(p) for p in parts])
+        table = pa.concat_tables([self._read_result_part(p) for p in parts])
         return table.to_pandas().sort_values("run_index", kind="stable").reset_index(drop=True)
 
     def read_trajectories(self, engine: str) -> pd.DataFrame:
@@ -222,7 +253,7 @@ class ResultsFolder:
         parts = _parts(self.root / _TRAJECTORIES / engine)
         if not parts:
             raise FileNotFoundError(f"{self.root} holds no {engine} trajectories")
-        return pa.concat_tables([pq.read_table(p) for p in parts]).to_pandas()
+        return pa.concat_tables([_read_part(p) for p in parts]).to_pandas()
 
 
 def read_results(root: str | Path) -> pd.DataFrame:

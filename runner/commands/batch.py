@@ -134,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         # (runner/worker_start.py).
         start_worker_server()
     from runner.batch import BatchError, run_batch
+    from runner.batch_store import CorruptResultsError
     from sumo_scenarios.sweep import load_sweep
 
     if args.jobs is not None and args.scheduler is not None:
@@ -156,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
                 packing=not args.no_packing,
                 start_method="forkserver",  # one batch per process: the fork server cannot go stale
             )
-    except BatchError as exc:
+    except (BatchError, CorruptResultsError) as exc:
         raise UserError(str(exc)) from None
     except KeyboardInterrupt:
         progress.close()

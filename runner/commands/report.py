@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
 
     from analysis.batch_report import collision_probability, report_contents, run_counts
-    from runner.batch_store import ResultsFolder
+    from runner.batch_store import CorruptResultsError, ResultsFolder
     from runner.commands.common import UserError, output_folder
 
     folder = ResultsFolder(args.results)
@@ -54,10 +54,13 @@ def run(args: argparse.Namespace) -> int:
         out = output_folder(args.out)
     else:
         out = output_folder(folder.root / "report", option="the report folder")
-    manifest = folder.read_manifest()
-    if not folder.result_parts():
-        raise UserError(f"{args.results} holds no finished runs yet")
-    results = folder.read()
+    try:
+        manifest = folder.read_manifest()
+        if not folder.result_parts():
+            raise UserError(f"{args.results} holds no finished runs yet")
+        results = folder.read()
+    except CorruptResultsError as exc:
+        raise UserError(str(exc)) from None
     axes = manifest.get("axes", [])
     if args.axes:
         unknown = [a for a in args.axes if a not in results.columns]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -135,3 +136,39 @@ def test_out_on_a_file_is_one_line_and_exit_2(tmp_path, capsys, finished, inside
         assert code == 2 and err.startswith(f"cutin-acc {argv[0]}: error: --out {out} "), err
         assert message in err and err.count("\n") == 1
     assert afile.read_text() == "mine"
+
+
+def _damaged_copy(finished: Path, tmp_path: Path, damaged: str) -> tuple[Path, Path]:
+    """A copy of the finished batch with ``damaged`` (a file in it) cut to 10 bytes; and that file."""
+    out = tmp_path / "copy"
+    shutil.copytree(finished, out)
+    path = out / damaged if damaged == "manifest.json" else sorted((out / "results").iterdir())[0]
+    path.write_bytes(path.read_bytes()[:10])
+    return out, path
+
+
+@pytest.mark.parametrize(
+    ("damaged", "message"), [("manifest.json", "is not valid JSON"), ("part", "is damaged")]
+)
+def test_a_damaged_file_is_named_in_one_line_and_exit_2(tmp_path, capsys, finished, damaged, message):
+    out, path = _damaged_copy(finished, tmp_path, damaged)
+    spec = analytic_only(tmp_path)
+    for argv in (["report", str(out)], ["batch", str(spec), "--out", str(out), "--resume", "--no-progress"]):
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith(f"cutin-acc {argv[0]}: error: {path} {message}"), err
+        assert err.count("\n") == 1
+
+
+def test_a_damaged_part_deleted_is_redone_on_resume(tmp_path, capsys, finished):
+    out, part = _damaged_copy(finished, tmp_path, "part")
+    spec = analytic_only(tmp_path)
+    assert main(["batch", str(spec), "--out", str(out), "--resume", "--no-progress"]) == 2
+    assert "delete it to redo its runs with: cutin-acc batch SPEC" in capsys.readouterr().err
+    part.unlink()
+    n_lost = len(pd.read_parquet(finished / "results" / part.name))
+    assert main(["batch", str(spec), "--out", str(out), "--resume", "--no-progress", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["n_ok"] == n_lost and summary["n_skipped"] == 54 - n_lost
+    columns = ["key", "collision", "ttc", "min_gap", "status"]
+    assert read_results(out)[columns].equals(read_results(finished)[columns])
