@@ -124,7 +124,7 @@ def _interrupt_on_sigterm():
 
 def run(args: argparse.Namespace) -> int:
     """Run ``batch``."""
-    from runner.commands.common import UserError, output_folder
+    from runner.commands.common import UserError, output_folder, resume_command
 
     output_folder(args.out)  # before any work starts
     if args.scheduler is None:
@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
         progress.close()
         print(
             f"cutin-acc batch: interrupted; every finished run is saved in {args.out}. "
-            f"Continue with: cutin-acc batch {args.spec} --out {args.out} --resume",
+            f"Continue with: {resume_command(args.spec, args.out)}",
             file=sys.stderr,
         )
         return 130

@@ -15,6 +15,7 @@ from sumo_scenarios.scenario import Scenario
 __all__ = [
     "UserError",
     "output_folder",
+    "resume_command",
     "add_scenario_arguments",
     "add_set_argument",
     "scenario_from_args",
@@ -58,6 +59,11 @@ def output_folder(path: str | Path, option: str = "--out") -> Path:
             what = "exists and is not a folder" if ancestor == folder else f"is inside {ancestor}, a file"
             raise UserError(f"{option} {path} {what}")
     return folder
+
+
+def resume_command(spec: str | Path, out: str | Path) -> str:
+    """The command that continues the batch of sweep file ``spec`` in ``out``."""
+    return f"cutin-acc batch {spec} --out {out} --resume"
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:

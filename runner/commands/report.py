@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 __all__ = ["add_parser", "run"]
 
@@ -82,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
         path = out / f"{name}.png"
         figure.savefig(path, dpi=args.dpi)
         written.append(path)
+    planned, incomplete = _completeness(manifest, len(results), folder.root)
     if args.json:
         json.dump(
             {
@@ -89,6 +91,9 @@ def run(args: argparse.Namespace) -> int:
                 "report": str(out),
                 "files": [str(p) for p in written],
                 "runs": run_counts(results).to_dict(orient="records"),
+                "planned_runs": planned,
+                "finished_runs": len(results),
+                "incomplete": incomplete,
             },
             sys.stdout,
             indent=2,
@@ -98,7 +103,9 @@ def run(args: argparse.Namespace) -> int:
     totals = run_counts(results)
     overall = collision_probability(results, [])
     sweep = manifest.get("sweep", {}).get("name", "?")
-    print(f"sweep {sweep!r}: {int(totals['total'].sum())} runs in {folder.root}")
+    print(f"sweep {sweep!r}: {len(results)} of {planned} planned runs finished, in {folder.root}")
+    if incomplete:
+        print(f"  {incomplete}")
     for row, prob in zip(totals.itertuples(), overall.itertuples()):
         print(
             f"  {row.engine}: {row.ok} ok, {row.failed} failed; collision probability {prob.collision_probability:.3f}"
@@ -107,3 +114,28 @@ def run(args: argparse.Namespace) -> int:
     for path in written:
         print(f"  {path.name}")
     return 0
+
+
+#: How the last batch session ended, for a report of an incomplete batch.
+_SESSION_END = {
+    "running": "is still running, or was killed",
+    "interrupted": "was interrupted",
+    "error": "stopped on an error",
+    "finished": "finished (a results part was removed since)",
+}
+
+
+def _completeness(manifest: dict, n_finished: int, root: Path) -> tuple[int, str | None]:
+    """The sweep's planned runs, and, if fewer have finished, how the last session ended and how to go on."""
+    from runner.commands.common import resume_command
+
+    sweep = manifest["sweep"]
+    planned = int(sweep["n_runs"])
+    if n_finished >= planned:
+        return planned, None
+    last = manifest["sessions"][-1]  # a batch records its session before its first results part
+    ended = _SESSION_END.get(last["status"], f"ended {last['status']!r}")
+    return planned, (
+        f"incomplete: {planned - n_finished} runs missing; the last batch (started {last['started']}) "
+        f"{ended}. Continue with: {resume_command(sweep.get('path') or 'SPEC', root)}"
+    )

@@ -10,8 +10,10 @@ import pandas as pd
 import pytest
 
 from analysis.batch_report import collision_probability
+from runner.batch import run_batch
 from runner.batch_store import read_results
 from runner.cli import main
+from sumo_scenarios.sweep import load_sweep
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "sweep_small.toml"
@@ -172,3 +174,38 @@ def test_a_damaged_part_deleted_is_redone_on_resume(tmp_path, capsys, finished):
     assert summary["n_ok"] == n_lost and summary["n_skipped"] == 54 - n_lost
     columns = ["key", "collision", "ttc", "min_gap", "status"]
     assert read_results(out)[columns].equals(read_results(finished)[columns])
+
+
+class _InterruptAtFirstRuns:
+    """Progress that interrupts the batch (as Ctrl-C would) when its first runs finish."""
+
+    def start(self, total: int, already_done: int) -> None:
+        pass
+
+    def advance(self, n_ok: int, n_failed: int) -> None:
+        raise KeyboardInterrupt
+
+
+def test_report_of_an_interrupted_batch_says_how_to_go_on(tmp_path, capsys, finished):
+    spec, out = analytic_only(tmp_path), tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(
+            load_sweep(spec), out, jobs=1, chunk_sizes={"analytic": 6}, progress=_InterruptAtFirstRuns()
+        )
+    n_done = len(read_results(out))
+    assert 0 < n_done < 54
+
+    assert main(["report", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"{n_done} of 54 planned runs finished" in printed
+    assert "the last batch (started " in printed and ") was interrupted." in printed
+    assert f"Continue with: cutin-acc batch {spec} --out {out} --resume" in printed
+
+    assert main(["report", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["planned_runs"] == 54 and report["finished_runs"] == n_done
+    assert report["incomplete"].endswith(f"--out {out} --resume")
+
+    assert main(["report", str(finished), "--out", str(tmp_path / "report")]) == 0
+    printed = capsys.readouterr().out
+    assert "54 of 54 planned runs finished" in printed and "--resume" not in printed
