@@ -217,6 +217,24 @@ class _LocalPool:
         self._executor.shutdown(wait=True, cancel_futures=True)
 
 
+def _check_scheduler_address(address: str) -> None:
+    """Refuse a malformed or unresolvable Dask scheduler address at once.
+
+    ``distributed.Client`` takes a malformed address (no port, an unknown
+    scheme) only to fail and then block a minute closing itself.
+    """
+    from distributed.comm import resolve_address
+
+    try:
+        resolve_address(address)
+    except ValueError as exc:
+        raise BatchError(
+            f"{address!r} is not a Dask scheduler address ({exc}); give one like tcp://head-node:8786"
+        ) from None
+    except OSError as exc:
+        raise BatchError(f"cannot resolve the Dask scheduler address {address!r}: {exc}") from None
+
+
 class _DaskPool:
     """A Dask distributed cluster: a scheduler address or a connected client."""
 
@@ -549,6 +567,8 @@ def run_batch(
         raise BatchError(f"jobs must be >= 1, got {jobs!r}")
     if start_method not in START_METHODS:
         raise BatchError(f"start_method must be one of {START_METHODS}, got {start_method!r}")
+    if isinstance(scheduler, str):
+        _check_scheduler_address(scheduler)
     defaults = dict(DEFAULT_TASKS)
     limits = dict(DEFAULT_CHUNK_SIZES)
     if not packing:

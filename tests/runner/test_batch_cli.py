@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -209,3 +212,25 @@ def test_report_of_an_interrupted_batch_says_how_to_go_on(tmp_path, capsys, fini
     assert main(["report", str(finished), "--out", str(tmp_path / "report")]) == 0
     printed = capsys.readouterr().out
     assert "54 of 54 planned runs finished" in printed and "--resume" not in printed
+
+
+@pytest.mark.parametrize(
+    ("address", "message"),
+    [
+        ("garbage", "'garbage' is not a Dask scheduler address (missing port number"),
+        ("foo://head-node:8786", "unknown address scheme 'foo'"),
+        ("tcp://nosuchhost.invalid:8786", "cannot resolve the Dask scheduler address"),
+    ],
+)
+def test_a_bad_scheduler_address_fails_at_once(tmp_path, address, message):
+    # A malformed address once printed the error, then hung a minute in Client.__del__.
+    out = tmp_path / "out"
+    argv = ["batch", str(EXAMPLE), "--out", str(out), "--scheduler", address, "--no-progress"]
+    started = time.monotonic()
+    done = subprocess.run(
+        [sys.executable, "-m", "runner.cli", *argv], cwd=REPO, capture_output=True, text=True, timeout=50
+    )
+    assert time.monotonic() - started < 20  # imports only; the hang was 60 s
+    assert done.returncode == 2 and done.stderr.startswith("cutin-acc batch: error: ")
+    assert message in done.stderr and done.stderr.count("\n") == 1, done.stderr
+    assert not out.exists()
