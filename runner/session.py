@@ -36,7 +36,15 @@ from typing import Any
 
 from sumo_scenarios.network import sumo_binary
 
-__all__ = ["Session", "SessionError", "SumoError", "import_libsumo", "libsumo_busy", "sumo_exceptions"]
+__all__ = [
+    "Session",
+    "SessionError",
+    "SumoError",
+    "import_libsumo",
+    "libsumo_busy",
+    "require_display",
+    "sumo_exceptions",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -79,6 +87,26 @@ def sumo_exceptions() -> tuple[type[BaseException], ...]:
         traci.exceptions.TraCIException,
         traci.exceptions.FatalTraCIError,
     )
+
+
+def require_display() -> None:
+    """Refuse to start ``sumo-gui`` on Linux without a display.
+
+    Without ``DISPLAY`` or ``WAYLAND_DISPLAY`` sumo-gui exits at once and
+    traci retries its connection forever ("Retrying in 1 seconds").
+
+    Raises
+    ------
+    SessionError
+        On Linux with neither variable set.
+    """
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise SessionError(
+            "sumo-gui needs a display, and neither DISPLAY nor WAYLAND_DISPLAY is set: "
+            "run without --gui, or under xvfb-run"
+        )
 
 
 def libsumo_busy() -> bool:
@@ -183,6 +211,8 @@ class Session:
             raise SessionError(f"backend must be 'libsumo' or 'traci', got {backend!r}")
         if gui and backend != "traci":
             raise SessionError("gui=True needs backend='traci' (libsumo has no GUI)")
+        if gui:
+            require_display()
         self.backend = backend
         self.args = [str(a) for a in args]
         self._tmp: tempfile.TemporaryDirectory | None = None

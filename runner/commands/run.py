@@ -111,13 +111,18 @@ def plot_run(result, path: Path, title: str = "") -> Path:
 def run(args: argparse.Namespace) -> int:
     """Run ``run``."""
     from runner.commands.common import UserError
-    from runner.session import SessionError, SumoError
+    from runner.session import SessionError, SumoError, require_display
     from runner.simulation import run_cutin
 
     scenario = scenario_from_args(args)
     if (args.fcd or args.ssm) and not args.out:
         raise UserError("--fcd and --ssm write files: give --out DIR")
     out = output_folder(args.out) if args.out else None
+    if args.gui:
+        try:
+            require_display()  # before --out is written
+        except SessionError as exc:
+            raise UserError(str(exc)) from None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     try:

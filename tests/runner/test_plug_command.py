@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pandas as pd
@@ -11,6 +13,7 @@ import pytest
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
 from runner.cli import main
 from sumo_scenarios.network import HighwaySpec, highway_network
+from tests.runner.cli_helpers import REPO, without_display
 
 LEAD_SPEED = 15.0  # m/s
 N_ACC = 4
@@ -115,6 +118,29 @@ def test_out_inside_a_file_is_one_line_and_exit_2(config, tmp_path, capsys):
     _, stderr = capsys.readouterr()
     assert code == 2 and f"--out {afile / 'sub'} is inside {afile}, a file" in stderr
     assert stderr.count("\n") == 1 and afile.read_text() == "mine"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the display variables are Linux's")
+def test_gui_without_a_display_fails_at_once(config, tmp_path):
+    out = tmp_path / "out"
+    command = [
+        sys.executable,
+        "-m",
+        "runner.cli",
+        "plug",
+        str(config),
+        "--vtype",
+        "acc",
+        "--gui",
+        "--out",
+        str(out),
+    ]
+    done = subprocess.run(
+        command, cwd=REPO, env=without_display(), capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert done.stderr.startswith("cutin-acc plug: error: sumo-gui needs a display")
+    assert not out.exists()
 
 
 def test_missing_configuration_is_a_clear_error(tmp_path, capsys):

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pandas as pd
 import pytest
 
 from runner.cli import main
+from tests.runner.cli_helpers import REPO, without_display
 
 
 def test_json_has_the_design_keys(capsys):
@@ -58,3 +61,16 @@ def test_out_on_a_file_is_one_line_and_exit_2(tmp_path, capsys, inside, message)
     err = capsys.readouterr().err
     assert err.startswith(f"cutin-acc run: error: --out {out} ") and message in err
     assert err.count("\n") == 1 and afile.read_text() == "mine"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the display variables are Linux's")
+def test_gui_without_a_display_fails_at_once(tmp_path):
+    # sumo-gui without a display once made traci retry its connection forever.
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "runner.cli", "run", "table1", "--gui", "--out", str(out)]
+    done = subprocess.run(
+        command, cwd=REPO, env=without_display(), capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert done.stderr.startswith("cutin-acc run: error: sumo-gui needs a display")
+    assert not out.exists()  # refused before --out is written
