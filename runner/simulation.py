@@ -316,7 +316,7 @@ def run_cutin(
         generator seeded by ``seed``) or ``intent`` (predicted from the cut-in
         vehicle's lateral motion; sees nothing before an instant lane change).
     seed : int
-        Seed of the missed-prediction draw.
+        Seed (>= 0) of the missed-prediction draw.
     backend : {"libsumo", "traci"}
         ``libsumo`` (in-process, fast; default) or ``traci`` (SUMO as a
         subprocess; same results, slower).
@@ -343,8 +343,8 @@ def run_cutin(
         raise ParameterError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if predictor not in PREDICTORS:
         raise ParameterError(f"predictor must be one of {', '.join(PREDICTORS)}, got {predictor!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ParameterError(f"seed must be an integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not seed >= 0:
+        raise ParameterError(f"seed must be an integer >= 0, got {seed!r}")
     if backend not in ("libsumo", "traci"):
         raise ParameterError(f"backend must be 'libsumo' or 'traci', got {backend!r}")
     if predictor == "intent" and scenario.sensing.prediction_accuracy < 1.0:

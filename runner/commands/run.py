@@ -123,9 +123,7 @@ def run(args: argparse.Namespace) -> int:
             require_display()  # before --out is written
         except SessionError as exc:
             raise UserError(str(exc)) from None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-    try:
+    try:  # run_cutin validates its inputs before it writes --out (DIR/sumo)
         result = run_cutin(
             scenario,
             out_dir=out,

@@ -43,6 +43,7 @@ def test_out_writes_trajectories_figure_outcome_and_sumo_files(tmp_path, capsys)
         (["run", "table1", "--set", "sensing.delay=0.05"], "sensing.delay must be 0 or at least one step"),
         (["run", "table1", "--fcd"], "--fcd and --ssm write files: give --out DIR"),
         (["run", "table1", "--set", "controller.kx=1"], "kx"),
+        (["run", "table1", "--seed", "-1"], "seed must be an integer >= 0, got -1"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
@@ -74,3 +75,20 @@ def test_gui_without_a_display_fails_at_once(tmp_path):
     assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
     assert done.stderr.startswith("cutin-acc run: error: sumo-gui needs a display")
     assert not out.exists()  # refused before --out is written
+
+
+def test_a_refused_run_writes_no_out_folder(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = [
+        "run",
+        "aggressive",
+        "--seed",
+        "-1",
+        "--set",
+        "sensing.prediction_accuracy=0.5",
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 2
+    assert "seed must be an integer >= 0" in capsys.readouterr().err
+    assert not out.exists()

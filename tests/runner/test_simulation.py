@@ -181,6 +181,7 @@ def test_bad_input_is_a_clear_error_before_sumo_starts(overrides, error, match):
     [
         ({"predictor": "oracle"}, r"predictor must be one of scheduled, intent"),
         ({"seed": 1.5}, r"seed must be"),
+        ({"seed": -1}, r"seed must be an integer >= 0, got -1"),
         ({"backend": "socket"}, r"backend must be 'libsumo' or 'traci'"),
     ],
 )
