@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -81,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     from runner.commands.common import UserError
     from sumo_scenarios.files import load_catalogue
 
+    plot = _plot_path(args.plot) if args.plot else None
     delay = require_delay(args.delay)
     catalogue = load_catalogue(args.params)
     source = args.params or "default catalogue"
@@ -159,8 +161,8 @@ def run(args: argparse.Namespace) -> int:
     out["delay_margin_median"] = _num(np.median(margin.margin))
     out["sets"] = sets
 
-    if args.plot:
-        _plot(args.plot, catalogue, delay, main.stable, margin.margin)
+    if plot is not None:
+        _plot(plot, catalogue, delay, main.stable, margin.margin)
 
     if args.json:
         print_json(out)
@@ -169,7 +171,27 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _plot(path, catalogue, delay, stable, margin) -> None:
+def _plot_path(path: str) -> Path:
+    """``--plot``: a file, in an existing folder, of a format matplotlib writes; checked before any work."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    from runner.commands.common import UserError
+
+    plot = Path(path)
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if plot.is_dir():
+        raise UserError(f"--plot {path} is a folder; give a file such as {plot / 'stability.png'}")
+    if plot.suffix[1:].lower() not in formats:
+        raise UserError(
+            f"--plot {path}: no figure format {plot.suffix or '(no extension)'}; "
+            f"give one of .{', .'.join(sorted(formats))}"
+        )
+    if not plot.parent.is_dir():
+        raise UserError(f"--plot {path}: no folder {plot.parent}")
+    return plot
+
+
+def _plot(path: Path, catalogue, delay, stable, margin) -> None:
     from analysis.figures_stability import stability_figure
     from analysis.stability import rightmost_real_curve
 

@@ -87,3 +87,27 @@ def test_bad_input_is_one_line_and_exit_2(capsys, tmp_path, content, argv, messa
 def test_missing_catalogue_file(capsys, tmp_path):
     code, _, err = _run(capsys, "stability", "--delay", "0.3", "--params", str(tmp_path / "none.csv"))
     assert code == 2 and "cannot read catalogue" in err
+
+
+@pytest.mark.parametrize(
+    ("name", "message"),
+    [
+        ("stab.txt", "no figure format .txt; give one of .avif, .eps"),
+        ("stab", r"no figure format \(no extension\)"),
+        ("folder", "is a folder; give a file such as"),
+        ("none/stab.png", "no folder"),
+    ],
+)
+def test_a_bad_plot_path_is_refused_before_any_work(capsys, tmp_path, two_sets, name, message):
+    (tmp_path / "folder").mkdir()
+    code, out, err = _run(
+        capsys, "stability", "--delay", "0.3", "--params", two_sets, "--plot", str(tmp_path / name)
+    )
+    assert code == 2 and out == "" and re.search(message, err), err
+    assert (
+        err.startswith("cutin-acc stability: error: --plot ") and err.count("\n") == 1
+    )  # no "spectral abscissa" line
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "folder",
+        "sets.csv",
+    ]  # nothing written (was folder.png)
