@@ -16,12 +16,18 @@ __all__ = [
     "UserError",
     "output_folder",
     "resume_command",
+    "DPI_RANGE",
+    "add_dpi_argument",
     "add_scenario_arguments",
     "add_set_argument",
     "scenario_from_args",
     "print_json",
     "json_ready",
 ]
+
+
+#: Smallest and largest ``--dpi`` of a figure (at 100000 dpi one figure needs terabytes).
+DPI_RANGE = (10, 1200)
 
 
 class UserError(Exception):
@@ -64,6 +70,25 @@ def output_folder(path: str | Path, option: str = "--out") -> Path:
 def resume_command(spec: str | Path, out: str | Path) -> str:
     """The command that continues the batch of sweep file ``spec`` in ``out``."""
     return f"cutin-acc batch {spec} --out {out} --resume"
+
+
+def _dpi(text: str) -> int:
+    """``--dpi``: an integer in :data:`DPI_RANGE`."""
+    try:
+        dpi = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not DPI_RANGE[0] <= dpi <= DPI_RANGE[1]:
+        raise argparse.ArgumentTypeError(f"must be from {DPI_RANGE[0]} to {DPI_RANGE[1]}, got {dpi}")
+    return dpi
+
+
+def add_dpi_argument(parser: argparse.ArgumentParser) -> None:
+    """``--dpi N`` (default 120), refused by argparse outside :data:`DPI_RANGE`."""
+    low, high = DPI_RANGE
+    parser.add_argument(
+        "--dpi", type=_dpi, default=120, help=f"resolution of the PNG figures, {low} to {high} (default 120)"
+    )
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from runner.commands.common import add_dpi_argument
+
 __all__ = ["add_parser", "run"]
 
 
@@ -33,7 +35,7 @@ def add_parser(subparsers) -> None:
         metavar="AXIS",
         help="only these swept axes (results columns such as sensing.delay), in this order",
     )
-    parser.add_argument("--dpi", type=int, default=120, help="resolution of the PNG figures (default 120)")
+    add_dpi_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the files written and the totals as JSON")
     parser.set_defaults(func=run)
 
@@ -48,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
     from runner.batch_store import CorruptResultsError, ResultsFolder
     from runner.commands.common import UserError, output_folder
 
+    if args.axes:
+        twice = next((a for i, a in enumerate(args.axes) if a in args.axes[:i]), None)
+        if twice is not None:
+            raise UserError(f"--axes {twice!r} is given twice")
     folder = ResultsFolder(args.results)
     if not folder.exists():
         raise UserError(f"{args.results} is not a batch results folder (no manifest.json)")
@@ -70,8 +76,6 @@ def run(args: argparse.Namespace) -> int:
                 f"--axes {unknown[0]!r} is not a column of the results; swept axes: {', '.join(axes) or 'none'}"
             )
         axes = args.axes
-    if not args.dpi >= 10:
-        raise UserError(f"--dpi must be >= 10, got {args.dpi}")
     out.mkdir(parents=True, exist_ok=True)
     tables, figures = report_contents(results, axes)
     written = []

@@ -234,3 +234,18 @@ def test_a_bad_scheduler_address_fails_at_once(tmp_path, address, message):
     assert done.returncode == 2 and done.stderr.startswith("cutin-acc batch: error: ")
     assert message in done.stderr and done.stderr.count("\n") == 1, done.stderr
     assert not out.exists()
+
+
+def test_report_refuses_an_axis_given_twice(capsys, finished):
+    assert main(["report", str(finished), "--axes", "sensing.delay", "sensing.delay"]) == 2
+    err = capsys.readouterr().err
+    assert err == "cutin-acc report: error: --axes 'sensing.delay' is given twice\n"
+
+
+@pytest.mark.parametrize("dpi", ["9", "1201", "100000", "x"])
+def test_report_refuses_a_dpi_out_of_range(capsys, finished, dpi):
+    with pytest.raises(SystemExit) as caught:
+        main(["report", str(finished), "--dpi", dpi])
+    assert caught.value.code == 2
+    assert "argument --dpi: must be " in capsys.readouterr().err
+    assert not (finished / "report").exists()
