@@ -124,6 +124,9 @@ def _interrupt_on_sigterm():
 
 def run(args: argparse.Namespace) -> int:
     """Run ``batch``."""
+    from runner.commands.common import UserError, output_folder, resume_command
+
+    output_folder(args.out)  # before any work starts
     if args.scheduler is None:
         from runner.worker_start import start_worker_server
 
@@ -131,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
         # (runner/worker_start.py).
         start_worker_server()
     from runner.batch import BatchError, run_batch
-    from runner.commands.common import UserError
+    from runner.batch_store import CorruptResultsError
     from sumo_scenarios.sweep import load_sweep
 
     if args.jobs is not None and args.scheduler is not None:
@@ -154,13 +157,13 @@ def run(args: argparse.Namespace) -> int:
                 packing=not args.no_packing,
                 start_method="forkserver",  # one batch per process: the fork server cannot go stale
             )
-    except BatchError as exc:
+    except (BatchError, CorruptResultsError) as exc:
         raise UserError(str(exc)) from None
     except KeyboardInterrupt:
         progress.close()
         print(
             f"cutin-acc batch: interrupted; every finished run is saved in {args.out}. "
-            f"Continue with: cutin-acc batch {args.spec} --out {args.out} --resume",
+            f"Continue with: {resume_command(args.spec, args.out)}",
             file=sys.stderr,
         )
         return 130

@@ -14,12 +14,20 @@ from sumo_scenarios.scenario import Scenario
 
 __all__ = [
     "UserError",
+    "output_folder",
+    "resume_command",
+    "DPI_RANGE",
+    "add_dpi_argument",
     "add_scenario_arguments",
     "add_set_argument",
     "scenario_from_args",
     "print_json",
     "json_ready",
 ]
+
+
+#: Smallest and largest ``--dpi`` of a figure (at 100000 dpi one figure needs terabytes).
+DPI_RANGE = (10, 1200)
 
 
 class UserError(Exception):
@@ -30,12 +38,57 @@ class UserError(Exception):
     """
 
 
-def output_folder(path: str) -> Path:
-    """``--out``: a folder (created later, when there is something to write); an existing file is refused."""
+def output_folder(path: str | Path, option: str = "--out") -> Path:
+    """An output folder, created later (when there is something to write).
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder; it may be missing, with missing parents.
+    option : str
+        How the error names it (the command-line option).
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    UserError
+        ``path`` is an existing file, or lies inside one (``afile/sub``).
+    """
     folder = Path(path)
-    if folder.exists() and not folder.is_dir():
-        raise UserError(f"--out {path} exists and is not a folder")
+    for ancestor in (folder, *folder.parents):
+        if ancestor.is_dir():
+            break
+        if ancestor.exists():
+            what = "exists and is not a folder" if ancestor == folder else f"is inside {ancestor}, a file"
+            raise UserError(f"{option} {path} {what}")
     return folder
+
+
+def resume_command(spec: str | Path, out: str | Path) -> str:
+    """The command that continues the batch of sweep file ``spec`` in ``out``."""
+    return f"cutin-acc batch {spec} --out {out} --resume"
+
+
+def _dpi(text: str) -> int:
+    """``--dpi``: an integer in :data:`DPI_RANGE`."""
+    try:
+        dpi = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if not DPI_RANGE[0] <= dpi <= DPI_RANGE[1]:
+        raise argparse.ArgumentTypeError(f"must be from {DPI_RANGE[0]} to {DPI_RANGE[1]}, got {dpi}")
+    return dpi
+
+
+def add_dpi_argument(parser: argparse.ArgumentParser) -> None:
+    """``--dpi N`` (default 120), refused by argparse outside :data:`DPI_RANGE`."""
+    low, high = DPI_RANGE
+    parser.add_argument(
+        "--dpi", type=_dpi, default=120, help=f"resolution of the PNG figures, {low} to {high} (default 120)"
+    )
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from runner.commands.common import add_dpi_argument
+
 __all__ = ["add_parser", "run"]
 
 
@@ -33,7 +35,7 @@ def add_parser(subparsers) -> None:
         metavar="AXIS",
         help="only these swept axes (results columns such as sensing.delay), in this order",
     )
-    parser.add_argument("--dpi", type=int, default=120, help="resolution of the PNG figures (default 120)")
+    add_dpi_argument(parser)
     parser.add_argument("--json", action="store_true", help="print the files written and the totals as JSON")
     parser.set_defaults(func=run)
 
@@ -45,16 +47,27 @@ def run(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
 
     from analysis.batch_report import collision_probability, report_contents, run_counts
-    from runner.batch_store import ResultsFolder
-    from runner.commands.common import UserError
+    from runner.batch_store import CorruptResultsError, ResultsFolder
+    from runner.commands.common import UserError, output_folder
 
+    if args.axes:
+        twice = next((a for i, a in enumerate(args.axes) if a in args.axes[:i]), None)
+        if twice is not None:
+            raise UserError(f"--axes {twice!r} is given twice")
     folder = ResultsFolder(args.results)
     if not folder.exists():
         raise UserError(f"{args.results} is not a batch results folder (no manifest.json)")
-    manifest = folder.read_manifest()
-    if not folder.result_parts():
-        raise UserError(f"{args.results} holds no finished runs yet")
-    results = folder.read()
+    if args.out:
+        out = output_folder(args.out)
+    else:
+        out = output_folder(folder.root / "report", option="the report folder")
+    try:
+        manifest = folder.read_manifest()
+        if not folder.result_parts():
+            raise UserError(f"{args.results} holds no finished runs yet")
+        results = folder.read()
+    except CorruptResultsError as exc:
+        raise UserError(str(exc)) from None
     axes = manifest.get("axes", [])
     if args.axes:
         unknown = [a for a in args.axes if a not in results.columns]
@@ -63,9 +76,6 @@ def run(args: argparse.Namespace) -> int:
                 f"--axes {unknown[0]!r} is not a column of the results; swept axes: {', '.join(axes) or 'none'}"
             )
         axes = args.axes
-    if not args.dpi >= 10:
-        raise UserError(f"--dpi must be >= 10, got {args.dpi}")
-    out = Path(args.out) if args.out else folder.root / "report"
     out.mkdir(parents=True, exist_ok=True)
     tables, figures = report_contents(results, axes)
     written = []
@@ -77,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         path = out / f"{name}.png"
         figure.savefig(path, dpi=args.dpi)
         written.append(path)
+    planned, incomplete = _completeness(manifest, len(results), folder.root)
     if args.json:
         json.dump(
             {
@@ -84,6 +95,9 @@ def run(args: argparse.Namespace) -> int:
                 "report": str(out),
                 "files": [str(p) for p in written],
                 "runs": run_counts(results).to_dict(orient="records"),
+                "planned_runs": planned,
+                "finished_runs": len(results),
+                "incomplete": incomplete,
             },
             sys.stdout,
             indent=2,
@@ -93,7 +107,9 @@ def run(args: argparse.Namespace) -> int:
     totals = run_counts(results)
     overall = collision_probability(results, [])
     sweep = manifest.get("sweep", {}).get("name", "?")
-    print(f"sweep {sweep!r}: {int(totals['total'].sum())} runs in {folder.root}")
+    print(f"sweep {sweep!r}: {len(results)} of {planned} planned runs finished, in {folder.root}")
+    if incomplete:
+        print(f"  {incomplete}")
     for row, prob in zip(totals.itertuples(), overall.itertuples()):
         print(
             f"  {row.engine}: {row.ok} ok, {row.failed} failed; collision probability {prob.collision_probability:.3f}"
@@ -102,3 +118,28 @@ def run(args: argparse.Namespace) -> int:
     for path in written:
         print(f"  {path.name}")
     return 0
+
+
+#: How the last batch session ended, for a report of an incomplete batch.
+_SESSION_END = {
+    "running": "is still running, or was killed",
+    "interrupted": "was interrupted",
+    "error": "stopped on an error",
+    "finished": "finished (a results part was removed since)",
+}
+
+
+def _completeness(manifest: dict, n_finished: int, root: Path) -> tuple[int, str | None]:
+    """The sweep's planned runs, and, if fewer have finished, how the last session ended and how to go on."""
+    from runner.commands.common import resume_command
+
+    sweep = manifest["sweep"]
+    planned = int(sweep["n_runs"])
+    if n_finished >= planned:
+        return planned, None
+    last = manifest["sessions"][-1]  # a batch records its session before its first results part
+    ended = _SESSION_END.get(last["status"], f"ended {last['status']!r}")
+    return planned, (
+        f"incomplete: {planned - n_finished} runs missing; the last batch (started {last['started']}) "
+        f"{ended}. Continue with: {resume_command(sweep.get('path') or 'SPEC', root)}"
+    )

@@ -7,7 +7,7 @@ import json
 import math
 from pathlib import Path
 
-from runner.commands.common import add_scenario_arguments, print_json, scenario_from_args
+from runner.commands.common import add_scenario_arguments, output_folder, print_json, scenario_from_args
 
 __all__ = ["add_parser", "run", "plot_run"]
 
@@ -111,18 +111,19 @@ def plot_run(result, path: Path, title: str = "") -> Path:
 def run(args: argparse.Namespace) -> int:
     """Run ``run``."""
     from runner.commands.common import UserError
-    from runner.session import SessionError, SumoError
+    from runner.session import SessionError, SumoError, require_display
     from runner.simulation import run_cutin
 
     scenario = scenario_from_args(args)
     if (args.fcd or args.ssm) and not args.out:
         raise UserError("--fcd and --ssm write files: give --out DIR")
-    out = Path(args.out) if args.out else None
-    if out is not None:
-        if out.exists() and not out.is_dir():
-            raise UserError(f"--out {out}: exists and is not a directory")
-        out.mkdir(parents=True, exist_ok=True)
-    try:
+    out = output_folder(args.out) if args.out else None
+    if args.gui:
+        try:
+            require_display()  # before --out is written
+        except SessionError as exc:
+            raise UserError(str(exc)) from None
+    try:  # run_cutin validates its inputs before it writes --out (DIR/sumo)
         result = run_cutin(
             scenario,
             out_dir=out,

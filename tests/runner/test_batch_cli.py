@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from analysis.batch_report import collision_probability
+from runner.batch import run_batch
 from runner.batch_store import read_results
 from runner.cli import main
+from sumo_scenarios.sweep import load_sweep
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "sweep_small.toml"
@@ -110,3 +116,136 @@ def test_batch_and_report_have_help(capsys):
             main([command, "--help"])
         assert caught.value.code == 0
     assert "--scheduler" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    """A finished analytic batch of the shipped small sweep (54 runs); tests must not change it."""
+    tmp = tmp_path_factory.mktemp("finished")
+    out = tmp / "out"
+    assert main(["batch", str(analytic_only(tmp)), "--out", str(out), "--jobs", "1", "--no-progress"]) == 0
+    return out
+
+
+@pytest.mark.parametrize(("inside", "message"), [(False, "exists and is not a folder"), (True, "a file")])
+def test_out_on_a_file_is_one_line_and_exit_2(tmp_path, capsys, finished, inside, message):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    out = afile / "sub" if inside else afile
+    for argv in (
+        ["batch", str(analytic_only(tmp_path)), "--out", str(out), "--jobs", "1"],
+        ["report", str(finished), "--out", str(out)],
+    ):
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith(f"cutin-acc {argv[0]}: error: --out {out} "), err
+        assert message in err and err.count("\n") == 1
+    assert afile.read_text() == "mine"
+
+
+def _damaged_copy(finished: Path, tmp_path: Path, damaged: str) -> tuple[Path, Path]:
+    """A copy of the finished batch with ``damaged`` (a file in it) cut to 10 bytes; and that file."""
+    out = tmp_path / "copy"
+    shutil.copytree(finished, out)
+    path = out / damaged if damaged == "manifest.json" else sorted((out / "results").iterdir())[0]
+    path.write_bytes(path.read_bytes()[:10])
+    return out, path
+
+
+@pytest.mark.parametrize(
+    ("damaged", "message"), [("manifest.json", "is not valid JSON"), ("part", "is damaged")]
+)
+def test_a_damaged_file_is_named_in_one_line_and_exit_2(tmp_path, capsys, finished, damaged, message):
+    out, path = _damaged_copy(finished, tmp_path, damaged)
+    spec = analytic_only(tmp_path)
+    for argv in (["report", str(out)], ["batch", str(spec), "--out", str(out), "--resume", "--no-progress"]):
+        code = main(argv)
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith(f"cutin-acc {argv[0]}: error: {path} {message}"), err
+        assert err.count("\n") == 1
+
+
+def test_a_damaged_part_deleted_is_redone_on_resume(tmp_path, capsys, finished):
+    out, part = _damaged_copy(finished, tmp_path, "part")
+    spec = analytic_only(tmp_path)
+    assert main(["batch", str(spec), "--out", str(out), "--resume", "--no-progress"]) == 2
+    assert "delete it to redo its runs with: cutin-acc batch SPEC" in capsys.readouterr().err
+    part.unlink()
+    n_lost = len(pd.read_parquet(finished / "results" / part.name))
+    assert main(["batch", str(spec), "--out", str(out), "--resume", "--no-progress", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["n_ok"] == n_lost and summary["n_skipped"] == 54 - n_lost
+    columns = ["key", "collision", "ttc", "min_gap", "status"]
+    assert read_results(out)[columns].equals(read_results(finished)[columns])
+
+
+class _InterruptAtFirstRuns:
+    """Progress that interrupts the batch (as Ctrl-C would) when its first runs finish."""
+
+    def start(self, total: int, already_done: int) -> None:
+        pass
+
+    def advance(self, n_ok: int, n_failed: int) -> None:
+        raise KeyboardInterrupt
+
+
+def test_report_of_an_interrupted_batch_says_how_to_go_on(tmp_path, capsys, finished):
+    spec, out = analytic_only(tmp_path), tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(
+            load_sweep(spec), out, jobs=1, chunk_sizes={"analytic": 6}, progress=_InterruptAtFirstRuns()
+        )
+    n_done = len(read_results(out))
+    assert 0 < n_done < 54
+
+    assert main(["report", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert f"{n_done} of 54 planned runs finished" in printed
+    assert "the last batch (started " in printed and ") was interrupted." in printed
+    assert f"Continue with: cutin-acc batch {spec} --out {out} --resume" in printed
+
+    assert main(["report", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["planned_runs"] == 54 and report["finished_runs"] == n_done
+    assert report["incomplete"].endswith(f"--out {out} --resume")
+
+    assert main(["report", str(finished), "--out", str(tmp_path / "report")]) == 0
+    printed = capsys.readouterr().out
+    assert "54 of 54 planned runs finished" in printed and "--resume" not in printed
+
+
+@pytest.mark.parametrize(
+    ("address", "message"),
+    [
+        ("garbage", "'garbage' is not a Dask scheduler address (missing port number"),
+        ("foo://head-node:8786", "unknown address scheme 'foo'"),
+        ("tcp://nosuchhost.invalid:8786", "cannot resolve the Dask scheduler address"),
+    ],
+)
+def test_a_bad_scheduler_address_fails_at_once(tmp_path, address, message):
+    # A malformed address once printed the error, then hung a minute in Client.__del__.
+    out = tmp_path / "out"
+    argv = ["batch", str(EXAMPLE), "--out", str(out), "--scheduler", address, "--no-progress"]
+    started = time.monotonic()
+    done = subprocess.run(
+        [sys.executable, "-m", "runner.cli", *argv], cwd=REPO, capture_output=True, text=True, timeout=50
+    )
+    assert time.monotonic() - started < 20  # imports only; the hang was 60 s
+    assert done.returncode == 2 and done.stderr.startswith("cutin-acc batch: error: ")
+    assert message in done.stderr and done.stderr.count("\n") == 1, done.stderr
+    assert not out.exists()
+
+
+def test_report_refuses_an_axis_given_twice(capsys, finished):
+    assert main(["report", str(finished), "--axes", "sensing.delay", "sensing.delay"]) == 2
+    err = capsys.readouterr().err
+    assert err == "cutin-acc report: error: --axes 'sensing.delay' is given twice\n"
+
+
+@pytest.mark.parametrize("dpi", ["9", "1201", "100000", "x"])
+def test_report_refuses_a_dpi_out_of_range(capsys, finished, dpi):
+    with pytest.raises(SystemExit) as caught:
+        main(["report", str(finished), "--dpi", dpi])
+    assert caught.value.code == 2
+    assert "argument --dpi: must be " in capsys.readouterr().err
+    assert not (finished / "report").exists()

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 
 import pandas as pd
 import pytest
 
 from runner.cli import main
+from tests.runner.cli_helpers import REPO, without_display
 
 
 def test_json_has_the_design_keys(capsys):
@@ -40,6 +43,7 @@ def test_out_writes_trajectories_figure_outcome_and_sumo_files(tmp_path, capsys)
         (["run", "table1", "--set", "sensing.delay=0.05"], "sensing.delay must be 0 or at least one step"),
         (["run", "table1", "--fcd"], "--fcd and --ssm write files: give --out DIR"),
         (["run", "table1", "--set", "controller.kx=1"], "kx"),
+        (["run", "table1", "--seed", "-1"], "seed must be an integer >= 0, got -1"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
@@ -47,3 +51,44 @@ def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("cutin-acc run: error:") and match in err
     assert "\n" not in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(("inside", "message"), [(False, "exists and is not a folder"), (True, "a file")])
+def test_out_on_a_file_is_one_line_and_exit_2(tmp_path, capsys, inside, message):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    out = afile / "sub" if inside else afile
+    assert main(["run", "table1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"cutin-acc run: error: --out {out} ") and message in err
+    assert err.count("\n") == 1 and afile.read_text() == "mine"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the display variables are Linux's")
+def test_gui_without_a_display_fails_at_once(tmp_path):
+    # sumo-gui without a display once made traci retry its connection forever.
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "runner.cli", "run", "table1", "--gui", "--out", str(out)]
+    done = subprocess.run(
+        command, cwd=REPO, env=without_display(), capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert done.stderr.startswith("cutin-acc run: error: sumo-gui needs a display")
+    assert not out.exists()  # refused before --out is written
+
+
+def test_a_refused_run_writes_no_out_folder(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = [
+        "run",
+        "aggressive",
+        "--seed",
+        "-1",
+        "--set",
+        "sensing.prediction_accuracy=0.5",
+        "--out",
+        str(out),
+    ]
+    assert main(argv) == 2
+    assert "seed must be an integer >= 0" in capsys.readouterr().err
+    assert not out.exists()
