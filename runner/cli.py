@@ -22,9 +22,19 @@ __all__ = ["main", "build_parser", "UserError"]
 COMMANDS = (analytic, run, compare, stability, batch, report, reproduce, plug)
 
 
+class _OneLineErrors(argparse.ArgumentParser):
+    """Argument errors in one line (``cutin-acc run: error: ...``), exit code 2, like every user error.
+
+    Sub-command parsers are of the same class (argparse makes them with the parent's).
+    """
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every sub-command."""
-    parser = argparse.ArgumentParser(
+    parser = _OneLineErrors(
         prog="cutin-acc",
         description=(
             "Safety of Adaptive Cruise Control under cut-ins: sensing delay, "

@@ -11,7 +11,7 @@ from dataclasses import asdict
 from typing import TYPE_CHECKING
 
 from runner.commands.analytic import add_params_argument, catalogue_from_args, refuse_overrides
-from runner.commands.common import add_set_argument, json_ready, output_folder, print_json
+from runner.commands.common import add_dpi_argument, add_set_argument, json_ready, output_folder, print_json
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -66,7 +66,7 @@ def add_parser(subparsers) -> None:
         "sensing delay, anticipation and response are the experiments' axes",
     )
     add_params_argument(parser)
-    parser.add_argument("--dpi", type=int, default=120, help="resolution of the PNG figures (default 120)")
+    add_dpi_argument(parser)
     parser.add_argument(
         "--json", action="store_true", help="print the headline and the files written as JSON"
     )
@@ -106,8 +106,6 @@ def run(args: argparse.Namespace) -> int:
     from runner.versions import software_versions
     from sumo_scenarios.files import load_scenario, parse_overrides, scenario_to_dict
 
-    if not args.dpi >= 10:
-        raise UserError(f"--dpi must be >= 10, got {args.dpi}")
     out = output_folder(args.out)
     overrides = parse_overrides(args.overrides)
     refuse_overrides(args, ("controller",), "the catalogue (--params) gives the controller parameters")

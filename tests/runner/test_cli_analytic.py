@@ -131,3 +131,14 @@ def test_single_run_engine_refuses_an_undrawn_prediction():
     scenario = load_scenario("aggressive", {"sensing.prediction_accuracy": 0.5, "sensing.anticipation": 0.6})
     with pytest.raises(ParameterError, match="resolve_prediction"):
         evaluate(scenario)
+
+
+@pytest.mark.parametrize(
+    "argv", [["analytic", "table1", "--bogus"], ["analytic", "table1", "--seed", "x"], ["nosuch"]]
+)
+def test_argument_errors_are_one_line_and_exit_2(capsys, argv):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2
+    assert len(err.strip().splitlines()) == 1 and "error:" in err and "--help" in err

@@ -60,7 +60,6 @@ def test_readable_table_names_the_study(reproduced, capsys):
     [
         (["--params", "no-such.csv"], "no-such.csv"),
         (["--set", "sensing.dealy=0.3"], "sensing.dealy"),
-        (["--dpi", "0"], "--dpi"),
         (["--scenario", "no-such-scenario"], "no-such-scenario"),
         (["--set", "sensing.delay=0.2"], "the experiments' axes"),
         (["--set", "response.mode=max-braking"], "the experiments' axes"),
@@ -74,6 +73,16 @@ def test_bad_input_is_one_line_and_exit_2(reproduced, capsys, argv, message):
     assert code == 2
     assert message in stderr and len(stderr.strip().splitlines()) == 1
     assert not (folder / "bad").exists()  # refused before anything is written
+
+
+@pytest.mark.parametrize("dpi", ["0", "100000"])
+def test_dpi_out_of_range_is_one_line_and_exit_2(reproduced, capsys, dpi):
+    folder, _ = reproduced
+    with pytest.raises(SystemExit) as exit_info:
+        main(["reproduce", "--quick", "--out", str(folder / "bad"), "--dpi", dpi])
+    stderr = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "--dpi: must be from 10 to 1200" in stderr
+    assert len(stderr.strip().splitlines()) == 1 and not (folder / "bad").exists()
 
 
 def test_out_that_is_a_file_is_refused(reproduced, capsys):
