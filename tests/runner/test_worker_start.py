@@ -65,8 +65,8 @@ def test_user_error_under_python_m_is_one_line_and_exit_2(tmp_path):
             "--quick",
             "--out",
             str(tmp_path / "o"),
-            "--dpi",
-            "0",
+            "--set",
+            "sensing.delay=0.2",
         ],
         cwd=REPO,
         capture_output=True,
@@ -74,7 +74,8 @@ def test_user_error_under_python_m_is_one_line_and_exit_2(tmp_path):
         timeout=120,
     )
     assert done.returncode == 2
-    assert done.stderr.strip().splitlines() == ["cutin-acc reproduce: error: --dpi must be >= 10, got 0"]
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith("cutin-acc reproduce: error: --set sensing.delay: the sensing delay")
 
 
 WATCHED_DRIVER = """\
