@@ -440,6 +440,8 @@ def _prepare_manifest(folder: ResultsFolder, spec: SweepSpec, fingerprint: str, 
                 "or choose another --out"
             )
         manifest = folder.read_manifest()
+        if manifest.get("fingerprint") == spec_fingerprint(spec, numbers_as_floats=False):
+            manifest["fingerprint"] = fingerprint  # a folder of cutin-acc <= 0.2.0: same sweep, older key
         if manifest.get("fingerprint") != fingerprint:
             raise BatchError(
                 f"{folder.root} holds the results of another sweep "

@@ -714,12 +714,14 @@ def _generate(spec: SweepSpec, cases: tuple[_Case, ...], sets: list[tuple]) -> I
                     index += 1
 
 
-def spec_fingerprint(spec: SweepSpec) -> str:
+def spec_fingerprint(spec: SweepSpec, numbers_as_floats: bool = True) -> str:
     """A key of everything that decides the runs and their rows.
 
     The resolved base scenario (without its name), the axes and their values,
     the parameter sets swept (their values), the seeds, the engines and what
-    is kept; not the sweep's name, file, comments or the spelling of keys.
+    is kept; not the sweep's name, file, comments or the spelling of keys or
+    numbers (``0`` is ``0.0``). ``numbers_as_floats=False`` gives the key of
+    cutin-acc 0.2.0 and earlier, which told ``0`` from ``0.0``.
     """
     base = {k: v for k, v in spec.base.items() if k != "name"}
     sets = None
@@ -733,7 +735,7 @@ def spec_fingerprint(spec: SweepSpec) -> str:
         "engines": list(spec.engines),
         "keep": spec.keep,
     }
-    return _digest(_canonical_json(_numbers_as_floats(described)))
+    return _digest(_canonical_json(_numbers_as_floats(described) if numbers_as_floats else described))
 
 
 def _numbers_as_floats(obj: Any) -> Any:

@@ -23,7 +23,7 @@ import pytest
 from runner.batch import BatchError, run_batch
 from runner.batch_store import ResultsFolder, read_results
 from runner.batch_tasks import RunRequest, run_each
-from sumo_scenarios.sweep import expand_runs, load_sweep
+from sumo_scenarios.sweep import expand_runs, load_sweep, spec_fingerprint
 from tests.runner.batch_helpers import FAILING_DELAY, dying_run, failing_run, slow_run, toy_run
 
 REPO = Path(__file__).resolve().parents[2]
@@ -256,6 +256,22 @@ def test_resume_skips_finished_keys_and_ignores_temporary_files(tmp_path):
     assert (again.n_skipped, again.n_ok, again.n_failed) == (spec.n_runs, 0, 0)
     assert not stray.exists()
     pd.testing.assert_frame_equal(again.results, first.results)
+
+
+def test_a_folder_with_the_fingerprint_of_version_0_2_resumes(tmp_path):
+    """cutin-acc 0.2.0 told ``0`` from ``0.0`` in its sweep key; its folders must still resume."""
+    spec = load_sweep(write(tmp_path, TOY.format(n_sets=1)))
+    assert spec_fingerprint(spec, numbers_as_floats=False) != spec_fingerprint(spec)  # the seeds are ints
+    out = tmp_path / "out"
+    tasks = {"analytic": partial(run_each, toy_run)}
+    run_batch(spec, out, jobs=1, tasks=tasks)
+    folder = ResultsFolder(out)
+    manifest = folder.read_manifest()
+    manifest["fingerprint"] = spec_fingerprint(spec, numbers_as_floats=False)
+    folder.write_manifest(manifest)
+    again = run_batch(spec, out, jobs=1, resume=True, tasks=tasks)
+    assert (again.n_skipped, again.n_ok) == (spec.n_runs, 0)
+    assert folder.read_manifest()["fingerprint"] == spec_fingerprint(spec)
 
 
 def test_an_existing_batch_needs_resume_and_the_same_sweep(tmp_path):
