@@ -499,17 +499,22 @@ def _zero_delay(A, Ad, branch, method="zero-delay"):
 
 #: Smallest continuation step, as a fraction of the equal step ``θ/steps``, before a set is given up.
 _MIN_STEP_FRACTION = 1.0 / 64.0
+#: Most solves of the adaptive continuation per set (set 128 of the shipped catalogue needs 50 at 1.5 s).
+_MAX_REFINE_SOLVES = 64
+#: Most (vectorized) solves of the adaptive continuation per continuation, in units of its equal
+#: steps: it costs at most about as much again as the equal-step continuation. Where every set
+#: fails (θ = 100 s) it would otherwise take minutes; with it the shipped catalogue takes 15.6
+#: instead of 9.2 s (``cutin-acc stability --method lambertw --delay 100``).
+_REFINE_BUDGET = 1
 
 
 def _continuation(A, b, k, delay, branch, steps, residual_tol, max_iter):
     """Follow the branch-k solutions from ``delay/steps`` to ``delay``.
 
-    Vectorized over the sets in equal steps ``h = delay/steps``. A set whose
-    solve fails at some step goes on alone from its last solution with the
-    step halved after each failure and doubled (up to ``h``) after each
-    success, and is given up when the step falls below
-    ``h·``:data:`_MIN_STEP_FRACTION`. Returns ``(q, iterations)`` with NaN
-    rows for the sets given up.
+    Vectorized over the sets in equal steps ``h = delay/steps``. The sets
+    that fail a step go on from their last solution with an adaptive step
+    (:func:`_refine`). Returns ``(q, iterations)`` with NaN rows for the sets
+    given up.
     """
     n_sets, n = b.shape
     q = np.full((n_sets, n), np.nan + 0j)
@@ -517,6 +522,7 @@ def _continuation(A, b, k, delay, branch, steps, residual_tol, max_iter):
     alive = np.arange(n_sets)
     q_prev = None
     step = delay / steps
+    budget = _REFINE_BUDGET * steps
     for j in range(1, steps + 1):
         sol = solve_branch_rank_one(
             A[alive],
@@ -530,12 +536,24 @@ def _continuation(A, b, k, delay, branch, steps, residual_tol, max_iter):
             continuation_steps=0,
         )
         iterations[alive] += sol.iterations
+        failed = alive[~sol.success]
+        if j > 1 and failed.size and budget > 0:  # no branch-k solution to go on from before step 1
+            q[failed], extra, calls = _refine(
+                A[failed],
+                b[failed],
+                k[failed],
+                step * (j - 1),
+                q_prev[~sol.success],
+                delay,
+                branch,
+                step,
+                residual_tol,
+                max_iter,
+                budget,
+            )
+            iterations[failed] += extra
+            budget -= calls
         q_new = np.einsum("mi,mij->mj", k[alive], sol.Q)
-        if j > 1:  # no branch-k solution to go on from before the first step
-            for i, m in zip(alive[~sol.success], np.flatnonzero(~sol.success)):
-                q[i], iterations[i] = _refine(
-                    A[i], b[i], k[i], step * (j - 1), q_prev[m], delay, branch, step, residual_tol, max_iter
-                )
         alive = alive[sol.success]
         if alive.size == 0:
             return q, iterations
@@ -544,32 +562,55 @@ def _continuation(A, b, k, delay, branch, steps, residual_tol, max_iter):
     return q, iterations
 
 
-def _refine(A, b, k, delay_from, q_from, delay, branch, step, residual_tol, max_iter):
-    """One set's continuation from ``delay_from`` (solution ``q_from``) to ``delay``, adaptive step."""
-    h, iterations = step / 2.0, 0
-    at, q = delay_from, q_from
-    while h >= step * _MIN_STEP_FRACTION:
-        target = min(delay, at + h)
-        sol = solve_branch_rank_one(
-            A,
-            b,
-            k,
-            target,
-            branch,
-            q0=q[None],
-            residual_tol=residual_tol,
-            max_iter=max_iter,
-            continuation_steps=0,
-        )
-        iterations += int(sol.iterations[0])
-        if not sol.success[0]:
-            h /= 2.0
-            continue
-        at, q = target, k @ sol.Q[0]
-        if at >= delay:
-            return q, iterations
-        h = min(step, 2.0 * h)
-    return np.full_like(q_from, np.nan), iterations
+def _refine(A, b, k, delay_from, q_from, delay, branch, step, residual_tol, max_iter, max_calls):
+    """Continuation of the sets that failed at ``delay_from + step``, from ``delay_from`` (solutions ``q_from``).
+
+    Each set's step is halved after a failure and doubled (up to ``step``)
+    after a success; a set is given up when its step falls below
+    ``step·``:data:`_MIN_STEP_FRACTION` or after :data:`_MAX_REFINE_SOLVES`
+    solves. The sets advance together: those aiming at the same delay are
+    solved in one vectorized call, at most ``max_calls`` calls in all.
+    Returns ``(q, iterations, calls)``, NaN rows for the sets given up.
+    """
+    m = q_from.shape[0]
+    at = np.full(m, float(delay_from))
+    h = np.full(m, step / 2.0)
+    q = np.array(q_from, dtype=complex)
+    iterations = np.zeros(m, dtype=int)
+    solves = np.zeros(m, dtype=int)
+    arrived = np.zeros(m, dtype=bool)
+    active = np.ones(m, dtype=bool)
+    calls = 0
+    while active.any() and calls < max_calls:
+        idx = np.flatnonzero(active)
+        target = np.minimum(delay, at[idx] + h[idx])
+        groups, which = np.unique(np.round(target, 12), return_inverse=True)
+        for g in range(min(groups.size, max_calls - calls)):
+            calls += 1
+            sel = idx[which == g]
+            t = float(target[which == g][0])
+            sol = solve_branch_rank_one(
+                A[sel],
+                b[sel],
+                k[sel],
+                t,
+                branch,
+                q0=q[sel],
+                residual_tol=residual_tol,
+                max_iter=max_iter,
+                continuation_steps=0,
+            )
+            iterations[sel] += sol.iterations
+            solves[sel] += 1
+            ok, bad = sel[sol.success], sel[~sol.success]
+            at[ok] = t
+            q[ok] = np.einsum("mi,mij->mj", k[ok], sol.Q[sol.success])
+            h[ok] = np.minimum(step, 2.0 * h[ok])
+            h[bad] /= 2.0
+        arrived |= at >= delay
+        active &= ~arrived & (h >= step * _MIN_STEP_FRACTION) & (solves < _MAX_REFINE_SOLVES)
+    q[~arrived] = np.nan
+    return q, iterations, calls
 
 
 def solve_branch_rank_one(
