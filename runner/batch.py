@@ -440,7 +440,7 @@ def _prepare_manifest(folder: ResultsFolder, spec: SweepSpec, fingerprint: str, 
                 "or choose another --out"
             )
         manifest = folder.read_manifest()
-        if manifest.get("fingerprint") == spec_fingerprint(spec, numbers_as_floats=False):
+        if manifest.get("fingerprint") == spec_fingerprint(spec, normalise_numbers=False):
             manifest["fingerprint"] = fingerprint  # a folder of cutin-acc <= 0.2.0: same sweep, older key
         if manifest.get("fingerprint") != fingerprint:
             raise BatchError(

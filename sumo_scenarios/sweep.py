@@ -714,13 +714,13 @@ def _generate(spec: SweepSpec, cases: tuple[_Case, ...], sets: list[tuple]) -> I
                     index += 1
 
 
-def spec_fingerprint(spec: SweepSpec, numbers_as_floats: bool = True) -> str:
+def spec_fingerprint(spec: SweepSpec, normalise_numbers: bool = True) -> str:
     """A key of everything that decides the runs and their rows.
 
     The resolved base scenario (without its name), the axes and their values,
     the parameter sets swept (their values), the seeds, the engines and what
     is kept; not the sweep's name, file, comments or the spelling of keys or
-    numbers (``0`` is ``0.0``). ``numbers_as_floats=False`` gives the key of
+    numbers (``0`` is ``0.0``). ``normalise_numbers=False`` gives the key of
     cutin-acc 0.2.0 and earlier, which told ``0`` from ``0.0``.
     """
     base = {k: v for k, v in spec.base.items() if k != "name"}
@@ -735,15 +735,18 @@ def spec_fingerprint(spec: SweepSpec, numbers_as_floats: bool = True) -> str:
         "engines": list(spec.engines),
         "keep": spec.keep,
     }
-    return _digest(_canonical_json(_numbers_as_floats(described) if numbers_as_floats else described))
+    return _digest(_canonical_json(_whole_floats_as_ints(described) if normalise_numbers else described))
 
 
-def _numbers_as_floats(obj: Any) -> Any:
-    """``obj`` with every int (not bool) as a float: ``0`` and ``0.0`` in a sweep file are the same sweep."""
-    if isinstance(obj, bool) or not isinstance(obj, (int, dict, list, tuple)):
-        return obj
-    if isinstance(obj, int):
-        return float(obj)
+def _whole_floats_as_ints(obj: Any) -> Any:
+    """``obj`` with every whole-number float as an int: ``0`` and ``0.0`` in a sweep file are the same sweep.
+
+    Ints are left alone, so seeds and set indices keep their exact values.
+    """
+    if isinstance(obj, float):
+        return int(obj) if obj.is_integer() else obj
     if isinstance(obj, dict):
-        return {k: _numbers_as_floats(v) for k, v in obj.items()}
-    return [_numbers_as_floats(v) for v in obj]
+        return {k: _whole_floats_as_ints(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_whole_floats_as_ints(v) for v in obj]
+    return obj

@@ -39,25 +39,32 @@ def add_params_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _seed(text: str) -> int:
+    """``--seed``: an integer >= 0."""
+    try:
+        seed = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if seed < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {seed}")
+    return seed
+
+
 def add_seed_argument(parser: argparse.ArgumentParser) -> None:
     """``--seed``: the draw that decides whether a single run's cut-in is predicted (p < 1)."""
     parser.add_argument(
         "--seed",
-        type=int,
+        type=_seed,
         default=0,
-        help="with sensing.prediction_accuracy p < 1: seed of the draw that decides whether this run's "
-        "cut-in is predicted (the same draw as `cutin-acc run --seed`; default 0)",
+        help="with sensing.prediction_accuracy p < 1: seed of the draw that decides whether the run's "
+        "cut-in is predicted, the same draw in `run`, `analytic` and `compare` (default 0)",
     )
 
 
 def resolved_prediction(scenario: Scenario, seed: int) -> tuple[Scenario, bool | None]:
     """The scenario with its prediction drawn when p < 1, and whether it was predicted (None: p = 1)."""
-    from runner.commands.common import UserError
-
     if scenario.sensing.prediction_accuracy == 1.0:
         return scenario, None
-    if not seed >= 0:
-        raise UserError(f"--seed must be >= 0, got {seed}")
     return scenario.resolve_prediction(seed)
 
 

@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+from runner.commands.analytic import add_seed_argument
 from runner.commands.common import add_scenario_arguments, output_folder, print_json, scenario_from_args
 
 __all__ = ["add_parser", "run", "plot_run"]
@@ -38,7 +39,7 @@ def add_parser(subparsers) -> None:
         help="how anticipation is realised: 'scheduled' (the sensor knows the scripted cut-in time; "
         "default) or 'intent' (predicted from the cut-in vehicle's lateral motion)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the missed-prediction draw (default 0)")
+    add_seed_argument(parser)
     parser.add_argument(
         "--gui", action="store_true", help="watch the run in sumo-gui (through traci; needs a display)"
     )

@@ -261,13 +261,15 @@ def test_resume_skips_finished_keys_and_ignores_temporary_files(tmp_path):
 def test_a_folder_with_the_fingerprint_of_version_0_2_resumes(tmp_path):
     """cutin-acc 0.2.0 told ``0`` from ``0.0`` in its sweep key; its folders must still resume."""
     spec = load_sweep(write(tmp_path, TOY.format(n_sets=1)))
-    assert spec_fingerprint(spec, numbers_as_floats=False) != spec_fingerprint(spec)  # the seeds are ints
+    assert spec_fingerprint(spec, normalise_numbers=False) != spec_fingerprint(
+        spec
+    )  # whole floats (time.start = -1.0, ...)
     out = tmp_path / "out"
     tasks = {"analytic": partial(run_each, toy_run)}
     run_batch(spec, out, jobs=1, tasks=tasks)
     folder = ResultsFolder(out)
     manifest = folder.read_manifest()
-    manifest["fingerprint"] = spec_fingerprint(spec, numbers_as_floats=False)
+    manifest["fingerprint"] = spec_fingerprint(spec, normalise_numbers=False)
     folder.write_manifest(manifest)
     again = run_batch(spec, out, jobs=1, resume=True, tasks=tasks)
     assert (again.n_skipped, again.n_ok) == (spec.n_runs, 0)

@@ -75,10 +75,6 @@ def test_readable_output(capsys):
             ["analytic", "table1", "--params", "--set", "controller.ka=5"],
             "the catalogue gives the controller",
         ),
-        (
-            ["analytic", "table1", "--set", "sensing.prediction_accuracy=0.5", "--seed", "-1"],
-            "--seed must be >= 0",
-        ),
     ],
 )
 def test_user_errors_exit_2_with_one_line(capsys, argv, message):
@@ -134,7 +130,14 @@ def test_single_run_engine_refuses_an_undrawn_prediction():
 
 
 @pytest.mark.parametrize(
-    "argv", [["analytic", "table1", "--bogus"], ["analytic", "table1", "--seed", "x"], ["nosuch"]]
+    "argv",
+    [
+        ["analytic", "table1", "--bogus"],
+        ["analytic", "table1", "--seed", "x"],
+        ["analytic", "table1", "--seed", "-1"],
+        ["run", "table1", "--seed", "-1"],
+        ["nosuch"],
+    ],
 )
 def test_argument_errors_are_one_line_and_exit_2(capsys, argv):
     with pytest.raises(SystemExit) as exit_info:

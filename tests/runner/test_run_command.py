@@ -43,7 +43,6 @@ def test_out_writes_trajectories_figure_outcome_and_sumo_files(tmp_path, capsys)
         (["run", "table1", "--set", "sensing.delay=0.05"], "sensing.delay must be 0 or at least one step"),
         (["run", "table1", "--fcd"], "--fcd and --ssm write files: give --out DIR"),
         (["run", "table1", "--set", "controller.kx=1"], "kx"),
-        (["run", "table1", "--seed", "-1"], "seed must be an integer >= 0, got -1"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(argv, match, capsys):
@@ -89,6 +88,9 @@ def test_a_refused_run_writes_no_out_folder(tmp_path, capsys):
         "--out",
         str(out),
     ]
-    assert main(argv) == 2
-    assert "seed must be an integer >= 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:  # refused by the argument parser, in one line
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "--seed: must be an integer >= 0, got -1" in err
+    assert len(err.strip().splitlines()) == 1
     assert not out.exists()

@@ -57,6 +57,13 @@ def test_integers_and_floats_of_equal_value_are_the_same_sweep(tmp_path):
     assert spec_fingerprint(ints) == spec_fingerprint(floats)
 
 
+def test_large_seeds_keep_their_exact_values_in_the_fingerprint(tmp_path):
+    """Only whole floats are normalised: seeds 2**53 and 2**53 + 1 (equal as floats) are two sweeps."""
+    one = sweep(BASE + f"[axes]\nseeds = [{2**53}]\n", tmp_path)
+    other = sweep(BASE + f"[axes]\nseeds = [{2**53 + 1}]\n", tmp_path, "other.toml")
+    assert spec_fingerprint(one) != spec_fingerprint(other)
+
+
 def test_integer_range_stays_integer(tmp_path):
     spec = sweep(BASE + "[axes]\nseeds = { start = 0, stop = 4, step = 2 }\n", tmp_path)
     assert spec.seeds == (0, 2, 4)
