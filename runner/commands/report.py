@@ -106,8 +106,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     totals = run_counts(results)
     overall = collision_probability(results, [])
-    sweep = manifest.get("sweep", {}).get("name", "?")
-    print(f"sweep {sweep!r}: {len(results)} of {planned} planned runs finished, in {folder.root}")
+    sweep = manifest["sweep"].get("name", "?") if isinstance(manifest.get("sweep"), dict) else "?"
+    of_planned = "" if planned is None else f" of {planned} planned"
+    print(f"sweep {sweep!r}: {len(results)}{of_planned} runs finished, in {folder.root}")
     if incomplete:
         print(f"  {incomplete}")
     for row, prob in zip(totals.itertuples(), overall.itertuples()):
@@ -129,17 +130,25 @@ _SESSION_END = {
 }
 
 
-def _completeness(manifest: dict, n_finished: int, root: Path) -> tuple[int, str | None]:
-    """The sweep's planned runs, and, if fewer have finished, how the last session ended and how to go on."""
+def _completeness(manifest: dict, n_finished: int, root: Path) -> tuple[int | None, str | None]:
+    """The sweep's planned runs, and, if fewer have finished, how the last session ended and how to go on.
+
+    ``(None, None)`` for a manifest that does not say how many runs were planned.
+    """
     from runner.commands.common import resume_command
 
-    sweep = manifest["sweep"]
-    planned = int(sweep["n_runs"])
+    sweep = manifest.get("sweep") if isinstance(manifest.get("sweep"), dict) else {}
+    try:
+        planned = int(sweep["n_runs"])
+    except (KeyError, TypeError, ValueError):
+        return None, None
     if n_finished >= planned:
         return planned, None
-    last = manifest["sessions"][-1]  # a batch records its session before its first results part
-    ended = _SESSION_END.get(last["status"], f"ended {last['status']!r}")
+    sessions = manifest.get("sessions") or [{}]  # a batch records its session before its first results part
+    last = sessions[-1] if isinstance(sessions[-1], dict) else {}
+    status = last.get("status", "unknown")
+    ended = _SESSION_END.get(status, f"ended {status!r}")
     return planned, (
-        f"incomplete: {planned - n_finished} runs missing; the last batch (started {last['started']}) "
+        f"incomplete: {planned - n_finished} runs missing; the last batch (started {last.get('started', '?')}) "
         f"{ended}. Continue with: {resume_command(sweep.get('path') or 'SPEC', root)}"
     )

@@ -102,11 +102,14 @@ def run(args: argparse.Namespace) -> int:
     else:
         lw = main = stability_lambertw(catalogue, delay)
 
+    verdict = main.verdicts()
+    sp_verdict = sp.verdicts() if sp is not None else None
+    lw_verdict = lw.verdicts() if lw is not None else None
     sets = []
     for i in range(len(catalogue)):
         entry = {
             "index": i,
-            "stable": main.verdicts()[i],
+            "stable": verdict[i],
             "rightmost_real": _num(main.rightmost_real[i]),
             "rightmost_root": _root(main.rightmost_root[i]),
             "delay_margin": _num(margin.margin[i]),
@@ -114,14 +117,14 @@ def run(args: argparse.Namespace) -> int:
         }
         if sp is not None:
             entry["spectral"] = {
-                "stable": sp.verdicts()[i],
+                "stable": sp_verdict[i],
                 "rightmost_real": _num(sp.rightmost_real[i]),
                 "n_right_half_plane": int(sp.n_right_half_plane[i]),
                 "complete": bool(sp.complete[i]),
             }
         if lw is not None:
             entry["lambertw"] = {
-                "stable": lw.verdicts()[i],
+                "stable": lw_verdict[i],
                 "rightmost_real": _num(lw.rightmost_real[i]),
                 "branch": int(lw.branch_of_rightmost[i]) if lw.branch_of_rightmost[i] != -999 else None,
                 "max_residual": _num(lw.max_residual[i]),
