@@ -143,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
         "switch_time": result.switch_time if math.isfinite(result.switch_time) else None,
         "anticipated": result.anticipated,
         "predictor": result.predictor,
+        "seed": args.seed,
         "sumo_version": result.sumo_version,
     }
     if out is not None:
