@@ -217,7 +217,7 @@ def solve_chain(
     while t < t_end - SNAP:
         ends = [t_end]
         if stopped:
-            t_b = _restart_time(demand, t, t_end, switch_time, mode)
+            t_b = _restart_time(demand, t, t_end, mode == "max-braking" and switched(t))
             seg = Segment(t, t_b, np.zeros((3, 3)), np.array([y[0], 0.0, 0.0]), "stopped")
             segments.append(seg)
             y = np.array([y[0], 0.0, 0.0])
@@ -291,9 +291,12 @@ def _stop_time(F: np.ndarray, z: np.ndarray, t_a: float, t_b: float) -> float | 
     return brentq(speed, t_lo, t_hi, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
 
 
-def _restart_time(demand, t_a: float, t_end: float, switch_time: float, mode: str) -> float:
-    """First time after ``t_a`` at which a stopped follower's demand is positive (else t_end)."""
-    if mode == "max-braking" and t_a >= switch_time - SNAP:
+def _restart_time(demand, t_a: float, t_end: float, braking: bool) -> float:
+    """First time after ``t_a`` at which a stopped follower's demand is positive (else t_end).
+
+    ``braking``: the follower demands its braking bound from ``t_a`` on, so it never restarts.
+    """
+    if braking:
         return t_end
     n = max(1, int(np.ceil((t_end - t_a) / EVENT_SCAN_STEP)))
     times = np.linspace(t_a, t_end, n + 1)

@@ -100,9 +100,10 @@ def run(args: argparse.Namespace) -> int:
     if not band > 0:
         raise UserError(f"--band must be > 0 m, got {args.band}")
     # Both engines get the same draw of the prediction (p < 1), the one `cutin-acc run --seed` makes.
-    scenario, predicted = resolved_prediction(scenario_from_args(args), args.seed)
+    given = scenario_from_args(args)
+    scenario, predicted = resolved_prediction(given, args.seed)
     if predicted is not None and not args.json:
-        print(describe_prediction(scenario_from_args(args), args.seed, predicted))
+        print(describe_prediction(given, args.seed, predicted))
     draw = {} if predicted is None else {"seed": args.seed, "predicted": predicted}
     out = output_folder(args.out) if args.out else None
     if args.ensemble:

@@ -102,19 +102,18 @@ def run(args: argparse.Namespace) -> int:
 
     from analysis.figures_reproduction import anticipation_figure, delay_figure, severity_figure
     from analysis.reproduction import FULL_PLAN, QUICK_PLAN, collision_curves, headline_table, severity_map
-    from runner.commands.common import UserError
     from runner.versions import software_versions
     from sumo_scenarios.files import load_scenario, parse_overrides, scenario_to_dict
 
     out = output_folder(args.out)
     overrides = parse_overrides(args.overrides)
     refuse_overrides(args, ("controller",), "the catalogue (--params) gives the controller parameters")
-    for key in overrides:
-        if key in _AXES or key.startswith("response."):
-            raise UserError(
-                f"--set {key}: the sensing delay, the anticipation and the response are the experiments' "
-                "axes here; set the other keys (e.g. sensing.prediction_accuracy, time.start)"
-            )
+    refuse_overrides(
+        args,
+        (*_AXES, "response"),
+        "the sensing delay, the anticipation and the response are the experiments' axes here; "
+        "set the other keys (e.g. sensing.prediction_accuracy, time.start)",
+    )
     base = load_scenario(args.scenario, overrides)
     catalogue = catalogue_from_args(args)
     source = "shipped catalogue" if args.params in (None, "default") else str(args.params)
