@@ -122,6 +122,64 @@ def constant_speed_history(
 
 _minimum = np.minimum.reduce
 
+
+def avoidance_demand(
+    room: np.ndarray, speed: np.ndarray, target_speed: np.ndarray, target_accel: np.ndarray
+) -> np.ndarray:
+    """The constant deceleration (m/s², ``<= 0``) that keeps a follower behind a braking leader.
+
+    Parameters
+    ----------
+    room : ndarray, shape (n,)
+        Spacing (m) left before the stopping spacing.
+    speed, target_speed : ndarray, shape (n,)
+        Follower and leader speeds (m/s).
+    target_accel : ndarray, shape (n,)
+        Leader's acceleration (m/s²); a positive one is not counted on.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Where the follower closes in, (a) the deceleration that brings it down
+        to the leader's speed within ``room`` while the leader keeps braking,
+        ``a_l - (v_f - v_l)²/(2·room)``; where the leader brakes and stops
+        before that (its stop time ``v_l/|a_l|`` is shorter than
+        ``2·room/(v_f - v_l)``), (b) the one that stops the follower within
+        ``room`` plus the leader's stopping distance,
+        ``-v_f²/(2·(room + v_l²/(2·|a_l|)))``; else 0. ``-inf`` where no room is left.
+
+    Notes
+    -----
+    The network profile's collision avoidance: the study's linear law,
+    calibrated near equilibrium following, barely brakes for a leader that
+    stops ahead (a queue's end, a red light's queue) while its spacing is
+    still above the desired one; the demand is then the smaller of the law
+    and this one, inside the comfort bounds.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from acc_controller.controller import avoidance_demand
+    >>> avoidance_demand(np.array([20.0]), np.array([20.0]), np.array([10.0]), np.array([0.0]))
+    array([-2.5])
+    """
+    room = np.asarray(room, dtype=float)
+    lead_accel = np.minimum(np.asarray(target_accel, dtype=float), 0.0)
+    closing = np.maximum(speed - target_speed, 0.0)
+    braking = lead_accel < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # (a) down to the leader's speed within the room while it keeps braking: only when closing in.
+        match = np.where(closing > 0, lead_accel - closing**2 / (2.0 * room), 0.0)
+        # (b) the leader stops first (before the speeds would match, at 2·room/closing): stop
+        # within the room plus its stopping distance.
+        stop_time = np.where(braking, target_speed / np.where(braking, -lead_accel, 1.0), np.inf)
+        match_time = np.where(closing > 0, 2.0 * room / closing, np.inf)
+        stop_room = room + np.where(braking, target_speed * stop_time / 2.0, 0.0)
+        stop = -(speed**2) / (2.0 * stop_room)
+    demand = np.where(braking & (stop_time < match_time), stop, match)
+    return np.where(room > 0, np.minimum(demand, 0.0), -np.inf)
+
+
 _PARAM_NAMES = ("ks", "kv", "ka", "time_gap", "standstill", "lag")
 
 
@@ -155,12 +213,20 @@ class AccController:
     max_braking_hold : float
         How long (s) a ``max-braking`` response lasts; ``inf`` (default) holds
         it to the end, as in the study.
+    jerk_limit : float
+        Largest change of the demand per second (m/s³); ``inf`` (default): none.
+    cap_at_desired_speed : bool
+        Never command a speed above :attr:`desired_speed` (the network
+        profile's set speed); off by default, as in the study.
 
     Notes
     -----
     Vehicles are rows; :meth:`add` appends rows, :meth:`keep` drops rows.
     Per-row arrays (shape ``(n,)``): :attr:`speed`, :attr:`accel`,
     :attr:`demand`, :attr:`braking`, :attr:`desired_speed` and the gains.
+    With demand bounds, a jerk limit or the speed cap, :attr:`cruising`
+    (speed control, not gap control, set the demand) and :attr:`limited`
+    (a bound or the jerk limit clipped it) tell which law acted in the last step.
     """
 
     def __init__(
@@ -171,6 +237,10 @@ class AccController:
         *,
         demand_bounds: tuple[float, float] = (-math.inf, math.inf),
         max_braking_hold: float = math.inf,
+        jerk_limit: float = math.inf,
+        cap_at_desired_speed: bool = False,
+        avoidance_spacing: float | None = None,
+        avoidance_onset: float = 0.2,
     ) -> None:
         self.step_length = require_positive("step", step, "s")
         sensing = SensingParams() if sensing is None else sensing
@@ -188,6 +258,22 @@ class AccController:
         if not max_braking_hold > 0:
             raise ParameterError(f"max_braking_hold must be > 0 s, got {max_braking_hold!r}")
         self.max_braking_hold = float(max_braking_hold)
+        if math.isnan(jerk_limit) or not jerk_limit > 0:
+            raise ParameterError(f"jerk_limit must be > 0 m/s³ (inf for none), got {jerk_limit!r}")
+        self.jerk_limit = float(jerk_limit)
+        self._jerk_step = self.jerk_limit * self.step_length
+        self.cap_at_desired_speed = bool(cap_at_desired_speed)
+        if avoidance_spacing is not None and not (
+            avoidance_spacing >= 0 and math.isfinite(avoidance_spacing)
+        ):
+            raise ParameterError(f"avoidance_spacing must be >= 0 m or None, got {avoidance_spacing!r}")
+        self.avoidance_spacing = avoidance_spacing
+        if not (avoidance_onset >= 0 and math.isfinite(avoidance_onset)):
+            raise ParameterError(f"avoidance_onset must be >= 0 m/s², got {avoidance_onset!r}")
+        self.avoidance_onset = float(avoidance_onset)
+        #: Rows whose demand the collision-avoidance term set in the last step.
+        self.avoiding = np.zeros(0, dtype=bool)
+        self._last_delayed = None
         self.delay_line = DelayLine(0, 4, 2, sensing.delay, self.step_length, target_channel=_TARGET)
         self._p = {name: np.zeros(0) for name in _PARAM_NAMES}
         self._e = np.zeros(0)
@@ -197,13 +283,18 @@ class AccController:
         self.accel = np.zeros(0)
         self.demand = np.zeros(0)
         self.braking = np.zeros(0, dtype=bool)
+        self.cruising = np.zeros(0, dtype=bool)
+        self.limited = np.zeros(0, dtype=bool)
         self._braking_steps = np.zeros(0, dtype=np.int64)
         self._cutins_acted = np.zeros(0, dtype=np.int64)
         self._primed = np.zeros(0, dtype=bool)
         self._all_primed = True
         self._max_braking = response.mode == "max-braking"
         self._hold_finite = math.isfinite(self.max_braking_hold)
-        self._bounded = lo > -math.inf or hi < math.inf
+        self._bounded = lo > -math.inf or hi < math.inf or math.isfinite(self.jerk_limit)
+        # Which law set each demand (:attr:`cruising`, :attr:`limited`): tracked by the network
+        # profile only, so that the study's unbounded law keeps its per-step cost.
+        self._track_law = self._bounded or self.cap_at_desired_speed or avoidance_spacing is not None
         self._refresh()
 
     # ------------------------------------------------------------------ rows
@@ -261,6 +352,10 @@ class AccController:
         self.accel = np.concatenate([self.accel, accel])
         self.demand = np.concatenate([self.demand, np.zeros(m)])
         self.braking = np.concatenate([self.braking, np.zeros(m, dtype=bool)])
+        self.cruising = np.concatenate([self.cruising, np.zeros(m, dtype=bool)])
+        self.limited = np.concatenate([self.limited, np.zeros(m, dtype=bool)])
+        self.avoiding = np.concatenate([self.avoiding, np.zeros(m, dtype=bool)])
+        self._last_delayed = None
         self._braking_steps = np.concatenate([self._braking_steps, np.zeros(m, dtype=np.int64)])
         new = self.delay_line.append(m)
         if history is None:
@@ -282,13 +377,26 @@ class AccController:
         rows = np.asarray(rows, dtype=np.int64)
         for name in self._p:
             self._p[name] = self._p[name][rows]
-        for name in ("_e", "_g", "desired_speed", "speed", "accel", "demand", "braking"):
+        names = (
+            "_e",
+            "_g",
+            "desired_speed",
+            "speed",
+            "accel",
+            "demand",
+            "braking",
+            "cruising",
+            "limited",
+            "avoiding",
+        )
+        for name in names:
             setattr(self, name, getattr(self, name)[rows])
         self._braking_steps = self._braking_steps[rows]
         self._cutins_acted = self._cutins_acted[rows]
         self._primed = self._primed[rows]
         self._all_primed = bool(self._primed.all())
         self.delay_line.select(rows)
+        self._last_delayed = None
         self._refresh()
 
     def set_speed(self, rows: np.ndarray, speed: np.ndarray) -> None:
@@ -298,6 +406,22 @@ class AccController:
             raise ParameterError(f"speed must be >= 0 m/s, got {speed!r}")
         self.speed[rows] = speed
         self.accel[rows] = 0.0
+
+    def set_desired_speed(self, desired_speed: np.ndarray) -> None:
+        """Replace every row's cruise set speed (m/s, shape ``(n,)``, ``>= 0``; ``inf``: none).
+
+        For set speeds that follow the road (the lane's limit), called before
+        :meth:`step` whenever they change.
+        """
+        desired = np.asarray(desired_speed, dtype=float)
+        if desired.shape != self.speed.shape:
+            raise ParameterError(f"desired_speed must have shape {self.speed.shape}, got {desired.shape}")
+        if np.any(np.isnan(desired)) or not np.all(desired >= 0):
+            raise ParameterError(f"desired_speed must be >= 0 m/s, got {desired!r}")
+        self.desired_speed = desired.copy()
+        self._finite_desired = np.isfinite(self.desired_speed)
+        self._any_cruise = bool(self._finite_desired.any())
+        self._cruise_speed = np.where(self._finite_desired, self.desired_speed, 0.0)
 
     # ------------------------------------------------------------------ law
     def _refresh(self) -> None:
@@ -332,6 +456,8 @@ class AccController:
         cruise = np.where(
             self._finite_desired, self._p["kv"] * (self._cruise_speed - delayed[:, _SPEED]), np.inf
         )
+        if self._track_law:
+            self.cruising = no_target | (cruise < follow)
         return np.where(no_target, np.where(self._finite_desired, cruise, 0.0), np.minimum(follow, cruise))
 
     def step(self, readings: SensorReadings) -> np.ndarray:
@@ -367,6 +493,25 @@ class AccController:
             self._all_primed = True
         delayed, delayed_held = line.read()
         u = self._law(delayed, delayed_held)
+        if self.avoidance_spacing is not None:
+            target = delayed_held[:, _TARGET]
+            last = self._last_delayed
+            accel = np.zeros(n)
+            if last is not None:
+                same = (target == last[1]) & (target != NO_TARGET)
+                accel = np.where(same, (delayed[:, _TARGET_SPEED] - last[0]) / self.step_length, 0.0)
+            self._last_delayed = (delayed[:, _TARGET_SPEED].copy(), target.copy())
+            avoid = avoidance_demand(
+                delayed[:, _SPACING] - self.avoidance_spacing,
+                delayed[:, _SPEED],
+                delayed[:, _TARGET_SPEED],
+                accel,
+            )
+            # Only a deceleration the law would not reach on its own sets the demand: a small
+            # requirement (a slowly braking leader far ahead) leaves the law alone.
+            avoid = np.where((target == NO_TARGET) | (avoid > -self.avoidance_onset), np.inf, avoid)
+            self.avoiding = avoid < u
+            u = np.minimum(u, avoid)
         if self._max_braking:
             new_event = delayed_held[:, _CUTINS] > self._cutins_acted
             if new_event.any():
@@ -378,7 +523,11 @@ class AccController:
             u = np.where(self.braking, self._max_braking_demand, u)
             self._braking_steps += self.braking
         if self._bounded:
+            wanted = u
             u = np.clip(u, *self.demand_bounds)
+            if self._jerk_step < math.inf:
+                u = np.clip(u, self.demand - self._jerk_step, self.demand + self._jerk_step)
+            self.limited = u != wanted
         return self._advance(u)
 
     def _advance(self, u: np.ndarray) -> np.ndarray:
@@ -390,6 +539,13 @@ class AccController:
             stopped = v_next <= 0.0
             v_next[stopped] = 0.0
             a_next[stopped] = 0.0
+        if self.cap_at_desired_speed and self._any_cruise:
+            # Never above the set speed: a speed that would pass it is held at it, and the lag's
+            # state follows (no acceleration left to realise).
+            over = v_next > self.desired_speed
+            if over.any():
+                v_next[over] = self.desired_speed[over]
+                a_next[over] = np.minimum(a_next[over], 0.0)
         self.speed = v_next
         self.accel = a_next
         self.demand = u

@@ -50,7 +50,17 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``cutin-acc`` console script."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Everything after "--" is SUMO's (``cutin-acc plug CFG ... -- --step-length 0.1``).
+    sumo_args: list[str] = []
+    if "--" in argv:
+        cut = argv.index("--")
+        argv, sumo_args = argv[:cut], argv[cut + 1 :]
     args = parser.parse_args(argv)
+    if sumo_args and not hasattr(args, "sumo_args"):
+        parser.error(f"{args.command} passes no options to SUMO (only plug takes '-- SUMO options')")
+    if hasattr(args, "sumo_args"):
+        args.sumo_args = sumo_args
     try:
         return int(args.func(args) or 0)
     except (UserError, ScenarioError, ParameterError, FileNotFoundError) as exc:

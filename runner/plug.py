@@ -21,6 +21,7 @@ import numpy as np
 
 from acc_controller.anticipation import IntentPredictor
 from acc_controller.catalogue import ParameterCatalogue
+from acc_controller.network_profile import NetworkProfile
 from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
 from runner.plugin import AccPlugin, PluginError
@@ -29,7 +30,7 @@ from runner.session import Session
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["PlugResult", "run_plugged", "STATE_COLUMNS", "COLLISION_COLUMNS"]
+__all__ = ["PlugResult", "run_plugged", "STATE_COLUMNS", "COLLISION_COLUMNS", "collision_role"]
 
 #: Columns of :attr:`PlugResult.states`.
 STATE_COLUMNS = (
@@ -41,10 +42,50 @@ STATE_COLUMNS = (
     "spacing_m",
     "demand_mps2",
     "commanded_speed_mps",
+    "law",
+    "road_set",
 )
+#: What set a recorded speed (column ``law``): the gap law, speed control, collision avoidance,
+#: a demand bound or jerk limit; ``road_set`` names the hand-over zone whose SUMO safe speed
+#: lowered the command instead ("" where the ACC's own law set it).
+LAWS = ("gap", "cruise", "avoid", "bound")
 #: Columns of :attr:`PlugResult.collisions`.
-COLLISION_COLUMNS = ("time", "collider", "victim", "collider_type", "victim_type", "type", "lane", "pos")
-_STATE_DTYPES = {"vehicle": object, "target": object}
+COLLISION_COLUMNS = (
+    "time",
+    "collider",
+    "victim",
+    "collider_type",
+    "victim_type",
+    "type",
+    "lane",
+    "pos",
+    "acc_role",
+    "acc_vehicle",
+    "sensed",
+    "spacing_m",
+    "demand_mps2",
+)
+_STATE_DTYPES = {"vehicle": object, "target": object, "law": object, "road_set": object}
+
+
+def collision_role(collider_controlled: bool, victim_controlled: bool, kind: str, lane: str) -> str:
+    """How a collision involves the ACC: ``rear`` (a controlled vehicle ran into the vehicle ahead in its
+    lane: a longitudinal failure), ``victim`` (hit by an uncontrolled one), ``junction`` (on a
+    junction's internal lane), ``lateral`` (another kind SUMO reports) or ``none``.
+
+    Examples
+    --------
+    >>> from runner.plug import collision_role
+    >>> collision_role(True, False, "collision", "e1_0"), collision_role(False, True, "collision", ":j_0_0")
+    ('rear', 'junction')
+    """
+    if not (collider_controlled or victim_controlled):
+        return "none"
+    if lane.startswith(":") or kind == "junction":
+        return "junction"
+    if kind != "collision":
+        return "lateral"
+    return "rear" if collider_controlled else "victim"
 
 
 @dataclass
@@ -72,6 +113,15 @@ class PlugResult:
     controlled : list of str
         Every vehicle the controller drove at some point.
     sumo_version : str
+    traffic : dict
+        Whole-run figures: ``arrived``, ``arrived_controlled``, ``teleported``,
+        ``emergency_stops`` (SUMO's emergency stops), ``departed``,
+        ``mean_travel_time_s`` / ``mean_travel_time_controlled_s`` /
+        ``mean_travel_time_uncontrolled_s`` of the arrived vehicles,
+        ``stuck`` (controlled vehicles stopped for over 60 s at a time),
+        ``max_stopped_s``, and with a network profile ``vehicle_steps``,
+        ``zone_vehicle_steps``, ``road_vehicle_steps`` (by zone kind),
+        ``road_steps`` and ``acc_law_share``.
     """
 
     states: pd.DataFrame
@@ -80,6 +130,7 @@ class PlugResult:
     end_time: float
     controlled: list[str] = field(default_factory=list)
     sumo_version: str = ""
+    traffic: dict = field(default_factory=dict)
 
 
 def run_plugged(
@@ -99,6 +150,11 @@ def run_plugged(
     gui: bool = False,
     sumo_args: Iterable[str] = (),
     progress: Callable[[float, int], None] | None = None,
+    vclasses: Iterable[str] = (),
+    penetration: float = 1.0,
+    seed: int = 0,
+    profile: NetworkProfile | None = None,
+    control: bool = True,
 ) -> PlugResult:
     """Run ``config`` with the ACC attached to ``vtypes`` and ``vehicles``.
 
@@ -127,6 +183,15 @@ def run_plugged(
         More SUMO options (they override the configuration's).
     progress : callable, optional
         Called every 100 steps with the SUMO time (s) and the number of controlled vehicles.
+    vclasses, penetration, seed
+        Also control the vehicles of these vClasses; a seeded share
+        ``penetration`` of the vType / vClass vehicles (:class:`~runner.fleet.FleetSelection`;
+        the seed also assigns catalogue sets per vehicle).
+    profile : NetworkProfile, optional
+        The network ACC (:mod:`acc_controller.network_profile`); ``None``: the study's law.
+    control : bool
+        ``False`` runs the configuration without the ACC (SUMO alone, for comparison),
+        with the same figures.
 
     Raises
     ------
@@ -142,8 +207,9 @@ def run_plugged(
     import pandas as pd
 
     vtypes, vehicles = tuple(vtypes), tuple(vehicles)
-    if not vtypes and not vehicles:
-        raise PluginError("give at least one vType or vehicle id to control")
+    vclasses = tuple(vclasses)
+    if control and not vtypes and not vehicles and not vclasses:
+        raise PluginError("give at least one vType, vClass or vehicle id to control")
     if not (isinstance(record_every, int) and record_every >= 1):
         raise ParameterError(f"record_every must be an integer >= 1, got {record_every!r}")
     if end is not None and not end > 0:
@@ -162,34 +228,89 @@ def run_plugged(
     columns: dict[str, list] = {name: [] for name in STATE_COLUMNS}
     collisions: dict[tuple[str, str], tuple] = {}
     controlled: dict[str, None] = {}
+    traffic = {"departed": 0, "arrived": 0, "arrived_controlled": 0, "teleported": 0, "emergency_stops": 0}
+    departures: dict[str, float] = {}
+    travel: dict[str, float] = {}
+    stopped_since: dict[str, float] = {}
+    stopped_max: dict[str, float] = {}
     with Session(args, backend=backend, gui=gui) as session:
         conn = session.conn
-        plugin = AccPlugin(
-            conn,
-            params,
-            sensing,
-            response,
-            vehicles=vehicles,
-            vtypes=vtypes,
-            sensor_range=sensor_range,
-            desired_speed=desired_speed,
-            intent=intent,
-        )
-        config_end = float(conn.simulation.getEndTime())
+        sim = conn.simulation
+        plugin = None
+        if control:
+            plugin = AccPlugin(
+                conn,
+                params,
+                sensing,
+                response,
+                vehicles=vehicles,
+                vtypes=vtypes,
+                vclasses=vclasses,
+                penetration=penetration,
+                sensor_range=sensor_range,
+                desired_speed=desired_speed,
+                intent=intent,
+                seed=seed,
+                profile=profile,
+                assign_sets="seeded" if profile is not None else "cyclic",
+            )
+        config_end = float(sim.getEndTime())
         stop = config_end if config_end >= 0 else math.inf  # ``end`` is SUMO's --end here
         step = 0
-        while conn.simulation.getMinExpectedNumber() > 0 and conn.simulation.getTime() < stop - 1e-9:
+        ids: tuple[str, ...] = ()
+        while sim.getMinExpectedNumber() > 0 and sim.getTime() < stop - 1e-9:
             conn.simulationStep()
-            commanded = plugin.step().copy()
             step += 1
+            now = round(float(sim.getTime()), 6)
+            for v in sim.getDepartedIDList():
+                departures[v] = now
+            arrived = sim.getArrivedIDList()
+            for v in arrived:
+                if v in departures:
+                    travel[v] = now - departures[v]
+            traffic["arrived"] += len(arrived)
+            traffic["arrived_controlled"] += sum(1 for v in arrived if v in controlled)
+            traffic["teleported"] += sim.getStartingTeleportNumber()
+            traffic["emergency_stops"] += len(sim.getEmergencyStoppingVehiclesIDList())
+            if plugin is None:
+                for c in sim.getCollisions():
+                    collisions.setdefault(
+                        (c.collider, c.victim),
+                        (now - session_step(sim), c.collider, c.victim, c.colliderType, c.victimType, c.type,
+                         c.lane, c.pos, "none", "", "", math.nan, math.nan),
+                    )  # fmt: skip
+                continue
+            commanded = plugin.step().copy()
             state_time = round(float(plugin.readings_time), 6)  # SUMO's times, without float noise
-            for c in conn.simulation.getCollisions():
-                collisions.setdefault(
-                    (c.collider, c.victim),
-                    (state_time, c.collider, c.victim, c.colliderType, c.victimType, c.type, c.lane, c.pos),
-                )
             ids = plugin.vehicle_ids
+            rows = {v: i for i, v in enumerate(ids)}
+            for c in sim.getCollisions():
+                if (c.collider, c.victim) in collisions:
+                    continue
+                role = collision_role(c.collider in rows, c.victim in rows, c.type, c.lane)
+                acc = c.collider if c.collider in rows else (c.victim if c.victim in rows else "")
+                sensed, spacing, demand = "", math.nan, math.nan
+                if acc:
+                    i = rows[acc]
+                    sensed = str(plugin.sensed_ids()[i])
+                    spacing = (
+                        float(plugin.readings.spacing[i]) if plugin.readings.target[i] >= 0 else math.nan
+                    )
+                    demand = float(plugin.controller.demand[i])
+                collisions[(c.collider, c.victim)] = (
+                    state_time, c.collider, c.victim, c.colliderType, c.victimType, c.type, c.lane, c.pos,
+                    role, acc, sensed, spacing, demand,
+                )  # fmt: skip
             controlled.update(dict.fromkeys(ids))
+            if ids:
+                speed_now, _ = plugin.controller.last_state()
+                slow = np.flatnonzero(speed_now < 0.1)
+                moving = set(stopped_since) - {ids[i] for i in slow}
+                for v in moving:
+                    del stopped_since[v]
+                for i in slow.tolist():
+                    since = stopped_since.setdefault(ids[i], state_time)
+                    stopped_max[ids[i]] = max(stopped_max.get(ids[i], 0.0), state_time - since)
             if ids and step % record_every == 0:
                 readings = plugin.readings
                 speed, accel = plugin.controller.last_state()
@@ -202,10 +323,32 @@ def run_plugged(
                 columns["spacing_m"].append(np.where(readings.target >= 0, readings.spacing, np.nan))
                 columns["demand_mps2"].append(plugin.controller.demand.copy())
                 columns["commanded_speed_mps"].append(commanded)
+                columns["law"].append(_law_names(plugin.controller))
+                columns["road_set"].append(_road_names(plugin, n))
             if progress is not None and step % 100 == 0:
-                progress(float(conn.simulation.getTime()), len(ids))
-        end_time = float(conn.simulation.getTime())
+                progress(float(sim.getTime()), len(ids))
+        end_time = float(sim.getTime())
         version = session.version()
+        if plugin is not None and plugin.road is not None:
+            counts = plugin.road.counts
+            traffic.update(
+                vehicle_steps=counts.vehicle_steps,
+                zone_vehicle_steps=counts.zone_vehicle_steps,
+                road_vehicle_steps=dict(counts.road_vehicle_steps),
+                road_steps=counts.road_steps,
+                acc_law_share=counts.acc_share,
+            )
+    traffic["departed"] = len(departures)
+    times = np.array(list(travel.values()), dtype=float)
+    own = np.array([t for v, t in travel.items() if v in controlled], dtype=float)
+    others = np.array([t for v, t in travel.items() if v not in controlled], dtype=float)
+    traffic.update(
+        mean_travel_time_s=float(times.mean()) if times.size else math.nan,
+        mean_travel_time_controlled_s=float(own.mean()) if own.size else math.nan,
+        mean_travel_time_uncontrolled_s=float(others.mean()) if others.size else math.nan,
+        max_stopped_s=max(stopped_max.values(), default=0.0),
+        stuck=sum(1 for t in stopped_max.values() if t > STUCK_AFTER_S),
+    )
     states = pd.DataFrame(
         {
             name: np.concatenate(parts) if parts else np.zeros(0, dtype=_STATE_DTYPES.get(name, float))
@@ -220,4 +363,35 @@ def run_plugged(
         end_time=end_time,
         controlled=list(controlled),
         sumo_version=version,
+        traffic=traffic,
     )
+
+
+#: A controlled vehicle stopped longer than this (s) at a time counts as stuck.
+STUCK_AFTER_S = 60.0
+
+
+def session_step(sim) -> float:
+    """SUMO's step length (s): the state of a collision is the one before the step that reported it."""
+    return float(sim.getDeltaT())
+
+
+def _law_names(controller) -> np.ndarray:
+    """Per row, which of :data:`LAWS` set the last demand (``gap`` for the study's unbounded law)."""
+    n = controller.n_vehicles
+    names = np.full(n, "gap", dtype=object)
+    if controller.cruising.shape == (n,):
+        names[controller.cruising] = "cruise"
+    if controller.avoiding.shape == (n,):
+        names[controller.avoiding] = "avoid"
+    if controller.limited.shape == (n,):
+        names[controller.limited] = "bound"
+    return names
+
+
+def _road_names(plugin, n: int) -> np.ndarray:
+    from runner.road import ZONE_KINDS
+
+    if plugin.road is None:
+        return np.full(n, "", dtype=object)
+    return np.asarray(ZONE_KINDS, dtype=object)[plugin.road.road_set]

@@ -79,8 +79,11 @@ import numpy as np
 from acc_controller.anticipation import IntentPredictor, ScheduledPredictor
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.controller import NO_TARGET, AccController, SensorReadings
+from acc_controller.network_profile import NetworkProfile
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ControllerParams, ResponseParams, SensingParams
 from acc_controller.validation import ParameterError, require_positive
+from runner.fleet import FleetSelection
+from runner.road import RoadWatch
 
 __all__ = ["AccPlugin", "PluginError", "SPEED_MODE", "ScheduledCutIn"]
 
@@ -191,6 +194,14 @@ class AccPlugin:
         Vehicle ids to control (in the network now, or loaded and departing later).
     vtypes : iterable of str
         vType ids: every vehicle of these types is controlled from its departure on.
+    vclasses : iterable of str
+        vClasses (e.g. ``"passenger"``): every vehicle of these classes is
+        controlled from its departure on.
+    penetration : float
+        Share in ``[0, 1]`` of the vehicles of ``vtypes`` / ``vclasses`` that
+        the ACC drives, chosen per vehicle id by a seeded draw
+        (:class:`~runner.fleet.FleetSelection`); ids in ``vehicles`` are
+        always controlled. Default 1.
     sensor_range : float
         Look-ahead (m) of the leader search; beyond it nothing is sensed. Default 200 m.
     desired_speed : float
@@ -203,7 +214,16 @@ class AccPlugin:
     intent : IntentPredictor, optional
         Read adjacent-lane leaders every step and anticipate their cut-ins.
     seed : int
-        Seed of the generator that decides missed predictions.
+        Seed of the generator that decides missed predictions, and of the
+        penetration draw and the seeded catalogue assignment.
+    profile : NetworkProfile, optional
+        Drive as an ACC on a road network (set speed, comfort bounds, the
+        road's rules through hand-over zones: :mod:`runner.road`). ``None``
+        (default): the study's unbounded law, speed mode 32 everywhere.
+    assign_sets : {"cyclic", "seeded"}
+        How a catalogue's sets go to vehicles: in turn, or by a seeded draw
+        per vehicle id (the same seed gives every vehicle the same set,
+        whatever the order of departures).
     """
 
     def __init__(
@@ -215,12 +235,16 @@ class AccPlugin:
         *,
         vehicles: Iterable[str] = (),
         vtypes: Iterable[str] = (),
+        vclasses: Iterable[str] = (),
+        penetration: float = 1.0,
         sensor_range: float = 200.0,
         desired_speed: float = math.inf,
         demand_bounds: tuple[float, float] = (-math.inf, math.inf),
         max_braking_hold: float = math.inf,
         intent: IntentPredictor | None = None,
         seed: int = 0,
+        profile: NetworkProfile | None = None,
+        assign_sets: str = "cyclic",
     ) -> None:
         conn = getattr(conn, "conn", conn)  # a Session
         for domain in ("vehicle", "simulation", "vehicletype"):
@@ -245,13 +269,28 @@ class AccPlugin:
         sensing = SensingParams() if sensing is None else sensing
         response = ResponseParams() if response is None else response
         self.step_length = float(self._sim.getDeltaT())
+        if profile is not None and not isinstance(profile, NetworkProfile):
+            raise PluginError(f"profile must be a NetworkProfile or None, got {profile!r}")
+        if assign_sets not in ("cyclic", "seeded"):
+            raise PluginError(f"assign_sets must be 'cyclic' or 'seeded', got {assign_sets!r}")
+        self.assign_sets = assign_sets
+        self.profile = profile
+        if profile is not None:
+            if demand_bounds != (-math.inf, math.inf):
+                raise PluginError("give the demand bounds in the profile (min_accel, max_accel), not both")
+            demand_bounds = profile.demand_bounds
         self.controller = AccController(
             self.step_length,
             sensing,
             response,
             demand_bounds=demand_bounds,
             max_braking_hold=max_braking_hold,
+            jerk_limit=math.inf if profile is None else profile.jerk_limit,
+            cap_at_desired_speed=profile is not None,
+            avoidance_spacing=None if profile is None else profile.avoidance_spacing,
         )
+        #: The road's rules (network profile only), else None.
+        self.road = RoadWatch(conn, profile) if profile is not None else None
         self.sensing = sensing
         self._scheduler = ScheduledPredictor(
             sensing.anticipation, sensing.prediction_accuracy, np.random.default_rng(seed)
@@ -285,6 +324,9 @@ class AccPlugin:
         for vtype in self.vtypes:
             if vtype not in known_types:
                 raise PluginError(f"unknown vType {vtype!r}: not defined in the simulation")
+        self.fleet = FleetSelection(
+            vtypes=self.vtypes, vclasses=tuple(vclasses), penetration=penetration, seed=seed
+        )
         running = list(self._vehicle.getIDList())
         running_set = set(running)
         loaded: set[str] | None = None
@@ -298,11 +340,9 @@ class AccPlugin:
             if v not in loaded:
                 raise PluginError(f"unknown vehicle {v!r}: neither in the network nor loaded")
             self._pending.add(v)  # attached when it departs
-        if self.vtypes:
+        if self.fleet.by_kind:
             chosen = set(attach_now)
-            attach_now += [
-                v for v in running if v not in chosen and self._vehicle.getTypeID(v) in self.vtypes
-            ]
+            attach_now += self.fleet.choose([v for v in running if v not in chosen], self._vehicle)
         self.attach(attach_now)
 
     # ---------------------------------------------------------------- membership
@@ -325,10 +365,13 @@ class AccPlugin:
             self._names.append(vehicle_id)
         return code
 
-    def _params_for(self, m: int) -> ControllerParams | ParameterCatalogue:
+    def _params_for(self, ids: list[str]) -> ControllerParams | ParameterCatalogue:
         if isinstance(self.params, ControllerParams):
             return self.params
         size = len(self.params.ks)
+        m = len(ids)
+        if self.assign_sets == "seeded":
+            return self.params.subset(np.array([self.fleet.set_index(v, size) for v in ids], dtype=np.int64))
         idx = (self._next_set + np.arange(m)) % size
         self._next_set = int((self._next_set + m) % size)
         return self.params.subset(idx)
@@ -368,7 +411,7 @@ class AccPlugin:
             vehicle.setSpeedMode(v, SPEED_MODE)
         self.controller.add(
             np.maximum(speeds, 0.0),
-            self._params_for(len(ids)),
+            self._params_for(ids),
             desired_speed=self.desired_speed,
             history=history,
         )
@@ -390,6 +433,8 @@ class AccPlugin:
         self._cutins = np.concatenate([self._cutins, cutins])
         self._pending.difference_update(ids)
         self._leader_cache = None
+        if self.road is not None:
+            self.road.add(ids)
 
     def _drop(self, gone: set[str]) -> None:
         keep = [i for i, v in enumerate(self._ids) if v not in gone]
@@ -406,6 +451,8 @@ class AccPlugin:
         self._last_target = self._last_target[rows]
         self._last_spacing = self._last_spacing[rows]
         self._cutins = self._cutins[rows]
+        if self.road is not None:
+            self.road.keep(rows)
 
     def resync(self, vehicle_ids: Iterable[str] | None = None) -> None:
         """Re-read the speed of controlled vehicles from SUMO (resetting their ``a_f`` to 0).
@@ -444,13 +491,12 @@ class AccPlugin:
         back = []
         if self._suspended:
             back = [v for v in sim.getEndingTeleportIDList() if v in self._suspended]
-        if self._pending or self.vtypes:
+        if self._pending or self.fleet.by_kind:
             departed = sim.getDepartedIDList()
             if departed:
                 back += [v for v in departed if v in self._pending]
-                if self.vtypes:
-                    get_type = self._vehicle.getTypeID
-                    back += [v for v in departed if v not in self._pending and get_type(v) in self.vtypes]
+                if self.fleet.by_kind:
+                    back += self.fleet.choose([v for v in departed if v not in self._pending], self._vehicle)
         if back:
             self._suspended.difference_update(back)
             self.attach(back)
@@ -488,7 +534,8 @@ class AccPlugin:
         for mode in (_LEFT_LEADERS, _RIGHT_LEADERS):
             for other, dist in vehicle.getNeighbors(follower, mode):
                 if other == target:
-                    spacing = dist + self._min_gap[self._row[follower]] + self._lengths[target]
+                    length = self._lengths[target] if self.profile is None else self.profile.reference_length
+                    spacing = dist + self._min_gap[self._row[follower]] + length
                     return spacing, vehicle.getSpeed(target)
         return None
 
@@ -562,6 +609,8 @@ class AccPlugin:
                 self._lengths[other] = vehicle.getLength(other)
             cand_len[j] = self._lengths[other]
         rows_a = np.asarray(rows)
+        if self.profile is not None:
+            cand_len[:] = self.profile.reference_length
         cand_spacing = np.asarray(gaps) + self._min_gap[rows_a] + cand_len
         current = np.where(code[rows_a] != NO_TARGET, spacing[rows_a], np.inf)
         hit = self.intent.predict(cand_spacing, boundary, lateral, signal, current)
@@ -592,6 +641,8 @@ class AccPlugin:
         self._update_membership()
         ids = self._ids
         n = len(ids)
+        if self.road is not None and n:
+            self._follow_road(ids)
         if n == 0:
             empty = np.zeros(0)
             return SensorReadings(empty, empty, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)), t
@@ -631,7 +682,13 @@ class AccPlugin:
                 if x not in seen:
                     seen[x] = get_speed(x)
                 speed[i] = seen[x]
-        spacing = gap + self._min_gap + length
+        if self.profile is not None:
+            # On a network the law acts on the measured gap as the study's front-to-front spacing
+            # between vehicles of its reference length l' (see NetworkProfile.reference_length).
+            self.gap = gap + self._min_gap
+            spacing = self.gap + self.profile.reference_length
+        else:
+            spacing = gap + self._min_gap + length
         if none:
             spacing[none] = 0.0
             speed[none] = 0.0
@@ -663,6 +720,14 @@ class AccPlugin:
         self._last_target = code
         self._last_spacing = spacing
         return SensorReadings(spacing, speed, code, self._cutins), t
+
+    def _follow_road(self, ids: list[str]) -> None:
+        """Network profile: take SUMO's speed where its safe speed overrode a command, then look ahead."""
+        road, controller = self.road, self.controller
+        rows, realised = road.overrides(ids, controller.speed)
+        if rows.size:
+            controller.set_speed(rows, realised)
+        controller.set_desired_speed(road.update(ids, controller.speed))
 
     def step(self) -> np.ndarray:
         """Read, compute and write every controlled vehicle once; call after each ``simulationStep()``.

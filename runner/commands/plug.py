@@ -27,21 +27,32 @@ def add_parser(subparsers) -> None:
     """Register ``plug``."""
     parser = subparsers.add_parser(
         "plug",
-        help="run your own SUMO configuration with the external ACC driving chosen vTypes or vehicles",
+        help="run your own SUMO configuration with the external ACC driving a share of its vehicles",
         description=(
             "Start SUMOCFG headless (libsumo; --gui: sumo-gui through traci), attach the external "
-            "ACC controller (sensing delay, actuation lag, response) to every vehicle of the given "
-            "vTypes and to the given vehicle ids, and run until the configuration ends (or --end). "
-            "Controlled vehicles get speed mode 32: SUMO never overrules the controller, and "
-            "collisions are SUMO's to detect (set --collision.action in your configuration). "
-            "Writes states.parquet (per recorded step and controlled vehicle: speed, acceleration, "
-            "demand, sensed vehicle, spacing), collisions.csv, summary.json and overview.png into --out. "
+            "ACC controller (sensing delay, actuation lag, response) to a seeded share --penetration "
+            "of the vehicles of the given vTypes (default: every passenger-class vehicle) and to the "
+            "given vehicle ids, and run until the configuration ends (or --end). "
+            "Profile 'network' (default): an ACC as on the road, with a set speed (the lane's limit "
+            "x the vehicle's speedFactor, or --set-speed), speed control and the study's gap law "
+            "(the smaller demand wins), collision avoidance, demand bounds (--min-accel, --max-accel; "
+            "ISO 15622: -3.5 / +2.0 m/s²) and hand-over zones before junctions without priority, "
+            "traffic lights, lane ends the route must leave and lower speed limits, where SUMO's safe "
+            "speed may lower the command (each such vehicle-step is counted). Profile 'study': the "
+            "study's unbounded law, speed mode 32 everywhere (SUMO never overrules it). "
+            "Collisions are SUMO's to detect (physical overlap unless your configuration says "
+            "otherwise). Options after -- go to SUMO (e.g. -- --step-length 0.1). "
+            "Writes states.parquet, collisions.csv (with the controlled vehicle's role), summary.json "
+            "(arrivals, teleports, emergency stops, travel times, who set the speed) and overview.png. "
             "Defaults: the study's example controller (ks 0.26, kv 0.71, ka -1.31, τ 1.18 s, "
             "l0 7.64 m, T_L 0.37 s), θ = 0.3 s, φ = 0, linear response. With --set "
             "sensing.anticipation=φ the intent predictor anticipates adjacent-lane vehicles whose "
             "lateral motion takes them into the follower's lane within φ."
         ),
-        epilog="example: cutin-acc plug my.sumocfg --vtype acc --set sensing.delay=0.2 --out results/plug",
+        epilog=(
+            "example: cutin-acc plug my.sumocfg --penetration 0.3 --seed 1 --set sensing.delay=0.3 "
+            "--out results/plug -- --step-length 0.1"
+        ),
     )
     parser.add_argument("config", metavar="SUMOCFG", help="a SUMO configuration file")
     parser.add_argument(
@@ -71,11 +82,64 @@ def add_parser(subparsers) -> None:
         help="look-ahead of the sensor (m, default 200)",
     )
     parser.add_argument(
+        "--penetration",
+        type=float,
+        default=1.0,
+        metavar="P",
+        help="share in [0, 1] of the --vtype (default: passenger-class) vehicles the ACC drives (default 1)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=_seed,
+        default=0,
+        metavar="N",
+        help="seed of the penetration draw and the catalogue sets per vehicle (default 0)",
+    )
+    parser.add_argument(
+        "--profile",
+        choices=("network", "study"),
+        default="network",
+        help="network: the ACC as on a road (default); study: the study's unbounded law, no road rules",
+    )
+    parser.add_argument(
+        "--set-speed",
+        type=float,
+        metavar="MPS",
+        help="network profile: cruise set speed (m/s), capped by the allowed speed; default the allowed "
+        "speed (lane limit x speedFactor, vType maxSpeed)",
+    )
+    parser.add_argument(
+        "--min-accel",
+        type=float,
+        default=-3.5,
+        metavar="A",
+        help="network profile: lower demand bound (m/s², default -3.5)",
+    )
+    parser.add_argument(
+        "--max-accel",
+        type=float,
+        default=2.0,
+        metavar="A",
+        help="network profile: upper demand bound (m/s², default 2.0)",
+    )
+    parser.add_argument(
+        "--jerk-limit",
+        type=float,
+        default=math.inf,
+        metavar="J",
+        help="network profile: demand jerk limit (m/s³)",
+    )
+    parser.add_argument(
+        "--baseline",
+        action="store_true",
+        help="also run the configuration with SUMO alone (no ACC) and print both rows",
+    )
+    parser.add_argument(
         "--desired-speed",
         type=float,
         default=math.inf,
         metavar="MPS",
-        help="cruise set speed (m/s); default none: without a sensed vehicle the speed is held",
+        help="study profile: cruise set speed (m/s); default none: without a sensed vehicle the speed is held",
     )
     parser.add_argument(
         "--record-every", type=int, default=1, metavar="K", help="record the states every K steps (default 1)"
@@ -84,7 +148,46 @@ def add_parser(subparsers) -> None:
         "--gui", action="store_true", help="watch it in sumo-gui (through traci; needs a display)"
     )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, sumo_args=[])
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {text!r}")
+    return value
+
+
+def _profile(args: argparse.Namespace):
+    """The network profile from the options (None for --profile study)."""
+    from acc_controller.network_profile import NetworkProfile
+    from acc_controller.validation import ParameterError
+    from runner.commands.common import UserError
+
+    if args.profile == "study":
+        for flag, value, default in (
+            ("--set-speed", args.set_speed, None),
+            ("--min-accel", args.min_accel, -3.5),
+            ("--max-accel", args.max_accel, 2.0),
+            ("--jerk-limit", args.jerk_limit, math.inf),
+        ):
+            if value != default:
+                raise UserError(f"{flag} belongs to the network profile; --profile study has no bounds")
+        return None
+    if not math.isinf(args.desired_speed):
+        raise UserError("--desired-speed is the study profile's; with the network profile use --set-speed")
+    try:
+        return NetworkProfile(
+            set_speed=args.set_speed,
+            max_accel=args.max_accel,
+            min_accel=args.min_accel,
+            jerk_limit=args.jerk_limit,
+        )
+    except ParameterError as exc:
+        raise UserError(str(exc)) from None
 
 
 def _settings(overrides: list[str], catalogue: bool):
@@ -145,17 +248,22 @@ def run(args: argparse.Namespace) -> int:
     import matplotlib.pyplot as plt
 
     from acc_controller.anticipation import IntentPredictor
+    from acc_controller.validation import ParameterError
     from runner.commands.common import UserError
     from runner.plug import run_plugged
+    from runner.plugin import PluginError
     from runner.session import SessionError, SumoError
     from runner.versions import software_versions
 
-    if not args.vtypes and not args.vehicles:
-        raise UserError("give --vtype ID and/or --vehicle ID: the vehicles the ACC drives")
+    if not 0.0 <= args.penetration <= 1.0:
+        raise UserError(f"--penetration must be a share in [0, 1], got {args.penetration}")
     if not args.record_every >= 1:
         raise UserError(f"--record-every must be >= 1, got {args.record_every}")
     if args.end is not None and not args.end > 0:
         raise UserError(f"--end must be > 0 s, got {args.end}")
+    profile = _profile(args)
+    vclasses = () if args.vtypes or args.vehicles else ("passenger",)
+    _check_config(args.config, args.vtypes)
     out = output_folder(args.out)
     controller, sensing, response = _settings(args.overrides, catalogue=args.params is not None)
     intent = IntentPredictor(sensing.anticipation) if sensing.anticipation > 0 else None
@@ -167,25 +275,44 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"\r  SUMO time {now:9.1f} s, {n} ACC vehicles", end="", file=sys.stderr, flush=True)
 
+    common = dict(
+        end=args.end,
+        backend="traci" if args.gui else "libsumo",
+        gui=args.gui,
+        sumo_args=[*_COLLISION_DEFAULTS, *args.sumo_args],
+        progress=progress,
+    )
     try:
         result = run_plugged(
             args.config,
             vtypes=args.vtypes,
             vehicles=args.vehicles,
+            vclasses=vclasses,
+            penetration=args.penetration,
+            seed=args.seed,
+            profile=profile,
             params=params,
             sensing=sensing,
             response=response,
-            end=args.end,
             sensor_range=args.sensor_range,
             desired_speed=args.desired_speed,
             intent=intent,
             record_every=args.record_every,
-            backend="traci" if args.gui else "libsumo",
-            gui=args.gui,
-            progress=progress,
+            **common,
         )
+        alone = None
+        if args.baseline:
+            alone = run_plugged(
+                args.config, params=params, sensing=sensing, response=response, control=False, **common
+            )
     except (SumoError, SessionError) as exc:
         raise UserError(str(exc)) from None
+    except PluginError as exc:
+        raise UserError(str(exc)) from None
+    except ParameterError as exc:
+        if "at least one step" in str(exc):
+            raise UserError(f"{exc} (give SUMO a finer step after --, e.g. -- --step-length 0.1)") from None
+        raise
     if not args.json:
         print(file=sys.stderr)
     if not result.controlled:
@@ -210,8 +337,19 @@ def run(args: argparse.Namespace) -> int:
         "response": asdict(response),
         "steps": result.n_steps,
         "end_time": result.end_time,
+        "profile": args.profile,
+        "network_profile": asdict(profile) if profile is not None else None,
+        "penetration": args.penetration,
+        "seed": args.seed,
+        "vclasses": list(vclasses),
+        "sumo_args": args.sumo_args,
         "controlled_vehicles": len(result.controlled),
         "collisions": len(result.collisions),  # distinct (collider, victim) pairs
+        "collisions_by_role": result.collisions.acc_role.value_counts().to_dict()
+        if len(result.collisions)
+        else {},
+        **result.traffic,
+        "sumo_alone": _alone_summary(alone) if alone is not None else None,
         "min_spacing_m": float(spacing.min()) if spacing.notna().any() else None,
         "sumo_version": result.sumo_version,
         "versions": software_versions(),
@@ -227,5 +365,45 @@ def run(args: argparse.Namespace) -> int:
             f"smallest spacing "
             + (f"{summary['min_spacing_m']:.2f} m" if summary["min_spacing_m"] is not None else "-")
         )
+        if alone is not None:
+            print(_side_by_side(summary, summary["sumo_alone"]))
         print(f"written to {out}")
     return 0
+
+
+#: Collisions are counted as physical overlap, reported and left in the network, unless
+#: the user's options after -- say otherwise (later options win).
+_COLLISION_DEFAULTS = ("--collision.mingap-factor", "0", "--collision.action", "warn")
+
+
+def _check_config(config: str, vtypes: list[str]) -> None:
+    """One-line errors for a missing or malformed configuration file, before SUMO starts."""
+    import xml.etree.ElementTree as ET
+
+    from runner.commands.common import UserError
+
+    path = Path(config)
+    if not path.is_file():
+        raise UserError(f"no SUMO configuration at {config}")
+    try:
+        ET.parse(path)
+    except ET.ParseError as exc:
+        raise UserError(f"{config} is not a SUMO configuration (XML): {exc}") from None
+
+
+def _alone_summary(result) -> dict:
+    return {"collisions": len(result.collisions), "steps": result.n_steps, **result.traffic}
+
+
+def _side_by_side(acc: dict, alone: dict) -> str:
+    """The plugged run and SUMO alone, one row each."""
+    keys = ("arrived", "collisions", "emergency_stops", "teleported", "mean_travel_time_s")
+    head = f"{'run':<12}" + "".join(f"{k:>20}" for k in keys)
+    rows = [head]
+    for name, row in (("with ACC", acc), ("SUMO alone", alone)):
+        cells = []
+        for k in keys:
+            value = row.get(k)
+            cells.append(f"{value:>20.1f}" if isinstance(value, float) else f"{value!s:>20}")
+        rows.append(f"{name:<12}" + "".join(cells))
+    return "\n".join(rows)

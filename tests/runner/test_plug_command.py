@@ -95,7 +95,12 @@ def test_record_every_thins_the_states(config, tmp_path, capsys):
     [
         (["--vtype", "truck"], "unknown vType 'truck'"),
         (["--vehicle", "nobody"], "unknown vehicle 'nobody'"),
-        ([], "give --vtype ID and/or --vehicle ID"),
+        (["--penetration", "1.5"], "--penetration must be a share in [0, 1]"),
+        (["--penetration", "-0.1"], "--penetration must be a share in [0, 1]"),
+        (["--min-accel", "1"], "min_accel must be"),
+        (["--profile", "study", "--min-accel", "-5"], "--min-accel belongs to the network profile"),
+        (["--", "--no-such-sumo-option", "1"], "SUMO did not start"),
+        (["--set", "sensing.delay=0.05"], "-- --step-length"),
         (["--vtype", "acc", "--set", "time.step=0.2"], "time.step"),
         (["--vtype", "acc", "--set", "sensing.delay=-1"], "delay"),
         (["--vtype", "acc", "--record-every", "0"], "--record-every must be >= 1"),
@@ -104,6 +109,7 @@ def test_record_every_thins_the_states(config, tmp_path, capsys):
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(config, tmp_path, capsys, argv, message):
+    """Reference: the messages the issue asks for; SUMO's own refusal of an option it does not know."""
     code = main(["plug", str(config), "--out", str(tmp_path / "o"), "--end", "1", *argv])
     _, stderr = capsys.readouterr()
     assert code == 2
