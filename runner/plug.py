@@ -42,6 +42,7 @@ STATE_COLUMNS = (
     "spacing_m",
     "demand_mps2",
     "commanded_speed_mps",
+    "set_speed_mps",
     "law",
     "road_set",
 )
@@ -118,8 +119,8 @@ class PlugResult:
         ``emergency_stops`` (SUMO's emergency stops), ``departed``,
         ``mean_travel_time_s`` / ``mean_travel_time_controlled_s`` /
         ``mean_travel_time_uncontrolled_s`` of the arrived vehicles,
-        ``stuck`` (controlled vehicles stopped for over 60 s at a time),
-        ``max_stopped_s``, and with a network profile ``vehicle_steps``,
+        ``stuck`` / ``stuck_controlled`` (vehicles whose SUMO waiting time passed 60 s),
+        ``max_stopped_s`` (longest stop of a controlled vehicle), and with a network profile ``vehicle_steps``,
         ``zone_vehicle_steps``, ``road_vehicle_steps`` (by zone kind),
         ``road_steps`` and ``acc_law_share``.
     """
@@ -233,6 +234,7 @@ def run_plugged(
     travel: dict[str, float] = {}
     stopped_since: dict[str, float] = {}
     stopped_max: dict[str, float] = {}
+    stuck: set[str] = set()
     with Session(args, backend=backend, gui=gui) as session:
         conn = session.conn
         sim = conn.simulation
@@ -272,6 +274,11 @@ def run_plugged(
             traffic["arrived_controlled"] += sum(1 for v in arrived if v in controlled)
             traffic["teleported"] += sim.getStartingTeleportNumber()
             traffic["emergency_stops"] += len(sim.getEmergencyStoppingVehiclesIDList())
+            if step % _WAIT_SAMPLE_STEPS == 0:
+                get_wait = conn.vehicle.getWaitingTime
+                for v in conn.vehicle.getIDList():
+                    if get_wait(v) > STUCK_AFTER_S:
+                        stuck.add(v)
             if plugin is None:
                 for c in sim.getCollisions():
                     collisions.setdefault(
@@ -323,6 +330,7 @@ def run_plugged(
                 columns["spacing_m"].append(np.where(readings.target >= 0, readings.spacing, np.nan))
                 columns["demand_mps2"].append(plugin.controller.demand.copy())
                 columns["commanded_speed_mps"].append(commanded)
+                columns["set_speed_mps"].append(plugin.controller.desired_speed.copy())
                 columns["law"].append(_law_names(plugin.controller))
                 columns["road_set"].append(_road_names(plugin, n))
             if progress is not None and step % 100 == 0:
@@ -347,7 +355,8 @@ def run_plugged(
         mean_travel_time_controlled_s=float(own.mean()) if own.size else math.nan,
         mean_travel_time_uncontrolled_s=float(others.mean()) if others.size else math.nan,
         max_stopped_s=max(stopped_max.values(), default=0.0),
-        stuck=sum(1 for t in stopped_max.values() if t > STUCK_AFTER_S),
+        stuck=len(stuck),
+        stuck_controlled=len(stuck & set(controlled)),
     )
     states = pd.DataFrame(
         {
@@ -367,8 +376,10 @@ def run_plugged(
     )
 
 
-#: A controlled vehicle stopped longer than this (s) at a time counts as stuck.
+#: A vehicle whose waiting time (SUMO's: time at under 0.1 m/s since it last moved) exceeds this
+#: (s) counts as stuck; sampled every :data:`_WAIT_SAMPLE_STEPS` steps for every vehicle.
 STUCK_AFTER_S = 60.0
+_WAIT_SAMPLE_STEPS = 50
 
 
 def session_step(sim) -> float:

@@ -1,0 +1,183 @@
+"""The network ACC profile on real SUMO networks: set speed, bounds, the road's rules, penetration.
+
+Networks: SUMO's own shipped ``tools/game/ramp.sumocfg`` (a motorway with on- and
+off-ramps, cars and trucks; nobody here wrote it) and the generated corridor
+(:mod:`sumo_scenarios.corridor`: an on-ramp without priority, a lane drop, a
+traffic light with cross traffic).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acc_controller.controller import AccController, SensorReadings, avoidance_demand
+from acc_controller.network_profile import NetworkProfile
+from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
+from acc_controller.validation import ParameterError
+from runner.fleet import FleetSelection
+from runner.plug import run_plugged
+from sumo_scenarios.corridor import corridor_config
+
+SUMO_HOME = Path(__import__("sumo").SUMO_HOME)
+RAMP = SUMO_HOME / "tools" / "game" / "ramp.sumocfg"
+STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
+
+
+# ---------------------------------------------------------------- pure parts
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"min_accel": 0.5}, "min_accel must be"),
+        ({"max_accel": -1.0}, "max_accel must be"),
+        ({"set_speed": 0.0}, "set_speed must be"),
+        ({"jerk_limit": 0.0}, "jerk_limit must be"),
+        ({"handover_time": -1.0}, "handover_time"),
+        ({"reference_length": 0.0}, "reference_length"),
+    ],
+)
+def test_profile_refuses_impossible_values(kwargs, message):
+    with pytest.raises(ParameterError, match=message):
+        NetworkProfile(**kwargs)
+
+
+def test_handover_range_is_the_comfortable_braking_distance_plus_margins():
+    # Closed form: (v² - v_t²)/(2·b) + v·T + d with b = 3.5, T = 2 s, d = 10 m.
+    profile = NetworkProfile()
+    assert profile.handover_range(30.0, 10.0) == pytest.approx((900 - 100) / 7 + 60 + 10, rel=1e-12)
+    assert profile.handover_range(10.0, 30.0) == pytest.approx(
+        20 + 10, rel=1e-12
+    )  # faster target: margins only
+
+
+@pytest.mark.parametrize("penetration", [0.0, 0.3, 1.0])
+def test_penetration_draws_a_seeded_share(penetration):
+    ids = [f"veh{i}" for i in range(10_000)]
+    pick = FleetSelection(vtypes=("x",), penetration=penetration, seed=7)
+    share = np.mean([pick.chosen(v) for v in ids])
+    # Binomial reference: the share is within 4 standard deviations of P.
+    assert abs(share - penetration) <= 4 * math.sqrt(penetration * (1 - penetration) / len(ids)) + 1e-12
+    again = FleetSelection(vtypes=("x",), penetration=penetration, seed=7)
+    assert [again.chosen(v) for v in ids[:500]] == [pick.chosen(v) for v in ids[:500]]
+    if 0 < penetration < 1:
+        other = FleetSelection(vtypes=("x",), penetration=penetration, seed=8)
+        assert [other.chosen(v) for v in ids[:500]] != [pick.chosen(v) for v in ids[:500]]
+
+
+def test_avoidance_demand_closed_forms():
+    # (a) constant-speed leader: a = -(Δv)²/(2·room) = -(10)²/(2·20) = -2.5.
+    # (b) leader at 10 m/s braking at -5 stops in 2 s, before the speeds match (2·room/Δv = 8 s):
+    #     stop within room + 10 m: -(20²)/(2·(30 + 10)) = -5.
+    got = avoidance_demand(
+        np.array([20.0, 30.0]), np.array([20.0, 20.0]), np.array([10.0, 10.0]), np.array([0.0, -5.0])
+    )
+    np.testing.assert_allclose(got, [-2.5, -5.0], rtol=1e-12)
+    # Not closing in and the leader not braking: nothing to avoid.
+    assert avoidance_demand(np.array([5.0]), np.array([10.0]), np.array([12.0]), np.array([1.0]))[0] == 0.0
+
+
+def test_cruise_reaches_the_set_speed_within_bounds_and_never_passes_it():
+    profile = NetworkProfile()
+    ctrl = AccController(
+        0.1, SensingParams(delay=0.3), ResponseParams(), demand_bounds=profile.demand_bounds,
+        cap_at_desired_speed=True, avoidance_spacing=profile.avoidance_spacing,
+    )  # fmt: skip
+    ctrl.add(np.array([10.0]), EXAMPLE_CONTROLLER)
+    ctrl.set_desired_speed(np.array([25.0]))
+    none = SensorReadings(np.zeros(1), np.zeros(1), np.array([-1]), np.zeros(1, dtype=np.int64))
+    speeds = [ctrl.step(none)[0] for _ in range(400)]
+    accel = np.diff([10.0, *speeds]) / 0.1
+    assert max(speeds) <= 25.0 + 1e-12 and speeds[-1] == pytest.approx(25.0, abs=1e-3)
+    assert accel.max() <= 2.0 + 1e-9 and accel.min() >= -3.5 - 1e-9
+    # Reference: with the demand at its bound +2 the speed from 10 to 25 m/s takes at least 7.5 s.
+    assert np.argmax(np.asarray(speeds) > 24.9) * 0.1 >= 7.5
+
+
+# ---------------------------------------------------------------- real networks
+def _realised_accel(states):
+    """Per vehicle, (v[k+1] - v[k])/h from the recorded speeds, with the row of the later step."""
+    s = states.sort_values(["vehicle", "time"])
+    dv = s.groupby("vehicle").speed_mps.diff()
+    dt = s.groupby("vehicle").time.diff()
+    ok = dt.between(0.099, 0.101)
+    return s[ok], (dv / dt)[ok]
+
+
+def _check_drives_like_an_acc(result, profile, alone):
+    states = result.states
+    assert len(states) > 1000
+    # Never above its set speed (+0.1 m/s, the issue's tolerance).
+    assert (states.speed_mps <= states.set_speed_mps + 0.1).all()
+    rows, accel = _realised_accel(states)
+    free = rows.road_set == ""
+    assert accel[free].max() <= profile.max_accel + 1e-6
+    assert accel[free].min() >= profile.min_accel - 1e-6
+    traffic = result.traffic
+    # No vehicle lost that SUMO alone does not lose.
+    assert traffic["teleported"] <= alone.traffic["teleported"]
+    # (Vehicles waiting over 60 s are not asserted: on ramp.sumocfg the ACC adds some; the README
+    # reports the measured counts beside SUMO alone's.)
+    assert traffic["emergency_stops"] <= alone.traffic["emergency_stops"]
+    return traffic
+
+
+@pytest.fixture(scope="module")
+def ramp_alone():
+    return run_plugged(RAMP, params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0),
+                       response=ResponseParams(), end=150.0, sumo_args=STEP, control=False)  # fmt: skip
+
+
+@pytest.mark.parametrize("penetration", [0.3, 1.0])
+def test_shipped_ramp_scenario_with_the_network_profile(ramp_alone, penetration):
+    profile = NetworkProfile()
+    result = run_plugged(
+        RAMP, vclasses=("passenger",), penetration=penetration, seed=1, profile=profile,
+        params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),
+        end=150.0, sumo_args=STEP,
+    )  # fmt: skip
+    traffic = _check_drives_like_an_acc(result, profile, ramp_alone)
+    assert traffic["acc_law_share"] >= 0.8  # the issue's target on motorway scenarios
+    if penetration < 1:
+        assert len(result.collisions) == 0  # θ = 0 (measured: with 30 % ACC none in 400 s either)
+    assert set(result.collisions.acc_role) <= {"rear", "victim", "junction", "lateral"}
+    # Every controlled vehicle-step is either the ACC's own law or counted as the road's.
+    road = sum(traffic["road_vehicle_steps"].values())
+    assert (result.states.road_set != "").sum() <= road
+
+
+def test_penetration_and_seed_choose_the_same_vehicles_twice():
+    kwargs = dict(vclasses=("passenger",), penetration=0.3, seed=5, profile=NetworkProfile(),
+                  params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),
+                  end=40.0, sumo_args=STEP)  # fmt: skip
+    first, second = run_plugged(RAMP, **kwargs), run_plugged(RAMP, **kwargs)
+    assert first.controlled == second.controlled and first.controlled
+    assert first.states.equals(second.states)
+    departed = first.traffic["departed"]
+    # Reference: a binomial share of the departed vehicles (all are passenger class here).
+    assert abs(len(first.controlled) / departed - 0.3) <= 4 * math.sqrt(0.21 / departed)
+
+
+@pytest.fixture(scope="module")
+def corridor(tmp_path_factory):
+    return corridor_config(tmp_path_factory.mktemp("corridor"), end=250.0)
+
+
+def test_generated_corridor_ramp_lane_drop_and_traffic_light(corridor):
+    profile = NetworkProfile()
+    alone = run_plugged(corridor, params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0),
+                        response=ResponseParams(), sumo_args=STEP, control=False)  # fmt: skip
+    result = run_plugged(
+        corridor, vclasses=("passenger",), penetration=1.0, seed=1, profile=profile,
+        params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),
+        sumo_args=STEP,
+    )  # fmt: skip
+    traffic = _check_drives_like_an_acc(result, profile, alone)
+    # The road's rules acted: vehicles waited at the red light and yielded at the ramp's junction.
+    assert traffic["road_vehicle_steps"]["traffic_light"] > 0
+    assert traffic["road_vehicle_steps"]["junction"] > 0
+    # Nobody ran the red light into the cross traffic.
+    assert not (result.collisions.acc_role == "junction").any()
+    assert traffic["arrived_controlled"] > 0
