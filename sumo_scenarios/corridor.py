@@ -89,8 +89,7 @@ def corridor_config(
     folder.mkdir(parents=True, exist_ok=True)
     net = corridor_network()
     flows = []
-    for name, route, rate in (("main", "AB BC CD DE", main_flow), ("ramp", "RB BC CD DE", ramp_flow),
-                              ("cross", "FD DG", cross_flow)):  # fmt: skip
+    for name, rate in (("main", main_flow), ("ramp", ramp_flow), ("cross", cross_flow)):
         if rate > 0:
             flows.append(
                 f'    <flow id="{name}" type="mix" route="{name}" begin="0" end="{end}" '

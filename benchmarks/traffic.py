@@ -1,0 +1,88 @@
+"""Network profile in traffic: KPIs and wall time of the plugin beside SUMO alone, in one run.
+
+Runs a configuration (default: the generated corridor, :mod:`sumo_scenarios.corridor`, 20 simulated
+minutes at step 0.1 s, about 2,000 vehicles) three ways, alternating, ``--repeats`` times:
+SUMO alone (its own driver model on every vehicle), and ``cutin-acc``'s network ACC on a seeded
+30 % and on 100 % of the passenger cars. Prints per run the KPIs (arrivals, collisions, emergency
+stops, teleports, vehicles waiting over 60 s, mean travel time, the share of controlled
+vehicle-steps the ACC's own law set) and the wall-time ratio to SUMO alone (median of the paired
+repeats). Not a timed test: a shared machine only changes the ratios' spread.
+
+    python benchmarks/traffic.py [--config CFG] [--end S] [--delay S] [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from acc_controller.network_profile import NetworkProfile  # noqa: E402
+from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
+from runner.plug import run_plugged  # noqa: E402
+from sumo_scenarios.corridor import corridor_config  # noqa: E402
+
+STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
+
+
+def one(config: Path, penetration: float | None, delay: float, end: float | None):
+    start = time.perf_counter()
+    result = run_plugged(
+        config,
+        vclasses=("passenger",),
+        penetration=penetration if penetration is not None else 1.0,
+        seed=1,
+        profile=NetworkProfile(),
+        params=EXAMPLE_CONTROLLER,
+        sensing=SensingParams(delay=delay),
+        response=ResponseParams(),
+        end=end,
+        sumo_args=STEP,
+        record_every=10,
+        control=penetration is not None,
+    )
+    return time.perf_counter() - start, result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", type=Path, help="a .sumocfg (default: the generated corridor)")
+    parser.add_argument("--end", type=float, default=1200.0, help="simulated seconds (default 1200)")
+    parser.add_argument("--delay", type=float, default=0.3, help="sensing delay θ (s, default 0.3)")
+    parser.add_argument("--repeats", type=int, default=2)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        config = args.config or corridor_config(tmp, end=args.end)
+        variants = {"SUMO alone": None, "ACC 30 %": 0.3, "ACC 100 %": 1.0}
+        walls: dict[str, list[float]] = {k: [] for k in variants}
+        last = {}
+        for _ in range(args.repeats):
+            for name, pen in variants.items():
+                wall, result = one(config, pen, args.delay, args.end)
+                walls[name].append(wall)
+                last[name] = result
+    base = walls["SUMO alone"]
+    print(f"{config if args.config else 'generated corridor'}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
+          f"{args.repeats} paired repeats")  # fmt: skip
+    head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s",
+            "mean travel (s)", "ACC law share", "wall (s)", "wall / SUMO alone")  # fmt: skip
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for name, result in last.items():
+        t = result.traffic
+        ratios = [w / b for w, b in zip(walls[name], base)]
+        share = t.get("acc_law_share")
+        cells = (name, t["departed"], t["arrived"], len(result.collisions), t["emergency_stops"], t["teleported"],
+                 t["stuck"], f"{t['mean_travel_time_s']:.1f}", "-" if share is None else f"{share:.3f}",
+                 f"{statistics.median(walls[name]):.2f}",
+                 f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})")  # fmt: skip
+        print("| " + " | ".join(str(c) for c in cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
