@@ -2,7 +2,7 @@
 
 Without anticipation the sensor reports the cut-in vehicle once it is in the
 follower's lane (paper time 0). With anticipation φ it reports it from
-``-φ`` on (DESIGN.md §2). Two predictors decide when that happens; both are
+``-φ`` on (docs/design.md §2.1). Two predictors decide when that happens; both are
 pure numpy and never talk to a simulator (the runner collects what they
 need).
 

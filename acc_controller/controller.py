@@ -10,7 +10,7 @@ update). The pipeline per vehicle:
    controller adds its own speed ``v_f`` and realised acceleration ``a_f``.
 2. **Delay line** (:class:`~acc_controller.delay_line.DelayLine`): the law
    uses the readings from ``t - θ``.
-3. **Feedback law** (DESIGN.md §2) on the delayed readings::
+3. **Feedback law** (docs/design.md §2.1) on the delayed readings::
 
        Δs = s - (v_f·τ + l0),  Δv = v_t - v_f,  u = ks·Δs + kv·Δv + ka·a_f
 
@@ -107,7 +107,7 @@ def constant_speed_history(
         Continuous channels ``[spacing, target_speed, speed, accel]`` per
         sample: the spacing is extrapolated linearly backwards,
         ``s(-age) = s - (v_t - v_f)·age``, speeds are constant and the
-        acceleration is 0 (DESIGN.md §2, history before ``t_start``).
+        acceleration is 0 (docs/design.md §2.3, history before ``t_start``).
     """
     ages = np.asarray(ages, dtype=float)[:, None]
     spacing = np.asarray(spacing, dtype=float)[None, :]

@@ -1,4 +1,4 @@
-"""The follower's delay equation in relative coordinates (DESIGN.md §2, §5).
+"""The follower's delay equation in relative coordinates (docs/design.md §2.1, §5).
 
 State ``x = [Δs, Δv, a_f]`` relative to the vehicle the controller acts on:
 
@@ -25,7 +25,7 @@ __all__ = ["DelaySystem", "delay_system", "quasi_polynomial"]
 
 @dataclass(frozen=True)
 class DelaySystem:
-    """DESIGN.md §2's matrices for M parameter sets.
+    """docs/design.md §2.1's matrices for M parameter sets.
 
     Attributes
     ----------

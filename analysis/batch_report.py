@@ -1,6 +1,6 @@
 """Tables and figures from a batch's results table (pure: DataFrames in, DataFrames and Figures out).
 
-The results table has one row per run (DESIGN.md §4; see
+The results table has one row per run (docs/design.md §4.4; see
 :mod:`runner.batch_store`). The study's stochastic measures over M runs
 (parameter sets, seeds and any axes not shown) are
 

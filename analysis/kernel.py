@@ -24,7 +24,7 @@ anchors include every multiple of θ, where ``Ŷ`` has kinks), the Taylor
 coefficients ``Ŷ^(n)(s_a)/n!`` obtained exactly from the delay equation
 ``ŷ^(n)(s) = M̂ ŷ^(n-1)(s) + N̂ ŷ^(n-1)(s-θ)``; evaluation between anchors sums
 the series, whose truncation error is below round-off for ``h <=``
-:data:`MAX_SUBSTEP` (DESIGN.md §5: one matrix exponential per interval).
+:data:`MAX_SUBSTEP` (docs/design.md §5.2: one matrix exponential per interval).
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ where ``Q_k`` solves ``W_k(Ad θ Q_k) e^{W_k(Ad θ Q_k) + A θ} = Ad θ``. That
 equation is equivalent to ``S_k - A - Ad e^{-S_k θ} = 0``, so every eigenvalue
 of ``S_k`` is a characteristic root of the delay equation. This module solves
 for ``Q_k`` by Newton's method and **always** checks that residual itself:
-root solvers report convergence here that they did not reach (DESIGN.md §5).
+root solvers report convergence here that they did not reach (docs/design.md §5.1).
 A set whose residual exceeds the tolerance is reported as failed (its ``S``,
 ``Q`` and eigenvalues are NaN), never returned as a result.
 

@@ -12,7 +12,7 @@ The controller demand acts on the state ``θ`` old, relative to vehicle j
          = k_f·y(t-θ) + w_j(t-θ),
     k_f = [-ks, -(ks τ + kv), ka],   w_j = ks (p_j - l0) + kv v_j.
 
-This is DESIGN.md §2's ``dx/dt = A x + B K x(t-θ) + D a_leader`` written for
+This is docs/design.md §2.1's ``dx/dt = A x + B K x(t-θ) + D a_leader`` written for
 the follower alone, so that the leader's motion is an input.
 """
 

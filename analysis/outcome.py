@@ -40,7 +40,7 @@ class CutInOutcome:
     engine: str
 
     def to_json(self) -> dict:
-        """A JSON-ready dict with the keys of DESIGN.md §4."""
+        """A JSON-ready dict with the keys of docs/design.md §4.3."""
         return {
             "engine": self.engine,
             "collision": bool(self.collision),

@@ -6,7 +6,7 @@ vehicle after). That state obeys one linear delay equation for ``t >= t_start``,
 
     x_m'(t) = A x_m(t) + Ad x_m(t - θ) + D a_m(t) + J δ(t + φ),   Ad = B K,
 
-with the constant-speed history on ``[t_start - θ, t_start]`` (DESIGN.md §2),
+with the constant-speed history on ``[t_start - θ, t_start]`` (docs/design.md §2.3),
 ``a_m`` the reported vehicle's piecewise-constant acceleration and ``J`` the
 jump of the reported spacing and speed difference when the sensor switches
 at ``-φ`` (``linear`` response only). With ``Δ(s) = sI - A - Ad e^{-sθ}`` and,

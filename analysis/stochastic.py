@@ -8,7 +8,7 @@ For M parameter sets with TTCs ``t*_m`` (``1/t* = 0`` without collision,
 * the collision probability ``#{m : collision} / M``.
 
 Anticipation relies on a prediction of the cut-in that is right with
-probability ``p`` (DESIGN.md §2): a fraction ``1 - p`` of events gets no
+probability ``p`` (docs/design.md §2.1): a fraction ``1 - p`` of events gets no
 anticipation. The measures are therefore the exact mixture
 ``p · (anticipated) + (1 - p) · (unanticipated, φ = 0)``, per event, computed
 from both outcomes of every set (no sampling).

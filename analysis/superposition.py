@@ -2,7 +2,7 @@
 
 For one delay θ, the follower's solution is a superposition of the tabulated
 fundamental solution (:mod:`analysis.kernel`) shifted to the breakpoints of
-the known input ``f(t)`` (DESIGN.md §2 in absolute coordinates, see
+the known input ``f(t)`` (docs/design.md §2.1 in absolute coordinates, see
 :mod:`analysis.model`):
 
     f(r) = ks (p_j(r-θ) - l0) + kv v_j(r-θ) + [r - θ < t_start] k_f·y_hist(r-θ),

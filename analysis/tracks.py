@@ -1,7 +1,7 @@
 """Closed-form motion of the scripted vehicles (original leader, cut-in vehicle).
 
 A scripted vehicle drives at constant speed before the run's start (the
-history convention of DESIGN.md §2), then follows a piecewise-constant
+history convention of docs/design.md §2.3), then follows a piecewise-constant
 acceleration profile. It never reverses: when its speed reaches 0 under a
 negative acceleration it stays stopped until the profile's acceleration is
 positive again. Its motion is piecewise quadratic; each piece is stored with

@@ -13,7 +13,7 @@ part either exists complete or not at all; readers only ever open
 its runs, so a run's row implies its trajectory is stored. Trajectory parts
 whose results part never appeared (a killed batch) are removed on resume.
 
-The results table has one row per run (DESIGN.md §4): ``key``, ``case_key``,
+The results table has one row per run (docs/design.md §4.4): ``key``, ``case_key``,
 ``run_index``, ``engine``, one column per swept input, the outcome
 (``collision``, ``ttc``, ``min_gap``, ``t_min_gap``; null for a failed run),
 ``status`` (``ok``/``failed``), ``error``, ``wall_time_s``,

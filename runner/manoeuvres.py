@@ -1,7 +1,7 @@
 """Scripted motion of the original leader and the cut-in vehicle in SUMO.
 
 Both vehicles follow piecewise-constant accelerations (``[[t_from, a], ...]``,
-0 before the first entry; DESIGN.md §4). Their speeds on the step grid are
+0 before the first entry; docs/design.md §4.1). Their speeds on the step grid are
 computed exactly in advance (:func:`scripted_speeds`, never reversing: a
 vehicle that reaches 0 stays stopped until its acceleration is positive
 again) and commanded with ``setSpeed`` one step ahead, with every speed check

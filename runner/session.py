@@ -2,7 +2,7 @@
 
 libsumo runs SUMO inside the Python process and holds **one** simulation per
 process; a second ``libsumo.start()`` raises nothing and silently discards
-the running one (DESIGN.md §6). :class:`Session` guards against that: while
+the running one (docs/design.md §6.1). :class:`Session` guards against that: while
 a libsumo session is open (or libsumo was started by other code), starting
 another raises :class:`SessionError`. A session may be used from any one
 thread at a time (libsumo works from a non-main thread when only one thread

@@ -1,6 +1,6 @@
 """Scenario files (TOML) and parameter catalogues (CSV): reading and validation.
 
-A scenario file has the sections of DESIGN.md §4; every key is optional and
+A scenario file has the sections of docs/design.md §4.1; every key is optional and
 takes the default of :class:`~sumo_scenarios.scenario.Scenario`. Unknown keys,
 wrong types, non-finite numbers and impossible values raise
 :class:`ScenarioError`, whose one-line message names the file, the dotted key,

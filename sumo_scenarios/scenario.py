@@ -4,7 +4,7 @@ A scenario holds everything both engines need: the time grid (paper time, the
 cut-in at t = 0), the follower's initial speed, the original leader's and the
 cut-in vehicle's initial states relative to the follower's equilibrium and
 their piecewise-constant accelerations, and the follower's controller, sensor,
-response and vehicle parameters. See DESIGN.md §4 for the file format.
+response and vehicle parameters. See docs/design.md §4.1 for the file format.
 """
 
 from __future__ import annotations
@@ -143,7 +143,7 @@ class Manoeuvre:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete cut-in case (DESIGN.md §4).
+    """A complete cut-in case (docs/design.md §4.1).
 
     Parameters
     ----------

@@ -66,7 +66,7 @@ def test_the_demand_reacts_exactly_delay_later():
 
 
 def test_history_is_used_before_the_first_reading():
-    # Constant-speed history (DESIGN.md §2): the spacing at age a is s0 - Δv·a.
+    # Constant-speed history (docs/design.md §2.3): the spacing at age a is s0 - Δv·a.
     ages = np.array([0.1, 0.2, 0.3])
     hist = constant_speed_history(ages, [30.0], [15.0], [20.0])
     np.testing.assert_allclose(hist[:, 0, 0], 30.0 + 5.0 * ages)

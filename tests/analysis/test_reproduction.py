@@ -93,7 +93,7 @@ def test_headline_has_every_case_and_the_study_claims(curves):
 
 
 def test_prediction_accuracy_mixes_anticipated_and_unanticipated(catalogue, curves):
-    """p = 0.5: the exact mixture 0.5·P(φ) + 0.5·P(φ = 0) (DESIGN.md §2), per response."""
+    """p = 0.5: the exact mixture 0.5·P(φ) + 0.5·P(φ = 0) (docs/design.md §2.1), per response."""
     base = load_scenario("aggressive", {"sensing.prediction_accuracy": 0.5})
     mixed = collision_curves(base, catalogue, PLAN)
     for label, _ in RESPONSES:

@@ -90,7 +90,7 @@ def test_zero_delay_roots_are_the_routh_cubic(catalogue):
 
 
 def test_quasi_polynomial_is_the_determinant(catalogue):
-    # DESIGN.md §5: det(sI - A - BK e^{-sθ}) = p(s)/T_L, checked at random s.
+    # docs/design.md §5.1: det(sI - A - BK e^{-sθ}) = p(s)/T_L, checked at random s.
     sub = catalogue.subset(np.arange(4))
     sy = delay_system(sub)
     rng = np.random.default_rng(0)

@@ -15,7 +15,7 @@ from sumo_scenarios.sumo_inputs import CUTIN_LANE, FOLLOWER_LANE, scenario_layou
 def test_layout_places_the_vehicles_at_the_scenario_spacings(aggressive):
     layout = scenario_layout(aggressive)
     x0 = layout.follower_position
-    # Reference: Scenario.initial_spacing (front-to-front, DESIGN.md §2).
+    # Reference: Scenario.initial_spacing (front-to-front, docs/design.md §2.1).
     assert layout.positions["leader"] - x0 == pytest.approx(aggressive.initial_spacing("leader"), abs=1e-12)
     assert layout.positions["cutin"] - x0 == pytest.approx(aggressive.initial_spacing("cutin"), abs=1e-12)
     assert layout.speeds == {"follower": 20.0, "leader": 25.0, "cutin": 15.0}
