@@ -18,6 +18,7 @@ __all__ = [
     "require_negative",
     "require_in_range",
     "require_choice",
+    "require_delay",
 ]
 
 
@@ -73,6 +74,29 @@ def require_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
         expected = ", ".join(repr(c) for c in choices)
         raise ParameterError(f"{name} must be one of {expected}, got {value!r}")
     return str(value)
+
+
+def require_delay(delay: object) -> float:
+    """Return the delay θ (s) as a float if it is a finite number ``>= 0``.
+
+    The argument check of the stability functions, which take a bare delay
+    rather than a :class:`~acc_controller.parameters.SensingParams`.
+
+    Examples
+    --------
+    >>> require_delay(0.3)
+    0.3
+    >>> require_delay(-0.1)
+    Traceback (most recent call last):
+    ...
+    acc_controller.validation.ParameterError: delay must be >= 0 s and finite, got -0.1
+    """
+    if isinstance(delay, bool) or not isinstance(delay, Real):
+        raise ParameterError(f"delay must be a number of seconds, got {delay!r}")
+    delay = float(delay)
+    if not (math.isfinite(delay) and delay >= 0):
+        raise ParameterError(f"delay must be >= 0 s and finite, got {delay!r}")
+    return delay
 
 
 def _unit(unit: str) -> str:

@@ -36,6 +36,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from analysis.outcome import inverse_ttc as outcome_inverse_ttc
+
 __all__ = [
     "POOLED_COLUMNS",
     "report_axes",
@@ -67,13 +69,11 @@ def ok_runs(results: pd.DataFrame) -> pd.DataFrame:
 
 
 def inverse_ttc(results: pd.DataFrame) -> pd.Series:
-    """``1/t*`` per run (1/s): 0 without collision (``t* = ∞``), ``inf`` for a collision at the
-    cut-in instant (``t* = 0``, as in :func:`analysis.stochastic.inverse_ttc`), NaN for a failed run."""
+    """``1/t*`` per run (1/s) by :func:`analysis.outcome.inverse_ttc`: 0 without collision
+    (``t* = ∞``), ``inf`` for a collision at the cut-in instant (``t* = 0``), NaN for a failed run."""
     ttc = pd.to_numeric(results["ttc"], errors="coerce").astype(float)
-    collision = results["collision"].astype("boolean")
-    with np.errstate(divide="ignore"):
-        value = pd.Series(np.where(ttc.notna(), 1.0 / ttc.to_numpy(), 0.0), index=results.index)
-    value[~collision.fillna(False).astype(bool)] = 0.0
+    collision = results["collision"].astype("boolean").fillna(False).astype(bool)
+    value = pd.Series(outcome_inverse_ttc(ttc.where(collision).to_numpy()), index=results.index)
     value[results["status"] != "ok"] = np.nan
     return value
 

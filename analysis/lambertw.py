@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import lambertw as _scalar_lambertw
 
-from acc_controller.validation import ParameterError
+from acc_controller.validation import ParameterError, require_delay
 
 __all__ = [
     "LambertWError",
@@ -47,7 +47,6 @@ __all__ = [
     "branch_index",
     "solve_branch",
     "solve_branch_rank_one",
-    "require_delay",
 ]
 
 #: Default acceptance bound on ``‖S - A - Ad e^{-Sθ}‖_F`` (absolute).
@@ -149,16 +148,6 @@ class BranchSolution:
 
 
 # ----------------------------------------------------------------------------- small tools
-
-
-def require_delay(delay: object) -> float:
-    """Return the delay θ as a float if it is finite and ``>= 0`` (s)."""
-    if isinstance(delay, bool) or not isinstance(delay, (int, float, np.floating, np.integer)):
-        raise ParameterError(f"delay must be a number of seconds, got {delay!r}")
-    delay = float(delay)
-    if not (np.isfinite(delay) and delay >= 0):
-        raise ParameterError(f"delay must be >= 0 s and finite, got {delay!r}")
-    return delay
 
 
 def batched_expm(X: np.ndarray) -> np.ndarray:

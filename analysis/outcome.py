@@ -3,6 +3,10 @@
 ``gap`` is the bumper-to-bumper distance from the follower to the cut-in
 vehicle: front-to-front spacing minus the cut-in vehicle's length ``l'``. The
 measures are taken over paper time ``t > 0`` (after the cut-in).
+
+The two rules every report of an outcome shares are defined here once:
+:func:`inverse_ttc` (the study's ``1/t*``) and :func:`finite_or_none` (a
+measure as JSON, which has no NaN or infinity).
 """
 
 from __future__ import annotations
@@ -10,7 +14,46 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["CutInOutcome"]
+import numpy as np
+
+__all__ = ["CutInOutcome", "inverse_ttc", "finite_or_none"]
+
+
+def inverse_ttc(ttc: np.ndarray) -> np.ndarray:
+    """``1/t*`` (1/s) with 0 for no collision (NaN TTC) and ``inf`` for a collision at t = 0.
+
+    Parameters
+    ----------
+    ttc : array_like
+        Times to collision t* (s after the cut-in), NaN where there is no collision.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``1/t*``, of the shape of ``ttc``.
+
+    Examples
+    --------
+    >>> inverse_ttc([2.0, float("nan"), 0.0]).tolist()
+    [0.5, 0.0, inf]
+    """
+    ttc = np.asarray(ttc, dtype=float)
+    with np.errstate(divide="ignore"):
+        return np.where(np.isnan(ttc), 0.0, 1.0 / ttc)
+
+
+def finite_or_none(value: object) -> float | None:
+    """``value`` as a float, or ``None`` when it is ``None``, NaN or infinite (strict JSON).
+
+    Examples
+    --------
+    >>> finite_or_none(np.float64(1.5)), finite_or_none(float("nan")), finite_or_none(None)
+    (1.5, None, None)
+    """
+    if value is None:
+        return None
+    value = float(value)
+    return value if math.isfinite(value) else None
 
 
 @dataclass(frozen=True)
@@ -44,7 +87,7 @@ class CutInOutcome:
         return {
             "engine": self.engine,
             "collision": bool(self.collision),
-            "ttc": None if self.ttc is None or not math.isfinite(self.ttc) else float(self.ttc),
+            "ttc": finite_or_none(self.ttc),
             "min_gap": float(self.min_gap),
             "t_min_gap": float(self.t_min_gap),
         }
@@ -52,6 +95,4 @@ class CutInOutcome:
     @property
     def inverse_ttc(self) -> float:
         """1/t* (1/s), 0 when there is no collision, ``inf`` for a collision at the cut-in instant."""
-        if self.ttc is None:
-            return 0.0
-        return math.inf if self.ttc == 0 else 1.0 / self.ttc
+        return float(inverse_ttc(math.nan if self.ttc is None else self.ttc))

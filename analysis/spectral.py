@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
+from acc_controller.validation import require_delay
 from analysis.acc_dde import delay_system, quasi_polynomial
-from analysis.lambertw import require_delay
 
 __all__ = [
     "CharacteristicRoots",

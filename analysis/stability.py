@@ -20,9 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue, stable_without_delay
-from acc_controller.validation import ParameterError
+from acc_controller.validation import ParameterError, require_delay
 from analysis.acc_dde import delay_system
-from analysis.lambertw import BranchSolution, branch_index, require_delay, solve_branch_rank_one
+from analysis.lambertw import BranchSolution, branch_index, solve_branch_rank_one
 from analysis.spectral import CharacteristicRoots, acc_characteristic_roots
 
 __all__ = [
@@ -130,16 +130,17 @@ class LambertWStability(StabilityResult):
         The branches used.
     solutions : tuple of BranchSolution
         One per branch.
-    branch_of_rightmost : numpy.ndarray
-        Int, shape ``(M,)``: the branch whose ``S_k`` holds ``rightmost_root``
-        (the first in ``branches`` order when several do); -999 when none.
+    branch_of_rightmost : tuple of (int or None)
+        Per set (length M): the branch whose ``S_k`` holds ``rightmost_root``
+        (the first in ``branches`` order when several do); ``None`` when no
+        branch holds it (every branch failed).
     max_residual : numpy.ndarray
         Largest ``‖S_k - A - BK e^{-S_k θ}‖_F`` over the solved branches, shape ``(M,)``.
     """
 
     branches: tuple[int, ...] = ()
     solutions: tuple[BranchSolution, ...] = field(default=(), repr=False)
-    branch_of_rightmost: np.ndarray = field(default=None, repr=False)
+    branch_of_rightmost: tuple[int | None, ...] = field(default=(), repr=False)
     max_residual: np.ndarray = field(default=None, repr=False)
 
 
@@ -336,7 +337,7 @@ def stability_lambertw(
     --------
     >>> from acc_controller.parameters import EXAMPLE_CONTROLLER
     >>> r = stability_lambertw(ParameterCatalogue.from_params(EXAMPLE_CONTROLLER), 0.3)
-    >>> bool(r.stable[0]), round(float(r.rightmost_real[0]), 4), int(r.branch_of_rightmost[0])
+    >>> bool(r.stable[0]), round(float(r.rightmost_real[0]), 4), r.branch_of_rightmost[0]
     (True, -0.2335, 0)
     """
     delay = require_delay(delay)
@@ -350,12 +351,13 @@ def stability_lambertw(
     )
     eig = np.concatenate([s.eigenvalues for s in solutions], axis=-1)
     sigma, root = _rightmost(eig)
-    owner = np.full(len(catalogue), -999)
+    owner: list[int | None] = [None] * len(catalogue)
     for s in reversed(solutions):
         holds = (np.abs(s.eigenvalues - root[:, None]) <= 1e-9 * (1 + np.abs(root[:, None]))) | (
             np.abs(s.eigenvalues - np.conj(root[:, None])) <= 1e-9 * (1 + np.abs(root[:, None]))
         )
-        owner = np.where(holds.any(axis=-1), s.branch, owner)
+        for i in np.flatnonzero(holds.any(axis=-1)):
+            owner[i] = int(s.branch)
     complete = np.all([s.success for s in solutions], axis=0)
     notes = []
     for i in range(len(catalogue)):
@@ -374,7 +376,7 @@ def stability_lambertw(
         note=tuple(notes),
         branches=branches,
         solutions=solutions,
-        branch_of_rightmost=owner,
+        branch_of_rightmost=tuple(owner),
         max_residual=max_residual,
     )
 

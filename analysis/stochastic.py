@@ -23,16 +23,10 @@ import numpy as np
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import SensingParams
 from analysis.exact import CatalogueOutcomes, evaluate_catalogue
+from analysis.outcome import inverse_ttc
 from sumo_scenarios.scenario import Scenario
 
 __all__ = ["StochasticMeasures", "stochastic_measures", "inverse_ttc"]
-
-
-def inverse_ttc(ttc: np.ndarray) -> np.ndarray:
-    """``1/t*`` (1/s) with 0 for no collision (NaN TTC) and ``inf`` for a collision at t = 0."""
-    ttc = np.asarray(ttc, dtype=float)
-    with np.errstate(divide="ignore"):
-        return np.where(np.isnan(ttc), 0.0, 1.0 / ttc)
 
 
 @dataclass(frozen=True)

@@ -32,10 +32,33 @@ from analysis.kernel import KernelTable
 from analysis.roots import bracketed_newton
 from analysis.tracks import Track
 
-__all__ = ["CaseGroup", "GroupSolution", "solve_group", "forcing_breakpoints"]
+__all__ = [
+    "CaseGroup",
+    "GroupSolution",
+    "solve_group",
+    "forcing_breakpoints",
+    "Y0",
+    "C2",
+    "C1",
+    "C0",
+    "N_COEFFICIENTS",
+]
 
 #: Times closer than this (s) count as the same breakpoint.
 SNAP = 1e-11
+
+# Layout of the last axis of :attr:`GroupSolution.coefficients`, one weight per column of the
+# kernel's fundamental matrix ``Ŷ = [G | R_2 | R_1 | R_0]`` (:mod:`analysis.kernel`):
+#: Columns of ``G``: the initial state ``y0 = [p_f, v_f, a_f]`` (first breakpoint only).
+Y0 = slice(0, 3)
+#: Column of ``R_2``: weighted by the jump ``Δf''`` of the input's second derivative.
+C2 = 3
+#: Column of ``R_1``: weighted by the jump ``Δf'`` of the input's slope.
+C1 = 4
+#: Column of ``R_0``: weighted by the jump ``Δf`` of the input itself.
+C0 = 5
+#: Length of the coefficient axis.
+N_COEFFICIENTS = 6
 
 
 @dataclass(frozen=True)
@@ -100,7 +123,11 @@ class GroupSolution:
     breakpoints : numpy.ndarray
         β, shape ``(B,)``.
     coefficients : numpy.ndarray
-        ``[y0, c2, c1, c0]`` per breakpoint, shape ``(M, G, B, 6)``.
+        Weights of the kernel's columns per breakpoint, shape ``(M, G, B, 6)``:
+        ``[..., Y0]`` the initial state (at the first breakpoint), ``[..., C2]``,
+        ``[..., C1]``, ``[..., C0]`` the jumps ``Δf''``, ``Δf'``, ``Δf`` of the
+        input weighting ``R_2``, ``R_1``, ``R_0`` (see :data:`Y0`, :data:`C2`,
+        :data:`C1`, :data:`C0`).
     switch_state : numpy.ndarray or None
         ``max-braking``: follower state at the switch, shape ``(M, G, 3)``.
     stop_time : numpy.ndarray or None
@@ -338,11 +365,11 @@ def solve_group(catalogue: ParameterCatalogue, kernel: KernelTable, group: CaseG
     jumps = right - left
     jumps[:, :, 0] = right[:, :, 0]  # nothing acts before t_start
     n_sets, n_cases = len(catalogue), group.size
-    coefficients = np.zeros((n_sets, n_cases, breakpoints.size, 6))
-    coefficients[:, :, 0, 1] = v_f0[None, :]  # y0 = [0, v_f0, 0]
-    coefficients[:, :, :, 3] = jumps[..., 2]  # R_2 weight: Δf''
-    coefficients[:, :, :, 4] = jumps[..., 1]  # R_1 weight: Δf'
-    coefficients[:, :, :, 5] = jumps[..., 0]  # R_0 weight: Δf
+    coefficients = np.zeros((n_sets, n_cases, breakpoints.size, N_COEFFICIENTS))
+    coefficients[:, :, 0, Y0][..., 1] = v_f0[None, :]  # y0 = [p_f, v_f, a_f] = [0, v_f0, 0]
+    coefficients[:, :, :, C2] = jumps[..., 2]  # jumps are [Δf, Δf', Δf''] (see _forcing)
+    coefficients[:, :, :, C1] = jumps[..., 1]
+    coefficients[:, :, :, C0] = jumps[..., 0]
     solution = GroupSolution(kernel, group, catalogue, breakpoints, coefficients, None, None)
     if group.mode != "max-braking":
         return solution

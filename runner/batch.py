@@ -50,6 +50,7 @@ from typing import Any, Protocol
 
 import pandas as pd
 
+from analysis.outcome import finite_or_none
 from runner.batch_store import ResultsFolder, results_schema
 from runner.batch_tasks import (
     RunRequest,
@@ -475,22 +476,15 @@ def _row(run: RunSpec, out: dict[str, Any], version: str) -> dict[str, Any]:
         "engine": run.engine,
         **run.inputs,
         "collision": bool(out["collision"]) if ok else None,
-        "ttc": _float_or_none(out.get("ttc")) if ok else None,
-        "min_gap": _float_or_none(out.get("min_gap")) if ok else None,
-        "t_min_gap": _float_or_none(out.get("t_min_gap")) if ok else None,
+        "ttc": finite_or_none(out.get("ttc")) if ok else None,
+        "min_gap": finite_or_none(out.get("min_gap")) if ok else None,
+        "t_min_gap": finite_or_none(out.get("t_min_gap")) if ok else None,
         "status": "ok" if ok else "failed",
         "error": None if ok else str(out.get("error") or "unknown error"),
-        "wall_time_s": _float_or_none(out.get("wall_time_s")),
+        "wall_time_s": finite_or_none(out.get("wall_time_s")),
         "software_version": version,
         "sumo_version": out.get("sumo_version"),
     }
-
-
-def _float_or_none(value: Any) -> float | None:
-    if value is None:
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 def _failed(run: RunSpec, error: str) -> dict[str, Any]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -35,6 +35,7 @@ from sumo_scenarios.scenario import Manoeuvre, Scenario, TimeGrid
 __all__ = [
     "ScenarioError",
     "SCENARIO_KEYS",
+    "SECTION_TYPES",
     "example_names",
     "resolve_scenario_path",
     "load_scenario",
@@ -52,26 +53,35 @@ class ScenarioError(ValueError):
     """A scenario file, an override or a catalogue is invalid."""
 
 
-#: Every key a scenario file may hold, per section, with the constructor field it feeds.
-SCENARIO_KEYS: dict[str, dict[str, str]] = {
-    "time": {"start": "start", "end": "end", "step": "step"},
-    "follower": {"speed": "follower_speed"},
-    "leader": {
-        "spacing_deviation": "spacing_deviation",
-        "speed_difference": "speed_difference",
-        "accel": "accel",
-    },
-    "cutin": {
-        "spacing_deviation": "spacing_deviation",
-        "speed_difference": "speed_difference",
-        "accel": "accel",
-        "lane_change": "lane_change",
-    },
-    "controller": {k: k for k in ("ks", "kv", "ka", "time_gap", "standstill", "lag")},
-    "sensing": {k: k for k in ("delay", "anticipation", "prediction_accuracy")},
-    "response": {"mode": "mode", "max_braking": "max_braking"},
-    "vehicle": {"length": "length"},
+#: The object each section of a scenario file builds (``None``: the section sets
+#: :class:`~sumo_scenarios.scenario.Scenario`'s own fields), in the file's order.
+SECTION_TYPES: dict[str, type | None] = {
+    "time": TimeGrid,
+    "follower": None,
+    "leader": Manoeuvre,
+    "cutin": Manoeuvre,
+    "controller": ControllerParams,
+    "sensing": SensingParams,
+    "response": ResponseParams,
+    "vehicle": VehicleParams,
 }
+#: Fields of a section's object that its file section does not hold: the original leader changes no lane.
+_LEFT_OUT = {"leader": ("lane_change",)}
+#: Keys of the ``follower`` section and the :class:`Scenario` fields they set.
+_FOLLOWER_KEYS = {"speed": "follower_speed"}
+
+
+def _section_keys(section: str) -> dict[str, str]:
+    """The keys of one section and the constructor field each feeds, from the dataclass."""
+    cls = SECTION_TYPES[section]
+    if cls is None:
+        return dict(_FOLLOWER_KEYS)
+    return {f.name: f.name for f in fields(cls) if f.name not in _LEFT_OUT.get(section, ())}
+
+
+#: Every key a scenario file may hold, per section, with the constructor field it feeds
+#: (derived from the dataclasses of :data:`SECTION_TYPES`).
+SCENARIO_KEYS: dict[str, dict[str, str]] = {section: _section_keys(section) for section in SECTION_TYPES}
 _TOP_LEVEL = ("name",)
 
 
@@ -156,30 +166,20 @@ def scenario_from_dict(data: dict[str, Any], default_name: str = "scenario") -> 
         except ParameterError as exc:
             raise ScenarioError(f"{section}.{exc}") from None
 
-    time = build("time", TimeGrid)
-    leader = build("leader", Manoeuvre)
-    cutin = build("cutin", Manoeuvre)
     if "controller" in data:
         defaults = Scenario().controller
         merged = {k: getattr(defaults, k) for k in SCENARIO_KEYS["controller"]}
         merged.update(sections["controller"])
         sections["controller"] = merged
-        controller = build("controller", ControllerParams)
-    else:
-        controller = Scenario().controller
-    sensing = build("sensing", SensingParams)
-    response = build("response", ResponseParams)
-    vehicle = build("vehicle", VehicleParams)
+    built = {
+        section: build(section, cls)
+        for section, cls in SECTION_TYPES.items()
+        if cls is not None and (section != "controller" or "controller" in data)
+    }
     try:
         return Scenario(
             name=name,
-            time=time,
-            leader=leader,
-            cutin=cutin,
-            controller=controller,
-            sensing=sensing,
-            response=response,
-            vehicle=vehicle,
+            **built,
             **sections["follower"],
         )
     except ParameterError as exc:
@@ -191,27 +191,18 @@ def scenario_from_dict(data: dict[str, Any], default_name: str = "scenario") -> 
 
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     """The scenario as a nested dict with the file's shape (round-trips through TOML)."""
-    s = scenario
-    return {
-        "name": s.name,
-        "time": {"start": s.time.start, "end": s.time.end, "step": s.time.step},
-        "follower": {"speed": s.follower_speed},
-        "leader": {
-            "spacing_deviation": s.leader.spacing_deviation,
-            "speed_difference": s.leader.speed_difference,
-            "accel": [list(p) for p in s.leader.accel],
-        },
-        "cutin": {
-            "spacing_deviation": s.cutin.spacing_deviation,
-            "speed_difference": s.cutin.speed_difference,
-            "accel": [list(p) for p in s.cutin.accel],
-            "lane_change": s.cutin.lane_change,
-        },
-        "controller": {k: getattr(s.controller, k) for k in SCENARIO_KEYS["controller"]},
-        "sensing": {k: getattr(s.sensing, k) for k in SCENARIO_KEYS["sensing"]},
-        "response": {"mode": s.response.mode, "max_braking": s.response.max_braking},
-        "vehicle": {"length": s.vehicle.length},
-    }
+    data: dict[str, Any] = {"name": scenario.name}
+    for section, keys in SCENARIO_KEYS.items():
+        owner = scenario if SECTION_TYPES[section] is None else getattr(scenario, section)
+        data[section] = {key: _file_value(getattr(owner, name)) for key, name in keys.items()}
+    return data
+
+
+def _file_value(value: Any) -> Any:
+    """A field's value as the file holds it: an acceleration profile as a list of pairs."""
+    if isinstance(value, tuple):
+        return [list(piece) for piece in value]
+    return value
 
 
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:

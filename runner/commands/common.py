@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
 
+from analysis.outcome import finite_or_none
 from sumo_scenarios.files import example_names, load_scenario, parse_overrides
 from sumo_scenarios.scenario import Scenario
 
@@ -121,8 +121,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 def json_ready(value: Any) -> Any:
     """``value`` with non-finite floats as ``None`` (strict JSON), containers walked."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
+    if isinstance(value, float):
+        return finite_or_none(value)
     if isinstance(value, dict):
         return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.outcome import finite_or_none
 from runner.commands.common import print_json
 
 __all__ = ["add_parser", "run"]
@@ -58,11 +59,6 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _num(x) -> float | None:
-    x = float(x)
-    return x if np.isfinite(x) else None
-
-
 def _root(z) -> dict | None:
     z = complex(z)
     return {"re": z.real, "im": z.imag} if np.isfinite(z) else None
@@ -70,8 +66,7 @@ def _root(z) -> dict | None:
 
 def run(args: argparse.Namespace) -> int:
     """Run ``stability``."""
-    from acc_controller.validation import ParameterError
-    from analysis.lambertw import require_delay
+    from acc_controller.validation import ParameterError, require_delay
     from analysis.stability import (
         compare_at,
         delay_margin,
@@ -110,24 +105,24 @@ def run(args: argparse.Namespace) -> int:
         entry = {
             "index": i,
             "stable": verdict[i],
-            "rightmost_real": _num(main.rightmost_real[i]),
+            "rightmost_real": finite_or_none(main.rightmost_real[i]),
             "rightmost_root": _root(main.rightmost_root[i]),
-            "delay_margin": _num(margin.margin[i]),
-            "crossing_frequency": _num(margin.crossing_frequency[i]),
+            "delay_margin": finite_or_none(margin.margin[i]),
+            "crossing_frequency": finite_or_none(margin.crossing_frequency[i]),
         }
         if sp is not None:
             entry["spectral"] = {
                 "stable": sp_verdict[i],
-                "rightmost_real": _num(sp.rightmost_real[i]),
+                "rightmost_real": finite_or_none(sp.rightmost_real[i]),
                 "n_right_half_plane": int(sp.n_right_half_plane[i]),
                 "complete": bool(sp.complete[i]),
             }
         if lw is not None:
             entry["lambertw"] = {
                 "stable": lw_verdict[i],
-                "rightmost_real": _num(lw.rightmost_real[i]),
-                "branch": int(lw.branch_of_rightmost[i]) if lw.branch_of_rightmost[i] != -999 else None,
-                "max_residual": _num(lw.max_residual[i]),
+                "rightmost_real": finite_or_none(lw.rightmost_real[i]),
+                "branch": lw.branch_of_rightmost[i],
+                "max_residual": finite_or_none(lw.max_residual[i]),
                 "complete": bool(lw.complete[i]),
                 "note": lw.note[i],
             }
@@ -156,12 +151,12 @@ def run(args: argparse.Namespace) -> int:
         )
     elif lw is not None:
         out["max_lambertw_residual"] = (
-            _num(np.nanmax(lw.max_residual)) if np.isfinite(lw.max_residual).any() else None
+            finite_or_none(np.nanmax(lw.max_residual)) if np.isfinite(lw.max_residual).any() else None
         )
         out["n_lambertw_incomplete"] = int((~lw.complete).sum())
     finite = margin.margin[np.isfinite(margin.margin)]
-    out["delay_margin_min"] = _num(finite.min()) if finite.size else None
-    out["delay_margin_median"] = _num(np.median(margin.margin))
+    out["delay_margin_min"] = finite_or_none(finite.min()) if finite.size else None
+    out["delay_margin_median"] = finite_or_none(np.median(margin.margin))
     out["sets"] = sets
 
     if plot is not None:
