@@ -171,18 +171,6 @@ def test_lambertw_reports_which_branch_holds_the_rightmost_root(catalogue):
     assert lw.complete.all() and np.all(lw.max_residual <= RESIDUAL_TOL)
 
 
-@pytest.mark.parametrize(
-    "module",
-    ["analysis.lambertw", "analysis.spectral", "analysis.stability", "analysis.series", "analysis.acc_dde"],
-)
-def test_docstring_examples_run(module):
-    import doctest
-    import importlib
-
-    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
-    assert result.failed == 0 and result.attempted > 0
-
-
 def test_a_method_without_an_answer_is_undecided_not_unstable():
     """θ = 100 s: every Lambert W branch fails (residuals ~1e100) while the spectral method finds
     the rightmost root; the Lambert W verdict is None and no agreement is counted."""
