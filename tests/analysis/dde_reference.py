@@ -16,7 +16,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from analysis.tracks import Track
+from analysis.tracks import Track, scenario_tracks, timing_of
 
 
 def solve_reference(
@@ -120,3 +120,20 @@ def solve_reference(
         y = sol.y[:, -1]
         a = b
     return follower
+
+
+def reference_min_gap(scenario, n_points: int = 2501) -> float:
+    """Minimum gap (m) over t > 0 of :func:`solve_reference` for ``scenario``, on a uniform grid.
+
+    The default grid of ``time.end`` = 5 s has a 2 ms spacing; a minimum between grid points is
+    missed by at most ``max|closing speed|·1 ms``, so callers treat gaps within 1 cm of 0 as
+    undecided.
+    """
+    leader, cutin = scenario_tracks(scenario)
+    follower = solve_reference(
+        scenario.controller, scenario.follower_speed, leader, cutin, **timing_of(scenario)
+    )
+    times = np.linspace(1e-9, scenario.time.end, n_points)
+    cutin_position = cutin.state(times)[0]
+    follower_position = np.array([follower(t)[0] for t in times])
+    return float((cutin_position - follower_position - scenario.vehicle.length).min())

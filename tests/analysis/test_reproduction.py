@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
 
 import numpy as np
@@ -9,9 +10,8 @@ import pytest
 
 from acc_controller.validation import ParameterError
 from analysis.reproduction import RESPONSES, ReproductionPlan, collision_curves, headline_table, severity_map
-from analysis.tracks import scenario_tracks, timing_of
 from sumo_scenarios.files import load_catalogue, load_scenario
-from tests.analysis.dde_reference import solve_reference
+from tests.analysis.dde_reference import reference_min_gap
 
 #: Six sets of the shipped catalogue and the grids the headline needs, nothing more.
 PLAN = ReproductionPlan(
@@ -24,9 +24,13 @@ PLAN = ReproductionPlan(
 )
 
 
+#: The six sets, loaded once for the fixtures and the cached reference verdicts.
+SETS = load_catalogue().subset(slice(0, 6))
+
+
 @pytest.fixture(scope="module")
 def catalogue():
-    return load_catalogue().subset(slice(0, 6))
+    return SETS
 
 
 @pytest.fixture(scope="module")
@@ -34,16 +38,29 @@ def curves(catalogue):
     return collision_curves(load_scenario("aggressive"), catalogue, PLAN)
 
 
-def _reference_min_gap(scenario) -> float:
-    """Minimum gap (m) over t > 0 of the solve_ivp method of steps, on a 2 ms grid."""
-    leader, cutin = scenario_tracks(scenario)
-    follower = solve_reference(
-        scenario.controller, scenario.follower_speed, leader, cutin, **timing_of(scenario)
+@functools.cache
+def _reference_collides(response_index: int, delay: float, anticipation: float, m: int) -> bool:
+    """Whether set ``m`` collides in the aggressive cut-in by the solve_ivp reference
+    (tests/analysis/dde_reference.py, no engine code). Sets within 1 cm of the threshold would
+    make the 2 ms grid's verdict ambiguous; this asserts there are none."""
+    _, response = RESPONSES[response_index]
+    base = load_scenario("aggressive")
+    case = replace(
+        base,
+        controller=SETS.params(m),
+        sensing=replace(base.sensing, delay=delay, anticipation=anticipation),
+        response=response,
     )
-    times = np.linspace(1e-9, scenario.time.end, 2501)
-    cutin_position = cutin.state(times)[0]
-    follower_position = np.array([follower(t)[0] for t in times])
-    return float((cutin_position - follower_position - scenario.vehicle.length).min())
+    gap = reference_min_gap(case)
+    assert abs(gap) > 0.01, f"set {m} is borderline ({gap:.4f} m)"
+    return gap < 0
+
+
+def _reference_probability(response_index: int, delay: float, anticipation: float) -> float:
+    """Share of the six sets that collide by the solve_ivp reference."""
+    return float(
+        np.mean([_reference_collides(response_index, delay, anticipation, m) for m in range(len(SETS))])
+    )
 
 
 @pytest.mark.parametrize("response_index", [0, 1])
@@ -54,42 +71,46 @@ def test_collision_probability_equals_the_solve_ivp_verdicts(
     """Collision probability = share of sets whose solve_ivp trajectory (tests/analysis/dde_reference.py,
     no engine code) brings the gap below 0. Sets within 1 cm of the threshold would make the
     2 ms grid's verdict ambiguous; the test asserts there are none."""
-    label, response = RESPONSES[response_index]
-    base = load_scenario("aggressive")
-    verdicts = []
-    for m in range(len(catalogue)):
-        case = replace(
-            base,
-            controller=catalogue.params(m),
-            sensing=replace(base.sensing, delay=delay, anticipation=anticipation),
-            response=response,
-        )
-        gap = _reference_min_gap(case)
-        assert abs(gap) > 0.01, f"set {m} is borderline ({gap:.4f} m)"
-        verdicts.append(gap < 0)
+    label, _ = RESPONSES[response_index]
     row = curves[
         (curves.response == label)
         & np.isclose(curves.delay_s, delay)
         & np.isclose(curves.anticipation_s, anticipation)
     ]
     assert len(row) == 1
-    assert row.collision_probability.iloc[0] == pytest.approx(np.mean(verdicts), abs=1e-12)
+    assert row.collision_probability.iloc[0] == pytest.approx(
+        _reference_probability(response_index, delay, anticipation), abs=1e-12
+    )
 
 
-def test_headline_has_every_case_and_the_study_claims(curves):
-    headline = headline_table(curves)
-    assert len(headline) == 5 * len(RESPONSES)
-    at_2 = headline[np.isclose(headline.anticipation_s, 2.0)]
-    assert set(at_2.study_reports) == {"safe"} and (at_2.study_collision_probability == 0).all()
-    # The relative change is computed against φ = 0 at the same delay, from the same table.
-    for _, row in headline[np.isclose(headline.anticipation_s, 0.6)].iterrows():
-        plain = headline[
-            (headline.response == row.response)
-            & np.isclose(headline.delay_s, 0.3)
-            & (headline.anticipation_s == 0)
-        ].collision_probability.iloc[0]
-        if plain > 0:
-            assert row.change_vs_no_anticipation == pytest.approx((row.collision_probability - plain) / plain)
+#: The study's headline cases (θ, φ) in s, as the table lists them.
+HEADLINE = [(0.0, 0.0), (0.1, 0.0), (0.3, 0.0), (0.3, 0.6), (0.3, 2.0)]
+
+
+@pytest.mark.parametrize("response_index", range(len(RESPONSES)))
+def test_headline_rows_equal_the_solve_ivp_shares(curves, response_index):
+    """Every headline value is the share of the six sets that collide by the solve_ivp reference
+    (φ = 2 s solved as given: the reference knows nothing of the 1.3 s rule), and the relative
+    change against φ = 0 is recomputed from those shares. Exact equality: both are counts of six."""
+    label, _ = RESPONSES[response_index]
+    rows = headline_table(curves)
+    rows = rows[rows.response == label]
+    assert [(r.delay_s, r.anticipation_s) for r in rows.itertuples()] == HEADLINE
+    plain = _reference_probability(response_index, 0.3, 0.0)
+    # Some of the six sets collide at θ = 0.3 s, φ = 0 under every response: the change is defined.
+    assert plain > 0
+    for row in rows.itertuples():
+        expected = _reference_probability(response_index, row.delay_s, row.anticipation_s)
+        assert row.collision_probability == pytest.approx(expected, abs=1e-12), (
+            row.delay_s,
+            row.anticipation_s,
+        )
+    changes = rows[rows.anticipation_s > 0]
+    expected_changes = [
+        (_reference_probability(response_index, d, a) - plain) / plain for d, a in HEADLINE[3:]
+    ]
+    assert changes.change_vs_no_anticipation.tolist() == pytest.approx(expected_changes, abs=1e-12)
+    assert rows[rows.anticipation_s == 0].change_vs_no_anticipation.isna().all()
 
 
 def test_prediction_accuracy_mixes_anticipated_and_unanticipated(catalogue, curves):

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
+import numpy as np
 import pandas as pd
 import pytest
 
+from analysis.reproduction import RESPONSES
 from runner.cli import main
 from runner.commands.reproduce import FILES
+from sumo_scenarios.files import load_catalogue, load_scenario
+from tests.analysis.dde_reference import reference_min_gap
 
 CATALOGUE = (
     "ks,kv,ka,lag,time_gap,standstill\n"
@@ -16,6 +21,9 @@ CATALOGUE = (
     "0.10,0.30,-1.00,0.50,1.00,5.00\n"
     "0.40,0.90,-0.50,0.30,1.40,8.00\n"
 )
+
+#: The headline cases (θ, φ) in s, the printed table's columns in order.
+HEADLINE = [(0.0, 0.0), (0.1, 0.0), (0.3, 0.0), (0.3, 0.6), (0.3, 2.0)]
 
 
 @pytest.fixture(scope="module")
@@ -47,12 +55,51 @@ def test_quick_writes_every_file_and_a_consistent_summary(reproduced, capsys):
     assert "curves:" in stderr  # progress
 
 
-def test_readable_table_names_the_study(reproduced, capsys):
+def _printed_cells(stdout: str, labels: list[str]) -> dict[str, list[str]]:
+    """The printed table's cells per response: the line after the label, cut in 18-character columns."""
+    lines = {line[:22].strip(): line[22:] for line in stdout.splitlines()}
+    return {
+        label: [lines[label][i : i + 18].strip() for i in range(0, len(lines[label]), 18)] for label in labels
+    }
+
+
+def test_printed_table_recomputed_from_curves_csv_and_solve_ivp(reproduced, capsys):
+    """The printed probabilities are curves.csv's values at the headline cases, the bracketed
+    changes are recomputed from those values, and the θ = 0.3 s, φ = 0 column is the share of
+    the three sets that collide by the solve_ivp reference (tests/analysis/dde_reference.py)."""
     folder, params = reproduced
-    code = main(["reproduce", "--quick", "--out", str(folder / "text"), "--params", str(params)])
+    out = folder / "text"
+    code = main(["reproduce", "--quick", "--out", str(out), "--params", str(params)])
     stdout, _ = capsys.readouterr()
     assert code == 0
-    assert "study reports" in stdout and "up to ~0.8" in stdout and "-91 %" in stdout
+    curves = pd.read_csv(out / "curves.csv")
+    labels = [label for label, _ in RESPONSES]
+    cells = _printed_cells(stdout, labels)
+    sets = load_catalogue(params)
+    base = load_scenario("aggressive")
+    for index, label in enumerate(labels):
+        mine = curves[curves.response == label]
+
+        def value(delay, anticipation, mine=mine):
+            row = mine[np.isclose(mine.delay_s, delay) & np.isclose(mine.anticipation_s, anticipation)]
+            return float(row.collision_probability.drop_duplicates().item())
+
+        plain = value(0.3, 0.0)
+        assert plain > 0  # some of the three sets collide at θ = 0.3 s, φ = 0: the changes are defined
+        expected = [f"{value(d, a):.3f}" for d, a in HEADLINE]
+        expected[3:] = [
+            f"{value(d, a):.3f} ({100 * (value(d, a) - plain) / plain:+.0f} %)" for d, a in HEADLINE[3:]
+        ]
+        assert cells[label] == expected
+        _, response = RESPONSES[index]
+        gaps = np.array(
+            [
+                reference_min_gap(replace(base, controller=sets.params(m), response=response))
+                for m in range(len(sets))
+            ]
+        )
+        assert np.all(np.abs(gaps) > 0.01)  # within 1 cm the 2 ms grid's verdict would be ambiguous
+        assert plain == pytest.approx(np.mean(gaps < 0), abs=1e-12)
 
 
 @pytest.mark.parametrize(
