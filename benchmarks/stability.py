@@ -13,7 +13,7 @@ The 1,000 sets are drawn from the distribution of the shipped catalogue
 Each method is timed ``--repeat`` times (best reported; the machine is
 shared). Run: ``python benchmarks/stability.py [--sets 1000] [--delay 0.3] [--repeat 3]``.
 
-``--tables`` also prints the README's tables: the agreement of the two
+``--tables`` also prints the tables of docs/stability.md: the agreement of the two
 methods on the shipped catalogue (θ = 0..0.3 s, then longer delays with and
 without the delay continuation), and the series' spacing error against the
 exact engine as a function of the number of roots.
@@ -122,7 +122,9 @@ def main() -> None:
     parser.add_argument("--delay", type=float, default=0.3)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument(
-        "--tables", action="store_true", help="also print the README's agreement and series tables"
+        "--tables",
+        action="store_true",
+        help="also print the agreement and series tables of docs/stability.md",
     )
     args = parser.parse_args()
     catalogue = _make.make_catalogue(args.sets, SEED)

@@ -2,7 +2,7 @@
 
 The analytic engine is evaluated on SUMO's own steps, so every difference is
 the microsimulation's (discrete time, zero-order hold of the demand, delay
-interpolation, sampled minima); see README "Analytic vs microsim".
+interpolation, sampled minima); see README, Results, "Analytic against microsim".
 """
 
 from __future__ import annotations

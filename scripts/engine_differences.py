@@ -1,6 +1,6 @@
 """Measure what each modelling difference between the two engines costs in metres.
 
-Prints a Markdown table (pasted into README "Analytic vs microsim"). Each row
+Prints a Markdown table (pasted into README, Results, "Analytic against microsim"). Each row
 isolates one difference on the aggressive scenario (example parameters):
 
 * discrete time: SUMO holds the controller's demand over each step (zero-order

@@ -20,7 +20,7 @@ examples:
   cutin-acc report results/big
 
 The sweep file format, the results table and how to run a Dask cluster are
-described in README.md ("Batch sweeps").
+described in docs/batch.md.
 """
 
 #: Axes with more values than this are left out of the printed summary (see `cutin-acc report`).
@@ -54,7 +54,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--scheduler",
         metavar="ADDRESS",
-        help="run on a Dask distributed cluster, e.g. tcp://head-node:8786 (see README.md, section 'On a Dask cluster')",
+        help="run on a Dask distributed cluster, e.g. tcp://head-node:8786 (see docs/batch.md, section 'On a Dask cluster')",
     )
     parser.add_argument(
         "--resume",

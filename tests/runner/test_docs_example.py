@@ -1,17 +1,16 @@
-"""The plugin example of README.md (section "Plugin API") runs as written."""
+"""The plugin example of docs/plugin.md (the plugin's Python API) runs as written."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 
-DOC = Path(__file__).resolve().parents[2] / "README.md"
+DOC = Path(__file__).resolve().parents[2] / "docs" / "plugin.md"
 
 
 def test_plugin_example_runs(tmp_path, monkeypatch, capsys):
     text = DOC.read_text()
-    section = text[text.index("### Plugin API") :]
-    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
     monkeypatch.chdir(tmp_path)
     exec(compile(code, str(DOC), "exec"), {"__name__": "__doc_example__"})
     out = capsys.readouterr().out
