@@ -8,7 +8,7 @@ For M parameter sets with TTCs ``t*_m`` (``1/t* = 0`` without collision,
 * the collision probability ``#{m : collision} / M``.
 
 Anticipation relies on a prediction of the cut-in that is right with
-probability ``p`` (DESIGN.md §2): a fraction ``1 - p`` of events gets no
+probability ``p`` (docs/design.md §2.1): a fraction ``1 - p`` of events gets no
 anticipation. The measures are therefore the exact mixture
 ``p · (anticipated) + (1 - p) · (unanticipated, φ = 0)``, per event, computed
 from both outcomes of every set (no sampling).
@@ -23,16 +23,10 @@ import numpy as np
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import SensingParams
 from analysis.exact import CatalogueOutcomes, evaluate_catalogue
+from analysis.outcome import inverse_ttc
 from sumo_scenarios.scenario import Scenario
 
 __all__ = ["StochasticMeasures", "stochastic_measures", "inverse_ttc"]
-
-
-def inverse_ttc(ttc: np.ndarray) -> np.ndarray:
-    """``1/t*`` (1/s) with 0 for no collision (NaN TTC) and ``inf`` for a collision at t = 0."""
-    ttc = np.asarray(ttc, dtype=float)
-    with np.errstate(divide="ignore"):
-        return np.where(np.isnan(ttc), 0.0, 1.0 / ttc)
 
 
 @dataclass(frozen=True)
