@@ -38,8 +38,11 @@ STATE_COLUMNS = (
     "vehicle",
     "speed_mps",
     "accel_mps2",
+    "lane",
     "target",
     "spacing_m",
+    "target_speed_mps",
+    "cutins",
     "demand_mps2",
     "commanded_speed_mps",
     "set_speed_mps",
@@ -66,7 +69,14 @@ COLLISION_COLUMNS = (
     "spacing_m",
     "demand_mps2",
 )
-_STATE_DTYPES = {"vehicle": object, "target": object, "law": object, "road_set": object}
+_STATE_DTYPES = {
+    "vehicle": object,
+    "lane": object,
+    "target": object,
+    "cutins": np.int64,
+    "law": object,
+    "road_set": object,
+}
 
 
 def collision_role(collider_controlled: bool, victim_controlled: bool, kind: str, lane: str) -> str:
@@ -98,11 +108,14 @@ class PlugResult:
     states : pandas.DataFrame
         One row per recorded step and controlled vehicle (:data:`STATE_COLUMNS`),
         all quantities of the state SUMO labels ``time`` (s; its FCD output's
-        timestep): the vehicle's speed (m/s) and realised acceleration (m/s²),
-        the sensed vehicle (``""`` for none) and the front-to-front spacing to
-        it (m, NaN for none); then what the controller made of it: the demand
-        (m/s², from the readings θ earlier) and the speed commanded for the
-        next step (m/s).
+        timestep): the vehicle's speed (m/s) and realised acceleration (m/s²)
+        (the lag's state ``a_f``), its lane, the sensed vehicle (``""`` for
+        none), the spacing to it the law sees (m, NaN for none: front-to-front
+        with the profile, the measured gap plus its reference length l') and
+        its speed (m/s), the sensor's running count of cut-in events; then what
+        the controller made of it: the demand (m/s², from the readings θ
+        earlier), the speed commanded for the next step (m/s), the set speed
+        (m/s, ``inf`` for none), which law set the demand and ``road_set``.
     collisions : pandas.DataFrame
         SUMO's collisions (:data:`COLLISION_COLUMNS`), each once: the first step
         a pair (collider, victim) is reported, with that step's time (s, as
@@ -326,8 +339,11 @@ def run_plugged(
                 columns["vehicle"].append(np.asarray(ids, dtype=object))
                 columns["speed_mps"].append(speed)
                 columns["accel_mps2"].append(accel)
+                columns["lane"].append(_lanes(plugin, conn))
                 columns["target"].append(plugin.sensed_ids())
                 columns["spacing_m"].append(np.where(readings.target >= 0, readings.spacing, np.nan))
+                columns["target_speed_mps"].append(np.where(readings.target >= 0, readings.target_speed, np.nan))
+                columns["cutins"].append(readings.cutins.copy())
                 columns["demand_mps2"].append(plugin.controller.demand.copy())
                 columns["commanded_speed_mps"].append(commanded)
                 columns["set_speed_mps"].append(plugin.controller.desired_speed.copy())
@@ -398,6 +414,13 @@ def _law_names(controller) -> np.ndarray:
     if controller.limited.shape == (n,):
         names[controller.limited] = "bound"
     return names
+
+
+def _lanes(plugin, conn) -> np.ndarray:
+    """Lane ids of the controlled vehicles (the road watch's, read this step, or asked of SUMO)."""
+    if plugin.road is not None:
+        return np.asarray(plugin.road.lanes, dtype=object)
+    return np.asarray([conn.vehicle.getLaneID(v) for v in plugin.vehicle_ids], dtype=object)
 
 
 def _road_names(plugin, n: int) -> np.ndarray:
