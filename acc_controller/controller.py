@@ -124,7 +124,11 @@ _minimum = np.minimum.reduce
 
 
 def avoidance_demand(
-    room: np.ndarray, speed: np.ndarray, target_speed: np.ndarray, target_accel: np.ndarray
+    room: np.ndarray,
+    speed: np.ndarray,
+    target_speed: np.ndarray,
+    target_accel: np.ndarray,
+    lag: np.ndarray | float = 0.0,
 ) -> np.ndarray:
     """The constant deceleration (m/s², ``<= 0``) that keeps a follower behind a braking leader.
 
@@ -136,6 +140,9 @@ def avoidance_demand(
         Follower and leader speeds (m/s).
     target_accel : ndarray, shape (n,)
         Leader's acceleration (m/s²); a positive one is not counted on.
+    lag : float or ndarray, shape (n,)
+        Actuation lag T_L (s): a demand is realised about T_L late, which
+        costs ``(v_f - v_l)·T_L`` of room in (a) and ``v_f·T_L`` in (b).
 
     Returns
     -------
@@ -164,18 +171,21 @@ def avoidance_demand(
     array([-2.5])
     """
     room = np.asarray(room, dtype=float)
+    lag = np.asarray(lag, dtype=float)
     lead_accel = np.minimum(np.asarray(target_accel, dtype=float), 0.0)
     closing = np.maximum(speed - target_speed, 0.0)
     braking = lead_accel < 0
     with np.errstate(divide="ignore", invalid="ignore"):
         # (a) down to the leader's speed within the room while it keeps braking: only when closing in.
-        match = np.where(closing > 0, lead_accel - closing**2 / (2.0 * room), 0.0)
+        match_room = room - closing * lag
+        match = np.where(closing > 0, lead_accel - closing**2 / (2.0 * match_room), 0.0)
+        match = np.where(match_room > 0, match, -np.inf)
         # (b) the leader stops first (before the speeds would match, at 2·room/closing): stop
         # within the room plus its stopping distance.
         stop_time = np.where(braking, target_speed / np.where(braking, -lead_accel, 1.0), np.inf)
         match_time = np.where(closing > 0, 2.0 * room / closing, np.inf)
-        stop_room = room + np.where(braking, target_speed * stop_time / 2.0, 0.0)
-        stop = -(speed**2) / (2.0 * stop_room)
+        stop_room = room + np.where(braking, target_speed * stop_time / 2.0, 0.0) - speed * lag
+        stop = np.where(stop_room > 0, -(speed**2) / (2.0 * stop_room), -np.inf)
     demand = np.where(braking & (stop_time < match_time), stop, match)
     return np.where(room > 0, np.minimum(demand, 0.0), -np.inf)
 
@@ -506,6 +516,7 @@ class AccController:
                 delayed[:, _SPEED],
                 delayed[:, _TARGET_SPEED],
                 accel,
+                self._p["lag"],
             )
             # Only a deceleration the law would not reach on its own sets the demand: a small
             # requirement (a slowly braking leader far ahead) leaves the law alone.

@@ -409,6 +409,7 @@ class AccPlugin:
         lengths = np.array([vehicle.getLength(v) for v in ids], dtype=float)
         for v in ids:
             vehicle.setSpeedMode(v, SPEED_MODE)
+
         self.controller.add(
             np.maximum(speeds, 0.0),
             self._params_for(ids),
