@@ -1,12 +1,14 @@
 """Network profile in traffic: KPIs and wall time of the plugin beside SUMO alone, in one run.
 
 Runs a configuration (default: the generated corridor, :mod:`sumo_scenarios.corridor`, 20 simulated
-minutes at step 0.1 s, about 2,000 vehicles) three ways, alternating, ``--repeats`` times:
-SUMO alone (its own driver model on every vehicle), and ``cutin-acc``'s network ACC on a seeded
-30 % and on 100 % of the passenger cars. Prints per run the KPIs (arrivals, collisions, emergency
-stops, teleports, vehicles waiting over 60 s, mean travel time, the share of controlled
-vehicle-steps the ACC's own law set) and the wall-time ratio to SUMO alone (median of the paired
-repeats). Not a timed test: a shared machine only changes the ratios' spread.
+minutes at step 0.1 s, 6,000 vehicles/h offered: about 2,000 vehicles) five ways, alternating,
+``--repeats`` times: SUMO alone (its own driver model on every vehicle); SUMO's own ACC model
+(``carFollowModel="ACC"``) and ``cutin-acc``'s network ACC on the same seeded 30 % and on 100 %
+of the passenger cars. Prints per run the KPIs (arrivals, collisions, emergency stops,
+teleports, vehicles waiting over 60 s, mean travel time, the share of controlled vehicle-steps
+the ACC's own law set) and the wall-time ratios (whole ``run_plugged`` calls, medians of the
+paired repeats): to SUMO alone, and the plugin's to SUMO's ACC on the same vehicles (the
+issue's target: <= 2.0). Not a timed test: a shared machine only changes the ratios' spread.
 
     python benchmarks/traffic.py [--config CFG] [--end S] [--delay S] [--repeats N]
 """
@@ -30,12 +32,12 @@ from sumo_scenarios.corridor import corridor_config  # noqa: E402
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 
 
-def one(config: Path, penetration: float | None, delay: float, end: float | None):
+def one(config: Path, driver: str, penetration: float, delay: float, end: float | None):
     start = time.perf_counter()
     result = run_plugged(
         config,
         vclasses=("passenger",),
-        penetration=penetration if penetration is not None else 1.0,
+        penetration=penetration,
         seed=1,
         profile=NetworkProfile(),
         params=EXAMPLE_CONTROLLER,
@@ -44,7 +46,7 @@ def one(config: Path, penetration: float | None, delay: float, end: float | None
         end=end,
         sumo_args=STEP,
         record_every=10,
-        control=penetration is not None,
+        driver=driver,
     )
     return time.perf_counter() - start, result
 
@@ -57,30 +59,43 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        config = args.config or corridor_config(tmp, end=args.end)
-        variants = {"SUMO alone": None, "ACC 30 %": 0.3, "ACC 100 %": 1.0}
+        config = args.config or corridor_config(
+            tmp, end=args.end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0
+        )
+        variants = {
+            "SUMO alone": ("sumo", 1.0),
+            "SUMO's ACC 30 %": ("sumo-acc", 0.3),
+            "plugin 30 %": ("plugin", 0.3),
+            "SUMO's ACC 100 %": ("sumo-acc", 1.0),
+            "plugin 100 %": ("plugin", 1.0),
+        }
         walls: dict[str, list[float]] = {k: [] for k in variants}
         last = {}
         for _ in range(args.repeats):
-            for name, pen in variants.items():
-                wall, result = one(config, pen, args.delay, args.end)
+            for name, (driver, pen) in variants.items():
+                wall, result = one(config, driver, pen, args.delay, args.end)
                 walls[name].append(wall)
                 last[name] = result
     base = walls["SUMO alone"]
     print(f"{config if args.config else 'generated corridor'}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
           f"{args.repeats} paired repeats")  # fmt: skip
     head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s",
-            "mean travel (s)", "ACC law share", "wall (s)", "wall / SUMO alone")  # fmt: skip
+            "mean travel (s)", "ACC law share", "wall (s)", "wall / SUMO alone", "plugin / SUMO's ACC")  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for name, result in last.items():
         t = result.traffic
         ratios = [w / b for w, b in zip(walls[name], base)]
+        twin = name.replace("plugin", "SUMO's ACC")
+        vs_native = "-"
+        if name.startswith("plugin"):
+            paired = [w / b for w, b in zip(walls[name], walls[twin])]
+            vs_native = f"{statistics.median(paired):.2f} ({min(paired):.2f}-{max(paired):.2f})"
         share = t.get("acc_law_share")
         cells = (name, t["departed"], t["arrived"], len(result.collisions), t["emergency_stops"], t["teleported"],
                  t["stuck"], f"{t['mean_travel_time_s']:.1f}", "-" if share is None else f"{share:.3f}",
                  f"{statistics.median(walls[name]):.2f}",
-                 f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})")  # fmt: skip
+                 f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})", vs_native)  # fmt: skip
         print("| " + " | ".join(str(c) for c in cells) + " |")
 
 

@@ -12,6 +12,7 @@ step, each once.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -136,6 +137,8 @@ class PlugResult:
         ``max_stopped_s`` (longest stop of a controlled vehicle), and with a network profile ``vehicle_steps``,
         ``zone_vehicle_steps``, ``road_vehicle_steps`` (by zone kind),
         ``road_steps`` and ``acc_law_share``.
+    wall_time_s : float
+        Wall time (s) of the simulation loop (SUMO's start and the tables excluded).
     """
 
     states: pd.DataFrame
@@ -145,6 +148,7 @@ class PlugResult:
     controlled: list[str] = field(default_factory=list)
     sumo_version: str = ""
     traffic: dict = field(default_factory=dict)
+    wall_time_s: float = math.nan
 
 
 def run_plugged(
@@ -168,7 +172,7 @@ def run_plugged(
     penetration: float = 1.0,
     seed: int = 0,
     profile: NetworkProfile | None = None,
-    control: bool = True,
+    driver: str = "plugin",
 ) -> PlugResult:
     """Run ``config`` with the ACC attached to ``vtypes`` and ``vehicles``.
 
@@ -203,9 +207,11 @@ def run_plugged(
         the seed also assigns catalogue sets per vehicle).
     profile : NetworkProfile, optional
         The network ACC (:mod:`acc_controller.network_profile`); ``None``: the study's law.
-    control : bool
-        ``False`` runs the configuration without the ACC (SUMO alone, for comparison),
-        with the same figures.
+    driver : {"plugin", "sumo", "sumo-acc"}
+        ``plugin`` (default): the external ACC drives the chosen vehicles; ``sumo``: the
+        configuration as it is (SUMO alone); ``sumo-acc``: the same chosen vehicles driven by
+        SUMO's own ACC model (:mod:`runner.native_acc`, ``tau`` = the controller's time gap).
+        The figures are the same for all three.
 
     Raises
     ------
@@ -222,7 +228,10 @@ def run_plugged(
 
     vtypes, vehicles = tuple(vtypes), tuple(vehicles)
     vclasses = tuple(vclasses)
-    if control and not vtypes and not vehicles and not vclasses:
+    if driver not in DRIVERS:
+        raise ParameterError(f"driver must be one of {', '.join(DRIVERS)}, got {driver!r}")
+    control = driver == "plugin"
+    if driver != "sumo" and not vtypes and not vehicles and not vclasses:
         raise PluginError("give at least one vType, vClass or vehicle id to control")
     if not (isinstance(record_every, int) and record_every >= 1):
         raise ParameterError(f"record_every must be an integer >= 1, got {record_every!r}")
@@ -248,6 +257,21 @@ def run_plugged(
     stopped_since: dict[str, float] = {}
     stopped_max: dict[str, float] = {}
     stuck: set[str] = set()
+    native = None
+    scratch = None
+    if driver == "sumo-acc":
+        import tempfile
+
+        from runner.fleet import FleetSelection
+        from runner.native_acc import TWIN_PREFIX, native_acc_inputs
+
+        time_gap = (
+            params.time_gap if isinstance(params, ControllerParams) else float(np.median(params.time_gap))
+        )
+        scratch = tempfile.TemporaryDirectory(prefix="cutin-acc-native-")
+        args = [*args, *native_acc_inputs(config, args, time_gap, Path(scratch.name))]
+        native = FleetSelection(vtypes=vtypes, vclasses=vclasses, penetration=penetration, seed=seed)
+        explicit = set(vehicles)
     with Session(args, backend=backend, gui=gui) as session:
         conn = session.conn
         sim = conn.simulation
@@ -273,12 +297,20 @@ def run_plugged(
         stop = config_end if config_end >= 0 else math.inf  # ``end`` is SUMO's --end here
         step = 0
         ids: tuple[str, ...] = ()
+        started = time.perf_counter()
         while sim.getMinExpectedNumber() > 0 and sim.getTime() < stop - 1e-9:
             conn.simulationStep()
             step += 1
             now = round(float(sim.getTime()), 6)
-            for v in sim.getDepartedIDList():
+            departed = sim.getDepartedIDList()
+            for v in departed:
                 departures[v] = now
+            if native is not None and departed:
+                chosen = native.choose(departed, conn.vehicle) if native.by_kind else []
+                chosen += [v for v in departed if v in explicit and v not in chosen]
+                for v in chosen:
+                    conn.vehicle.setType(v, TWIN_PREFIX + conn.vehicle.getTypeID(v))
+                    controlled[v] = None
             arrived = sim.getArrivedIDList()
             for v in arrived:
                 if v in departures:
@@ -294,10 +326,16 @@ def run_plugged(
                         stuck.add(v)
             if plugin is None:
                 for c in sim.getCollisions():
+                    role = collision_role(c.collider in controlled, c.victim in controlled, c.type, c.lane)
+                    acc = (
+                        c.collider
+                        if c.collider in controlled
+                        else (c.victim if c.victim in controlled else "")
+                    )
                     collisions.setdefault(
                         (c.collider, c.victim),
                         (now - session_step(sim), c.collider, c.victim, c.colliderType, c.victimType, c.type,
-                         c.lane, c.pos, "none", "", "", math.nan, math.nan),
+                         c.lane, c.pos, role, acc, "", math.nan, math.nan),
                     )  # fmt: skip
                 continue
             commanded = plugin.step().copy()
@@ -342,7 +380,9 @@ def run_plugged(
                 columns["lane"].append(_lanes(plugin, conn))
                 columns["target"].append(plugin.sensed_ids())
                 columns["spacing_m"].append(np.where(readings.target >= 0, readings.spacing, np.nan))
-                columns["target_speed_mps"].append(np.where(readings.target >= 0, readings.target_speed, np.nan))
+                columns["target_speed_mps"].append(
+                    np.where(readings.target >= 0, readings.target_speed, np.nan)
+                )
                 columns["cutins"].append(readings.cutins.copy())
                 columns["demand_mps2"].append(plugin.controller.demand.copy())
                 columns["commanded_speed_mps"].append(commanded)
@@ -351,6 +391,7 @@ def run_plugged(
                 columns["road_set"].append(_road_names(plugin, n))
             if progress is not None and step % 100 == 0:
                 progress(float(sim.getTime()), len(ids))
+        wall = time.perf_counter() - started
         end_time = float(sim.getTime())
         version = session.version()
         if plugin is not None and plugin.road is not None:
@@ -362,6 +403,8 @@ def run_plugged(
                 road_steps=counts.road_steps,
                 acc_law_share=counts.acc_share,
             )
+    if scratch is not None:
+        scratch.cleanup()
     traffic["departed"] = len(departures)
     times = np.array(list(travel.values()), dtype=float)
     own = np.array([t for v, t in travel.items() if v in controlled], dtype=float)
@@ -389,8 +432,12 @@ def run_plugged(
         controlled=list(controlled),
         sumo_version=version,
         traffic=traffic,
+        wall_time_s=wall,
     )
 
+
+#: The drivers :func:`run_plugged` runs a configuration with.
+DRIVERS = ("plugin", "sumo", "sumo-acc")
 
 #: A vehicle whose waiting time (SUMO's: time at under 0.1 m/s since it last moved) exceeds this
 #: (s) counts as stuck; sampled every :data:`_WAIT_SAMPLE_STEPS` steps for every vehicle.

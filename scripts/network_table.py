@@ -43,7 +43,7 @@ def main() -> None:
                 result = run_plugged(
                     config, vclasses=("passenger",), penetration=pen or 1.0, seed=1, profile=NetworkProfile(),
                     params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=delay), response=ResponseParams(),
-                    end=end, sumo_args=STEP, control=pen is not None,
+                    end=end, sumo_args=STEP, driver="plugin" if pen is not None else "sumo",
                 )  # fmt: skip
                 t, c = result.traffic, result.collisions
                 roles = "/".join(

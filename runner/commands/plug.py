@@ -132,7 +132,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--baseline",
         action="store_true",
-        help="also run the configuration with SUMO alone (no ACC) and print both rows",
+        help="also run the configuration with SUMO alone and with SUMO's own ACC model on the same "
+        "vehicles (carFollowModel ACC, tau = the time gap) and print the three rows",
     )
     parser.add_argument(
         "--desired-speed",
@@ -300,10 +301,23 @@ def run(args: argparse.Namespace) -> int:
             record_every=args.record_every,
             **common,
         )
-        alone = None
+        alone = native = None
         if args.baseline:
             alone = run_plugged(
-                args.config, params=params, sensing=sensing, response=response, control=False, **common
+                args.config, params=params, sensing=sensing, response=response, driver="sumo", **common
+            )
+            native = run_plugged(
+                args.config,
+                vtypes=args.vtypes,
+                vehicles=args.vehicles,
+                vclasses=vclasses,
+                penetration=args.penetration,
+                seed=args.seed,
+                params=params,
+                sensing=sensing,
+                response=response,
+                driver="sumo-acc",
+                **common,
             )
     except (SumoError, SessionError) as exc:
         raise UserError(str(exc)) from None
@@ -344,12 +358,14 @@ def run(args: argparse.Namespace) -> int:
         "vclasses": list(vclasses),
         "sumo_args": args.sumo_args,
         "controlled_vehicles": len(result.controlled),
+        "wall_time_s": result.wall_time_s,
         "collisions": len(result.collisions),  # distinct (collider, victim) pairs
         "collisions_by_role": result.collisions.acc_role.value_counts().to_dict()
         if len(result.collisions)
         else {},
         **result.traffic,
         "sumo_alone": _alone_summary(alone) if alone is not None else None,
+        "sumo_acc": _alone_summary(native) if native is not None else None,
         "min_spacing_m": float(spacing.min()) if spacing.notna().any() else None,
         "sumo_version": result.sumo_version,
         "versions": software_versions(),
@@ -366,7 +382,15 @@ def run(args: argparse.Namespace) -> int:
             + (f"{summary['min_spacing_m']:.2f} m" if summary["min_spacing_m"] is not None else "-")
         )
         if alone is not None:
-            print(_side_by_side(summary, summary["sumo_alone"]))
+            print(
+                _side_by_side(
+                    {
+                        "with ACC": summary,
+                        "SUMO's ACC": summary["sumo_acc"],
+                        "SUMO alone": summary["sumo_alone"],
+                    }
+                )
+            )
         print(f"written to {out}")
     return 0
 
@@ -392,15 +416,21 @@ def _check_config(config: str, vtypes: list[str]) -> None:
 
 
 def _alone_summary(result) -> dict:
-    return {"collisions": len(result.collisions), "steps": result.n_steps, **result.traffic}
+    return {
+        "collisions": len(result.collisions),
+        "steps": result.n_steps,
+        "controlled_vehicles": len(result.controlled),
+        "wall_time_s": result.wall_time_s,
+        **result.traffic,
+    }
 
 
-def _side_by_side(acc: dict, alone: dict) -> str:
-    """The plugged run and SUMO alone, one row each."""
-    keys = ("arrived", "collisions", "emergency_stops", "teleported", "mean_travel_time_s")
+def _side_by_side(runs: dict[str, dict]) -> str:
+    """One row per run: arrivals, collisions, emergency stops, teleports, mean travel time, wall time."""
+    keys = ("arrived", "collisions", "emergency_stops", "teleported", "mean_travel_time_s", "wall_time_s")
     head = f"{'run':<12}" + "".join(f"{k:>20}" for k in keys)
     rows = [head]
-    for name, row in (("with ACC", acc), ("SUMO alone", alone)):
+    for name, row in runs.items():
         cells = []
         for k in keys:
             value = row.get(k)

@@ -127,7 +127,7 @@ def _check_drives_like_an_acc(result, profile, alone):
 @pytest.fixture(scope="module")
 def ramp_alone():
     return run_plugged(RAMP, params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0),
-                       response=ResponseParams(), end=150.0, sumo_args=STEP, control=False)  # fmt: skip
+                       response=ResponseParams(), end=150.0, sumo_args=STEP, driver="sumo")  # fmt: skip
 
 
 @pytest.mark.parametrize("penetration", [0.3, 1.0])
@@ -168,7 +168,7 @@ def corridor(tmp_path_factory):
 def test_generated_corridor_ramp_lane_drop_and_traffic_light(corridor):
     profile = NetworkProfile()
     alone = run_plugged(corridor, params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0),
-                        response=ResponseParams(), sumo_args=STEP, control=False)  # fmt: skip
+                        response=ResponseParams(), sumo_args=STEP, driver="sumo")  # fmt: skip
     result = run_plugged(
         corridor, vclasses=("passenger",), penetration=1.0, seed=1, profile=profile,
         params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),

@@ -346,3 +346,31 @@ def test_intent_anticipation_senses_a_cut_in_phi_earlier(cutin_config, tmp_path,
         first[phi] = states[states.target == "cutter"].time.min()
     assert first[0.0] > 1.0  # the lane change is under way after the start, not at it
     assert first[0.0] - first[1.0] == pytest.approx(1.0, abs=0.1 + 1e-9)
+
+
+def test_baseline_runs_sumo_alone_and_sumos_acc_on_the_same_vehicles(config, tmp_path, capsys):
+    """--baseline: the same four vType-acc vehicles driven by SUMO's ACC model, and SUMO alone."""
+    out = tmp_path / "out"
+    code = main(["plug", str(config), "--vtype", "acc", "--out", str(out), "--end", "20", "--baseline"])
+    printed = capsys.readouterr().out
+    assert code == 0
+    assert all(name in printed for name in ("with ACC", "SUMO's ACC", "SUMO alone"))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["sumo_acc"]["controlled_vehicles"] == N_ACC == summary["controlled_vehicles"]
+    assert summary["sumo_alone"]["controlled_vehicles"] == 0
+
+
+def test_native_acc_twin_types_use_sumos_acc_model(config, tmp_path):
+    """SUMO loads the twins with the controller's time gap and the original's attributes (read back)."""
+    import libsumo
+
+    from runner.native_acc import TWIN_PREFIX, native_acc_inputs
+    from runner.session import Session
+
+    args = ["-c", str(config)]
+    extra = native_acc_inputs(config, args, 1.18, tmp_path)
+    with Session([*args, *extra]) as session:
+        assert session.conn is libsumo
+        twin = TWIN_PREFIX + "acc"
+        assert libsumo.vehicletype.getTau(twin) == pytest.approx(1.18)
+        assert libsumo.vehicletype.getLength(twin) == libsumo.vehicletype.getLength("acc")
