@@ -424,6 +424,8 @@ class AccController:
         :meth:`step` whenever they change.
         """
         desired = np.asarray(desired_speed, dtype=float)
+        if desired.shape == self.desired_speed.shape and np.array_equal(desired, self.desired_speed):
+            return  # unchanged (the usual step)
         if desired.shape != self.speed.shape:
             raise ParameterError(f"desired_speed must have shape {self.speed.shape}, got {desired.shape}")
         if np.any(np.isnan(desired)) or not np.all(desired >= 0):
@@ -511,16 +513,22 @@ class AccController:
                 same = (target == last[1]) & (target != NO_TARGET)
                 accel = np.where(same, (delayed[:, _TARGET_SPEED] - last[0]) / self.step_length, 0.0)
             self._last_delayed = (delayed[:, _TARGET_SPEED].copy(), target.copy())
-            avoid = avoidance_demand(
-                delayed[:, _SPACING] - self.avoidance_spacing,
-                delayed[:, _SPEED],
-                delayed[:, _TARGET_SPEED],
-                accel,
-                self._p["lag"],
+            avoid = np.full(n, np.inf)
+            # Only rows closing in on, or behind a braking, sensed vehicle can need it.
+            rows = np.flatnonzero(
+                (target != NO_TARGET) & ((delayed[:, _SPEED] > delayed[:, _TARGET_SPEED]) | (accel < 0))
             )
-            # Only a deceleration the law would not reach on its own sets the demand: a small
-            # requirement (a slowly braking leader far ahead) leaves the law alone.
-            avoid = np.where((target == NO_TARGET) | (avoid > -self.avoidance_onset), np.inf, avoid)
+            if rows.size:
+                need = avoidance_demand(
+                    delayed[rows, _SPACING] - self.avoidance_spacing,
+                    delayed[rows, _SPEED],
+                    delayed[rows, _TARGET_SPEED],
+                    accel[rows],
+                    self._p["lag"][rows],
+                )
+                # Only a deceleration the law would not reach on its own sets the demand: a
+                # small requirement (a slowly braking leader far ahead) leaves the law alone.
+                avoid[rows] = np.where(need > -self.avoidance_onset, np.inf, need)
             self.avoiding = avoid < u
             u = np.minimum(u, avoid)
         if self._max_braking:

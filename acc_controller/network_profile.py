@@ -89,8 +89,8 @@ class NetworkProfile:
     >>> profile = NetworkProfile(min_accel=-3.0)
     >>> profile.demand_bounds
     (-3.0, 2.0)
-    >>> round(profile.handover_range(speed=30.0, target_speed=0.0), 1)  # 900/7 + 60 + 10
-    198.6
+    >>> float(profile.handover_range(speed=30.0, target_speed=0.0))  # 30²/(2·3) + 30·2 + 10
+    220.0
     """
 
     set_speed: float | None = None

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from runner.session import fast_call
 from sumo_scenarios.scenario import Scenario
 from sumo_scenarios.sumo_inputs import FOLLOWER_LANE, ScenarioLayout
 
@@ -105,14 +106,8 @@ class ScriptedManoeuvres:
         self._commands = list(zip(self.speeds[leader_id].tolist(), self.speeds[cutin_id].tolist()))
         self._command_index = int(round((layout.lane_change_command_time - layout.start) / layout.step))
         self._hold = float(times[-1] - times[0]) + 10.0
-        # Under libsumo the SWIG function itself (same call, without the Python
-        # wrapper's argument handling); traci goes through its connection.
-        if getattr(conn, "isLibsumo", lambda: False)():
-            from libsumo import _libsumo as raw
-
-            self._set_speed = raw.vehicle_setSpeed
-        else:
-            self._set_speed = conn.vehicle.setSpeed
+        # Under libsumo the SWIG function itself (runner.session.fast_call).
+        self._set_speed = fast_call(conn, "vehicle", "setSpeed")
         for v in self.ids:
             conn.vehicle.setSpeedMode(v, SCRIPTED_SPEED_MODE)
             conn.vehicle.setLaneChangeMode(v, 0)

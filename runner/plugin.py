@@ -84,6 +84,7 @@ from acc_controller.parameters import EXAMPLE_CONTROLLER, ControllerParams, Resp
 from acc_controller.validation import ParameterError, require_positive
 from runner.fleet import FleetSelection
 from runner.road import RoadWatch
+from runner.session import fast_call, raw_libsumo
 
 __all__ = ["AccPlugin", "PluginError", "SPEED_MODE", "ScheduledCutIn"]
 
@@ -112,36 +113,17 @@ def _bindings(conn: Any) -> tuple[Any, Any, bool]:
     ``("", -1.0)`` for "no leader" instead of ``None``), which saves a Python
     wrapper call per vehicle and step; with traci the public methods are used.
     """
-    raw = _raw_libsumo(conn)
-    if raw is not None:
-        return raw.vehicle_getLeader, raw.vehicle_setSpeed, True
-    return conn.vehicle.getLeader, conn.vehicle.setSpeed, False
-
-
-def _raw_libsumo(conn: Any) -> Any:
-    """libsumo's SWIG module when ``conn`` is libsumo, else None."""
-    if getattr(conn, "isLibsumo", lambda: False)():
-        try:
-            from libsumo import _libsumo
-
-            return _libsumo
-        except ImportError:  # pragma: no cover - other libsumo layouts
-            pass
-    return None
+    raw = raw_libsumo(conn) is not None
+    return fast_call(conn, "vehicle", "getLeader"), fast_call(conn, "vehicle", "setSpeed"), raw
 
 
 class _SimulationCalls:
     """The per-step ``simulation`` queries, as SWIG functions under libsumo (same values, no wrapper)."""
 
     def __init__(self, conn: Any) -> None:
-        raw = _raw_libsumo(conn)
-        sim = conn.simulation
-        if raw is None:
-            self.time, self.arrived = sim.getTime, sim.getArrivedIDList
-            self.starting_teleport = sim.getStartingTeleportIDList
-        else:
-            self.time, self.arrived = raw.simulation_getTime, raw.simulation_getArrivedIDList
-            self.starting_teleport = raw.simulation_getStartingTeleportIDList
+        self.time = fast_call(conn, "simulation", "getTime")
+        self.arrived = fast_call(conn, "simulation", "getArrivedIDList")
+        self.starting_teleport = fast_call(conn, "simulation", "getStartingTeleportIDList")
 
 
 @dataclass

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from acc_controller.network_profile import NetworkProfile
+from runner.session import fast_call
 
 __all__ = ["RoadWatch", "ZONE_KINDS", "FREE_SPEED_MODE", "ZONE_SPEED_MODE", "RoadCounts"]
 
@@ -113,6 +114,11 @@ class RoadWatch:
         self.profile = profile
         self._vehicle = conn.vehicle
         self._lane = conn.lane
+        self._get_lane = fast_call(conn, "vehicle", "getLaneID")
+        self._get_pos = fast_call(conn, "vehicle", "getLanePosition")
+        self._get_speed = fast_call(conn, "vehicle", "getSpeed")
+        # handover_range(v, v_t) = (v² - min(v_t, v)²)·c2 + v·T + d, c2 = 1/(2·b)
+        self._c2 = 1.0 / (2.0 * -profile.min_accel)
         self._lane_length: dict[str, float] = {}
         self._lane_speed: dict[str, float] = {}
         self.lanes: list[str] = []
@@ -123,6 +129,7 @@ class RoadWatch:
         self._factor = np.zeros(0)
         self._max_speed = np.zeros(0)
         self.zone = np.zeros(0, dtype=bool)
+        self._internal = np.zeros(0, dtype=bool)
         #: Kind code (:data:`ZONE_KINDS`) of the zone each row is in (0: none).
         self.zone_kind = np.zeros(0, dtype=np.int64)
         #: Kind code of what set each row's current speed (0: the ACC's own law).
@@ -142,13 +149,24 @@ class RoadWatch:
         self._factor = np.concatenate([self._factor, [vehicle.getSpeedFactor(v) for v in ids]])
         self._max_speed = np.concatenate([self._max_speed, [vehicle.getMaxSpeed(v) for v in ids]])
         self.zone = np.concatenate([self.zone, np.zeros(m, dtype=bool)])
+        self._internal = np.concatenate([self._internal, np.zeros(m, dtype=bool)])
         self.zone_kind = np.concatenate([self.zone_kind, np.zeros(m, dtype=np.int64)])
         self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
 
     def keep(self, rows: np.ndarray) -> None:
         """Keep only ``rows`` (an index array, in that order)."""
         self.lanes = [self.lanes[i] for i in rows]
-        for name in ("allowed", "_poi_offset", "_poi_speed", "_poi_kind", "_factor", "_max_speed", "zone"):
+        names = (
+            "allowed",
+            "_poi_offset",
+            "_poi_speed",
+            "_poi_kind",
+            "_factor",
+            "_max_speed",
+            "zone",
+            "_internal",
+        )
+        for name in names:
             setattr(self, name, getattr(self, name)[rows])
         self.zone_kind = self.zone_kind[rows]
         self.road_set = self.road_set[rows]
@@ -176,8 +194,9 @@ class RoadWatch:
         if not zone_rows.size:
             return zone_rows, np.zeros(0)
         self.counts.zone_vehicle_steps += int(zone_rows.size)
-        get_speed = self._vehicle.getSpeed
-        realised = np.array([get_speed(ids[i]) for i in zone_rows], dtype=float)
+        realised = np.fromiter(
+            map(self._get_speed, [ids[i] for i in zone_rows]), dtype=float, count=zone_rows.size
+        )
         lowered = realised < commanded[zone_rows] - _OVERRIDE_TOLERANCE
         rows = zone_rows[lowered]
         if rows.size:
@@ -195,11 +214,12 @@ class RoadWatch:
         where a vehicle enters or leaves a zone.
         """
         vehicle = self._vehicle
-        lanes = list(map(vehicle.getLaneID, ids))
+        lanes = list(map(self._get_lane, ids))
         if lanes != self.lanes:
             for i, (new, old) in enumerate(zip(lanes, self.lanes)):
                 if new != old:
                     self._look_ahead(i, ids[i], new)
+                    self._internal[i] = new[:1] == ":"
             self.lanes = lanes
         set_speed = self.allowed
         if self.profile.set_speed is not None:
@@ -209,16 +229,18 @@ class RoadWatch:
         kind = np.zeros(len(ids), dtype=np.int64)
         rows = np.flatnonzero(ahead)
         if rows.size:
-            get_pos = vehicle.getLanePosition
-            pos = np.array([get_pos(ids[i]) for i in rows], dtype=float)
-            reach = self.profile.handover_range(speed[rows, None], self._poi_speed[rows])
+            pos = np.fromiter(map(self._get_pos, [ids[i] for i in rows]), dtype=float, count=rows.size)
+            v = speed[rows, None]
+            vt = np.minimum(self._poi_speed[rows], v)
+            reach = (
+                (v * v - vt * vt) * self._c2 + v * self.profile.handover_time + self.profile.handover_distance
+            )
             inside = (self._poi_offset[rows] - pos[:, None]) < reach
             hit = inside.any(axis=1)
             zone[rows] = hit
             first = np.argmax(inside, axis=1)
             kind[rows] = np.where(hit, self._poi_kind[rows, first], 0)
-        internal = np.fromiter((lane[:1] == ":" for lane in lanes), dtype=bool, count=len(lanes))
-        sticky = internal & self.zone & ~zone  # on a junction lane entered from a zone
+        sticky = self._internal & self.zone & ~zone  # on a junction lane entered from a zone
         zone |= sticky
         kind[sticky] = np.where(self.zone_kind[sticky] > 0, self.zone_kind[sticky], _INTERNAL)
         changed = np.flatnonzero(zone != self.zone)

@@ -37,6 +37,8 @@ from typing import Any
 from sumo_scenarios.network import sumo_binary
 
 __all__ = [
+    "fast_call",
+    "raw_libsumo",
     "Session",
     "SessionError",
     "SumoError",
@@ -47,6 +49,40 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+
+
+def raw_libsumo(conn: Any) -> Any:
+    """libsumo's SWIG module when ``conn`` is libsumo, else None (traci, a traci connection)."""
+    if getattr(conn, "isLibsumo", lambda: False)():
+        try:
+            from libsumo import _libsumo
+
+            return _libsumo
+        except ImportError:  # pragma: no cover - other libsumo layouts
+            pass
+    return None
+
+
+def fast_call(conn: Any, domain: str, name: str) -> Any:
+    """``conn.<domain>.<name>``, as libsumo's SWIG function ``<domain>_<name>`` under libsumo.
+
+    The one place that decides the libsumo fast path: the SWIG function is the
+    same call without the Python wrapper's argument handling (about a
+    microsecond per call, which counts per vehicle and step). Its results are
+    the same, except that ``vehicle_getLeader`` returns ``("", -1.0)`` where
+    the wrapper returns ``None``.
+
+    Examples
+    --------
+    >>> from runner.session import fast_call
+    >>> import traci
+    >>> fast_call(traci, "vehicle", "getSpeed") == traci.vehicle.getSpeed
+    True
+    """
+    raw = raw_libsumo(conn)
+    if raw is not None:
+        return getattr(raw, f"{domain}_{name}")
+    return getattr(getattr(conn, domain), name)
 
 
 class SessionError(RuntimeError):

@@ -53,7 +53,7 @@ from analysis.outcome import CutInOutcome
 from runner.manoeuvres import ScriptedManoeuvres
 from runner.outcome_rules import pair_collision_times, sumo_outcome
 from runner.plugin import AccPlugin
-from runner.session import Session, SumoError, sumo_exceptions
+from runner.session import Session, SumoError, fast_call, raw_libsumo, sumo_exceptions
 from sumo_scenarios.scenario import Scenario
 from sumo_scenarios.sumo_inputs import ROLES, ScenarioLayout, scenario_layout, write_sumo_inputs
 
@@ -243,42 +243,24 @@ def _parse_ssm(path: Path, start: float) -> pd.DataFrame:
 
 def _getters(conn) -> tuple:
     """Per-vehicle getters of the recorded state (the SWIG functions under libsumo)."""
-    if getattr(conn, "isLibsumo", lambda: False)():
-        from libsumo import _libsumo as raw
-
-        return (
-            raw.vehicle_getLanePosition,
-            raw.vehicle_getSpeed,
-            raw.vehicle_getLaneIndex,
-            raw.vehicle_getLateralLanePosition,
-        )
-    v = conn.vehicle
-    return (v.getLanePosition, v.getSpeed, v.getLaneIndex, v.getLateralLanePosition)
+    names = ("getLanePosition", "getSpeed", "getLaneIndex", "getLateralLanePosition")
+    return tuple(fast_call(conn, "vehicle", name) for name in names)
 
 
 def _collisions(conn):
     """``simulation.getCollisions`` (the SWIG function under libsumo: same objects, no wrapper)."""
-    if getattr(conn, "isLibsumo", lambda: False)():
-        from libsumo import _libsumo as raw
-
-        return raw.simulation_getCollisions
-    return conn.simulation.getCollisions
+    return fast_call(conn, "simulation", "getCollisions")
 
 
 def _arrived(conn):
     """``simulation.getArrivedNumber`` (the SWIG function under libsumo)."""
-    if getattr(conn, "isLibsumo", lambda: False)():
-        from libsumo import _libsumo as raw
-
-        return raw.simulation_getArrivedNumber
-    return conn.simulation.getArrivedNumber
+    return fast_call(conn, "simulation", "getArrivedNumber")
 
 
 def _stepper(conn):
     """``simulationStep`` without libsumo's step-listener bookkeeping (run_cutin registers none)."""
-    if getattr(conn, "isLibsumo", lambda: False)():
-        from libsumo import _libsumo as raw
-
+    raw = raw_libsumo(conn)
+    if raw is not None:
         return lambda: raw.simulation_step(0.0)
     return conn.simulationStep
 
