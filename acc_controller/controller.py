@@ -9,7 +9,17 @@ update). The pipeline per vehicle:
    for none) and the sensor's running count of cut-in events. The
    controller adds its own speed ``v_f`` and realised acceleration ``a_f``.
 2. **Delay line** (:class:`~acc_controller.delay_line.DelayLine`): the law
-   uses the readings from ``t - θ``.
+   uses the readings from ``t - θ``. By default (``hold="midpoint"``) the
+   continuous readings are taken at the midpoint of the step the demand is
+   held over, ``t + h/2 - θ`` (interpolated between two samples), so that
+   the held demand is the law's value at the step's midpoint: a plain
+   zero-order hold of ``K·x(t - θ)`` would add ``h/2`` of delay on average,
+   an O(h) error against the continuous law, which the max-braking response
+   freezes into the state at its start (no feedback corrects it later).
+   The events (a change of the sensed vehicle, a cut-in count) are read from
+   the sample ``ceil(θ/h)`` steps old either way: one on a sample acts at
+   that sample, an off-grid one at the next. ``hold="start"`` gives the
+   plain hold; with ``θ = 0`` both are the same.
 3. **Feedback law** (DESIGN.md §2) on the delayed readings::
 
        Δs = s - (v_f·τ + l0),  Δv = v_t - v_f,  u = ks·Δs + kv·Δv + ka·a_f
@@ -47,10 +57,12 @@ from acc_controller.delay_line import DelayLine
 from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
 from acc_controller.validation import ParameterError, require_positive
 
-__all__ = ["SensorReadings", "AccController", "NO_TARGET", "constant_speed_history"]
+__all__ = ["SensorReadings", "AccController", "NO_TARGET", "HOLDS", "constant_speed_history"]
 
 #: Target code of "no vehicle sensed".
 NO_TARGET = -1
+#: Values of :class:`AccController`'s ``hold``.
+HOLDS = ("midpoint", "start")
 
 # Channels of the delay line.
 _SPACING, _TARGET_SPEED, _SPEED, _ACCEL = range(4)
@@ -155,6 +167,11 @@ class AccController:
     max_braking_hold : float
         How long (s) a ``max-braking`` response lasts; ``inf`` (default) holds
         it to the end, as in the study.
+    hold : {"midpoint", "start"}
+        Which instant of the coming step the held demand evaluates the law at
+        (continuous readings ``t + h/2 - θ`` or ``t - θ``; see the module
+        notes). ``"midpoint"`` (default) converges as O(h²) to the
+        continuous law, ``"start"`` (the plain zero-order hold) as O(h).
 
     Notes
     -----
@@ -171,8 +188,12 @@ class AccController:
         *,
         demand_bounds: tuple[float, float] = (-math.inf, math.inf),
         max_braking_hold: float = math.inf,
+        hold: str = "midpoint",
     ) -> None:
         self.step_length = require_positive("step", step, "s")
+        if hold not in HOLDS:
+            raise ParameterError(f"hold must be one of {', '.join(HOLDS)}, got {hold!r}")
+        self.hold = hold
         sensing = SensingParams() if sensing is None else sensing
         response = ResponseParams() if response is None else response
         if not isinstance(sensing, SensingParams):
@@ -188,7 +209,9 @@ class AccController:
         if not max_braking_hold > 0:
             raise ParameterError(f"max_braking_hold must be > 0 s, got {max_braking_hold!r}")
         self.max_braking_hold = float(max_braking_hold)
-        self.delay_line = DelayLine(0, 4, 2, sensing.delay, self.step_length, target_channel=_TARGET)
+        self.delay_line = DelayLine(
+            0, 4, 2, sensing.delay, self.step_length, target_channel=_TARGET, midpoint=hold == "midpoint"
+        )
         self._p = {name: np.zeros(0) for name in _PARAM_NAMES}
         self._e = np.zeros(0)
         self._g = np.zeros(0)

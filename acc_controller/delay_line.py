@@ -22,6 +22,23 @@ continuous channels take that same older sample too, so a reading never
 blends two different vehicles. When ``delay`` is a multiple of the step
 (within 1e-9 steps) no interpolation happens and the delay is exact.
 
+Midpoint reading (``midpoint=True``)
+------------------------------------
+A controller that holds its demand over the coming step ``[t, t + step)``
+and computes it from ``x(t - delay)`` acts, on average over the step, on a
+reading ``delay + step/2`` old: the zero-order hold adds half a step of
+delay, an O(step) error against the continuous law ``u(t) = K·x(t - delay)``.
+With ``midpoint=True`` the continuous channels are read at the middle of the
+coming step instead, ``t + step/2 - delay`` (interpolated between the samples
+that bracket it, as above; available because ``delay >= step``), which makes
+the held demand the law's value at the step's midpoint, an O(step²) error.
+The held channels (the events: a switch of the sensed vehicle, a cut-in
+count) are read as without it, from the sample ``ceil(delay/step)`` steps
+old, so an event that lies on a sample acts at that sample and an off-grid
+one at the next sample; where the target differs between that sample and
+the bracketing ones, the continuous channels take that sample too. With
+``delay = 0`` there is no future sample to read and the option does nothing.
+
 A delay in ``(0, step)`` is refused: the line would mix the current sample
 with the previous one, a one-step low-pass filter rather than a delay. Use
 ``delay = 0`` (no buffer: the current sample is returned unchanged) or a
@@ -107,6 +124,10 @@ class DelayLine:
         Index of the held channel that identifies the sensed vehicle; where it
         differs between the bracketing samples, interpolation is skipped
         (see the module notes). ``None``: always interpolate.
+    midpoint : bool
+        Read the continuous channels half a step later, at the midpoint of
+        the step the reading will be held over (see the module notes);
+        ``False`` (default): at ``t - delay``.
 
     Notes
     -----
@@ -126,6 +147,8 @@ class DelayLine:
         delay: float,
         step: float,
         target_channel: int | None = 0,
+        *,
+        midpoint: bool = False,
     ) -> None:
         self.delay = require_nonnegative("delay", delay, "s")
         self.step = require_positive("step", step, "s")
@@ -138,12 +161,23 @@ class DelayLine:
             )
         self.n_slots = self.whole_steps + 2
         self.target_channel = target_channel
+        self.midpoint = bool(midpoint) and self.delay > 0.0
+        # Ages (in steps) of the samples read: the held channels' sample, and the two continuous
+        # samples that bracket the reading time with the weight of the older one.
+        self._held_age = self.whole_steps + int(self.fraction > 0.0)
+        if self.midpoint:
+            if self.fraction >= 0.5:
+                self._continuous_age, older_weight = self.whole_steps, self.fraction - 0.5
+            else:
+                self._continuous_age, older_weight = self.whole_steps - 1, self.fraction + 0.5
+        else:
+            self._continuous_age, older_weight = self.whole_steps, self.fraction
         self._continuous = np.zeros((self.n_slots, int(n_rows), int(n_continuous)))
         self._held = np.zeros((self.n_slots, int(n_rows), int(n_held)), dtype=np.int64)
         self._head = 0  # slot of the newest sample
         # Interpolation weights as one-element arrays (cheaper for numpy than Python floats).
-        self._weight_newer = np.array([1.0 - self.fraction])
-        self._weight_older = np.array([self.fraction])
+        self._weight_newer = np.array([1.0 - older_weight])
+        self._weight_older = np.array([older_weight])
         self._views()
 
     def _views(self) -> None:
@@ -191,7 +225,7 @@ class DelayLine:
         return self._continuous[self._head], self._held[self._head]
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
-        """The samples as of ``t_now - delay``.
+        """The samples as of ``t_now - delay`` (continuous channels ``t_now + step/2 - delay`` with ``midpoint``).
 
         Returns
         -------
@@ -200,9 +234,11 @@ class DelayLine:
         held : ndarray of int, shape (n_rows, n_held)
             Held channels from the sample ``ceil(delay/step)`` steps old.
 
-        For a delay of whole steps both are read-only views into the
-        buffer, valid until the next :meth:`push`.
+        For a delay of whole steps without ``midpoint`` both are read-only
+        views into the buffer, valid until the next :meth:`push`.
         """
+        if self.midpoint:
+            return self._read_midpoint()
         j = self.whole_steps
         newer = (self._head - j) % self.n_slots
         if self.fraction == 0.0:
@@ -215,6 +251,20 @@ class DelayLine:
             switched = self._held[newer, :, self.target_channel] != held[:, self.target_channel]
             if switched.any():
                 continuous[switched] = self._continuous[older][switched]
+        return continuous, held
+
+    def _read_midpoint(self) -> tuple[np.ndarray, np.ndarray]:
+        j = self._continuous_age
+        newer, older, held_slot = self._slot(j), self._slot(j + 1), self._slot(self._held_age)
+        continuous = self._weight_newer * self._continuous[newer]
+        continuous += self._weight_older * self._continuous[older]
+        held = self._held[held_slot].copy()
+        if self.target_channel is not None:
+            c = self.target_channel
+            target = held[:, c]
+            switched = (self._held[newer, :, c] != target) | (self._held[older, :, c] != target)
+            if switched.any():
+                continuous[switched] = self._continuous[held_slot][switched]
         return continuous, held
 
     def fill(

@@ -38,13 +38,17 @@ __all__ = [
 #: Steps (s) of the convergence study.
 CONVERGENCE_STEPS = (0.1, 0.05, 0.02, 0.01)
 #: Order the discretisation predicts for the spacing error: the demand is held
-#: constant over each step (zero-order hold) while the exact demand varies
-#: continuously, a local error O(h²) per step and a global error O(h). The
-#: other parts are exact or of higher order: the lag's ZOH discretisation is
-#: exact for a held demand, ballistic positions are exact for the scripted
-#: piecewise-constant accelerations, and a delay that is a whole number of
-#: steps is exact.
-PREDICTED_ORDER = 1.0
+#: constant over each step at the law's value at the step's midpoint (the
+#: controller's default ``hold="midpoint"``, readings interpolated at
+#: ``t + h/2 - θ``) while the exact demand varies continuously, a midpoint
+#: rule: local error O(h³) per step, global O(h²). (The plain hold of the
+#: law at the step's start is O(h): half a step of extra delay on average.)
+#: The other parts are exact or of higher order: the lag's ZOH
+#: discretisation is exact for a held demand, ballistic positions are exact
+#: for the scripted piecewise-constant accelerations, events on the step grid
+#: act at their sample, and the sampled minimum gap misses the continuous one
+#: by O(h²).
+PREDICTED_ORDER = 2.0
 
 
 @dataclass(frozen=True)

@@ -50,10 +50,9 @@ def test_zero_order_hold_lag_is_exact_for_a_constant_demand():
     np.testing.assert_allclose(speeds, closed, rtol=0, atol=1e-11)
 
 
-def test_the_demand_reacts_exactly_delay_later():
-    # Reference: with θ = 0.3 s = 3 steps, a step in the spacing at step 5 changes
-    # the demand first at step 8 (and not before).
-    ctrl = AccController(0.1, SensingParams(delay=0.3))
+def _demands_after_a_spacing_step(hold: str) -> np.ndarray:
+    """θ = 0.3 s = 3 steps; the spacing reading jumps by 10 m at step 5 (same target)."""
+    ctrl = AccController(0.1, SensingParams(delay=0.3), hold=hold)
     ctrl.add(np.array([20.0]), P)
     s_eq = 20.0 * P.time_gap + P.standstill
     demands = []
@@ -61,31 +60,71 @@ def test_the_demand_reacts_exactly_delay_later():
         spacing = s_eq if k < 5 else s_eq + 10.0
         ctrl.step(readings(spacing, ctrl.speed[0]))
         demands.append(ctrl.demand[0])
+    return np.array(demands)
+
+
+def test_the_demand_reacts_exactly_delay_later():
+    # Reference: with the plain hold the demand of step k is the law on sample k - 3,
+    # so a step in the spacing at step 5 changes the demand first at step 8.
+    demands = _demands_after_a_spacing_step("start")
     first_change = next(k for k, u in enumerate(demands) if abs(u) > 1.0)
     assert first_change == 8
 
 
-def test_history_is_used_before_the_first_reading():
+def test_the_midpoint_hold_reads_half_a_step_later():
+    # Reference: the midpoint hold evaluates the law at t + h/2 - θ, the mean of the
+    # samples k - 2 and k - 3 (the line interpolates linearly): half the jump at step 7,
+    # all of it from step 8, nothing before. ks·10 m = 2.6 m/s².
+    demands = _demands_after_a_spacing_step("midpoint")
+    start = _demands_after_a_spacing_step("start")
+    np.testing.assert_allclose(demands[:7], start[:7], rtol=0, atol=1e-12)  # both ~0: equilibrium
+    jump = P.ks * 10.0
+    assert demands[7] - start[7] == pytest.approx(jump / 2, rel=1e-12)
+    assert abs(demands[8]) > jump / 2
+
+
+def test_the_midpoint_hold_keeps_events_on_their_sample():
+    # An event (the cut-in count and the new target) flagged at sample 2 with θ = 0.3 s
+    # starts max braking at step 5 under both holds, and the continuous readings of
+    # the step before never blend the two vehicles.
+    flags = {}
+    for hold in ("midpoint", "start"):
+        ctrl = AccController(0.1, SensingParams(delay=0.3), ResponseParams("max-braking", -4.0), hold=hold)
+        ctrl.add(np.array([20.0]), P)
+        braking = []
+        for k in range(8):
+            cut = k >= 2
+            ctrl.step(
+                readings(25.0 if cut else 31.24, 17.5 if cut else 20.0, target=int(cut), cutins=int(cut))
+            )
+            braking.append(bool(ctrl.braking[0]))
+        flags[hold] = braking
+    assert flags["midpoint"] == flags["start"] == [False] * 5 + [True] * 3
+
+
+@pytest.mark.parametrize(("hold", "age"), [("start", 0.2), ("midpoint", 0.15)])
+def test_history_is_used_before_the_first_reading(hold, age):
     # Constant-speed history (DESIGN.md §2): the spacing at age a is s0 - Δv·a.
     ages = np.array([0.1, 0.2, 0.3])
     hist = constant_speed_history(ages, [30.0], [15.0], [20.0])
     np.testing.assert_allclose(hist[:, 0, 0], 30.0 + 5.0 * ages)
     np.testing.assert_allclose(hist[:, 0, 3], 0.0)
-    # With θ = 0.2 s the first demand uses the sample 0.2 s before the start.
-    ctrl = AccController(0.1, SensingParams(delay=0.2))
+    # With θ = 0.2 s the first demand uses the reading 0.2 s before the start (0.15 s with
+    # the midpoint hold: the middle of the first step, interpolated, exact for this linear history).
+    ctrl = AccController(0.1, SensingParams(delay=0.2), hold=hold)
     n_slots = ctrl.delay_line.n_slots
     ages = 0.1 * (1 + np.arange(n_slots))
     held = np.zeros((n_slots, 1, 2), dtype=np.int64)
     ctrl.add(np.array([20.0]), P, history=(constant_speed_history(ages, [30.0], [15.0], [20.0]), held))
     ctrl.step(readings(30.0, 15.0))
-    s_then = 30.0 + 5.0 * 0.2
+    s_then = 30.0 + 5.0 * age
     expected = P.ks * (s_then - 20.0 * P.time_gap - P.standstill) + P.kv * (15.0 - 20.0)
     assert ctrl.demand[0] == pytest.approx(expected, rel=1e-13)
 
 
 def test_max_braking_starts_when_the_delayed_reading_shows_the_cut_in():
     # θ = 0.3 s: the sensor flags the cut-in at step 2, the demand is u_b from step 5.
-    ctrl = AccController(0.1, SensingParams(delay=0.3), ResponseParams("max-braking", -4.0))
+    ctrl = AccController(0.1, SensingParams(delay=0.3), ResponseParams("max-braking", -4.0), hold="start")
     ctrl.add(np.array([20.0]), P)
     braking = []
     for k in range(8):
@@ -174,6 +213,7 @@ def test_rows_can_be_dropped_and_added():
         ({"step": 0.1, "demand_bounds": (2.0, -2.0)}, r"demand_bounds must be \(low, high\)"),
         ({"step": 0.1, "max_braking_hold": 0.0}, r"max_braking_hold must be > 0 s"),
         ({"step": 0.1, "sensing": "fast"}, r"sensing must be SensingParams"),
+        ({"step": 0.1, "hold": "end"}, r"hold must be one of midpoint, start, got 'end'"),
     ],
 )
 def test_bad_configuration_is_refused(kwargs, match):

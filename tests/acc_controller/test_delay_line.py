@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,9 +13,11 @@ from acc_controller.delay_line import DelayLine, delay_in_steps
 from acc_controller.validation import ParameterError
 
 
-def _run_linear(delay: float, step: float, slope: np.ndarray, n_push: int) -> tuple[np.ndarray, float]:
+def _run_linear(
+    delay: float, step: float, slope: np.ndarray, n_push: int, midpoint: bool = False
+) -> tuple[np.ndarray, float]:
     """Push x(t) = 1 + slope·t at t = 0, h, 2h, ...; return the last read and the last time."""
-    line = DelayLine(len(slope), 1, 1, delay, step, target_channel=None)
+    line = DelayLine(len(slope), 1, 1, delay, step, target_channel=None, midpoint=midpoint)
     t = 0.0
     for k in range(n_push):
         t = k * step
@@ -36,6 +40,42 @@ def test_delays_a_linear_signal_by_exactly_theta(step, steps_of_delay, slope):
     got, t = _run_linear(delay, step, np.array([slope]), n_push)
     expected = 1.0 + slope * (t - delay)
     assert got[0] == pytest.approx(expected, rel=1e-9, abs=1e-9 * (1 + abs(slope) * t))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    step=st.floats(0.005, 0.5),
+    steps_of_delay=st.floats(1.0, 40.0),
+    slope=st.floats(-50.0, 50.0),
+)
+def test_midpoint_reads_a_linear_signal_half_a_step_later(step, steps_of_delay, slope):
+    # Reference: the closed form x(t + h/2 - θ) = 1 + slope·(t + h/2 - θ), exact for a
+    # linear signal up to round-off (tolerance as above).
+    delay = steps_of_delay * step
+    n_push = int(np.ceil(steps_of_delay)) + 5
+    got, t = _run_linear(delay, step, np.array([slope]), n_push, midpoint=True)
+    expected = 1.0 + slope * (t + step / 2 - delay)
+    assert got[0] == pytest.approx(expected, rel=1e-9, abs=1e-9 * (1 + abs(slope) * t))
+
+
+@pytest.mark.parametrize(("delay", "held_age"), [(0.1, 1), (0.3, 3), (0.32, 4), (0.37, 4)])
+def test_midpoint_keeps_held_channels_and_target_switches_on_their_sample(delay, held_age):
+    # Reference: the held sample is ceil(θ/h) steps old with or without the midpoint
+    # reading, and a reading whose bracketing samples saw another vehicle takes that
+    # held sample whole (never a blend of two vehicles).
+    plain = DelayLine(1, 1, 1, delay, 0.1, target_channel=0)
+    mid = DelayLine(1, 1, 1, delay, 0.1, target_channel=0, midpoint=True)
+    for k in range(12):
+        target = int(k >= 8)  # the sensed vehicle changes at sample 8
+        for line in (plain, mid):
+            line.push(np.array([[100.0 * target + k]]), np.array([[target]]))
+        cont, held = mid.read()
+        assert held[0, 0] == plain.read()[1][0, 0] == int(k - held_age >= 8)
+        newer = math.ceil(k + 0.5 - delay / 0.1 - 1e-9)  # newer sample bracketing t + h/2 - θ
+        if held[0, 0] == 0 and newer >= 8:
+            assert cont[0, 0] == k - held_age
+        elif held[0, 0] == 0 and k >= 5:  # the buffer (zeros at first) is full
+            assert cont[0, 0] == pytest.approx(k + 0.5 - delay / 0.1, abs=1e-9)
 
 
 @settings(max_examples=100, deadline=None)

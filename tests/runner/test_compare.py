@@ -43,6 +43,25 @@ def test_observed_order_matches_the_zero_order_hold():
     assert errors == sorted(errors, reverse=True)
 
 
+@pytest.mark.parametrize(("step", "bound"), [(0.1, 0.3), (0.01, 0.05)])
+def test_max_braking_with_anticipation_agrees_at_both_steps(step, bound):
+    """Issue 13's case: aggressive, max-braking u_b = -4, φ = 0.6 s (switch at θ - φ = -0.3 s, on a sample).
+
+    Reference: the exact analytic engine. Bounds are the issue's acceptance figures; measured
+    0.20 m and 0.0014 m with the midpoint hold (1.05 m and 0.098 m with the plain hold, whose
+    extra half step of delay max braking freezes into the state at the switch).
+    """
+    overrides = {
+        "response.mode": "max-braking",
+        "response.max_braking": -4.0,
+        "sensing.anticipation": 0.6,
+        "time.step": step,
+    }
+    c = compare_scenario(load_scenario("aggressive", overrides))
+    assert c.figures.max_spacing_difference <= bound
+    assert c.figures.verdicts_agree
+
+
 def test_small_ensemble_verdicts_agree_outside_the_band():
     base = load_scenario("aggressive", {"response.mode": "max-braking", "response.max_braking": -3.5})
     catalogue = load_catalogue().subset(slice(0, 3))

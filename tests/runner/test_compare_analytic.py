@@ -29,8 +29,8 @@ def test_min_gap_within_a_quarter_metre_of_the_analytic_engine(name, mode, delay
     # Independent reference: analysis.exact (exact solution of the delay
     # differential equation). Tolerance 0.25 m is the acceptance figure;
     # at step 0.01 s the measured differences are <= 0.05 m: the plugin holds the
-    # demand over each step (zero-order hold), a first-order error (see the
-    # convergence test below), plus the sampling of the minimum on the grid.
+    # demand over each step at the law's midpoint value, a second-order error (see
+    # the convergence test below), plus the sampling of the minimum on the grid.
     sc = _scenario(name, 0.01, mode, delay, anticipation)
     exact = evaluate(sc)
     sumo = run_cutin(sc).outcome
@@ -39,14 +39,16 @@ def test_min_gap_within_a_quarter_metre_of_the_analytic_engine(name, mode, delay
 
 
 @pytest.mark.parametrize("name", ["table1", "aggressive"])
-def test_the_microsim_converges_to_the_analytic_engine_at_first_order(name):
-    # Second check of the same discrepancy: holding the demand over a step is a
-    # first-order scheme, so |min_gap_sumo - min_gap_exact| ≈ C·step with an
-    # observed order near 1 (measured 1.04 for both cases; bounds 0.8..1.3).
+def test_the_microsim_converges_to_the_analytic_engine_at_second_order(name):
+    # Second check of the same discrepancy: holding the demand over a step at the
+    # law's value at the step's midpoint (hold="midpoint") is a second-order scheme,
+    # so |min_gap_sumo - min_gap_exact| ≈ C·step² with an observed order near 2
+    # (measured 2.07 for table1; bounds 1.7..2.3). The plain hold (hold="start")
+    # measured 1.04 for both cases.
     steps = np.array([0.1, 0.05, 0.02, 0.01])
     errors = np.array([abs(run_cutin(_scenario(name, h)).outcome.min_gap - evaluate(_scenario(name, h)).min_gap)
                        for h in steps])  # fmt: skip
-    assert 0.8 <= observed_order(steps, errors) <= 1.3
+    assert 1.7 <= observed_order(steps, errors) <= 2.3
     assert errors[-1] < errors[0]
 
 
