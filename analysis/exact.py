@@ -14,6 +14,15 @@ method of steps of :mod:`analysis.chain` where the follower comes to a
 standstill under the linear response (or before the switch under
 ``max-braking``). No fixed-step time stepping is involved; the minimum gap and
 the TTC are located by root finding to :data:`analysis.roots.ROOT_XTOL`.
+
+Demand bounds (``demand_bounds=(low, high)``, e.g. ISO 15622's
+``(-3.5, 2.0)`` m/s²): the demand is ``clip(K·x(t - θ), low, high)`` (and
+``clip(u_b)`` after a max-braking switch). An element whose unbounded demand,
+sampled every :data:`SCAN_STEP`, stays at least :data:`BOUND_MARGIN` inside
+the bounds keeps its unbounded solution (exact); the others are solved by the
+event solver of :mod:`analysis.bounded` (exact events where the demand enters
+and leaves a bound and where the follower stops), one element at a time.
+Without bounds (the default) nothing changes.
 """
 
 from __future__ import annotations
@@ -27,8 +36,10 @@ import numpy as np
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.validation import ParameterError
 from analysis.blas import single_blas_thread
+from analysis.bounded import UNBOUNDED, require_demand_bounds, solve_bounded
 from analysis.chain import ChainSolution, solve_chain
 from analysis.kernel import KernelTable, build_kernel
+from analysis.model import feedback_rows
 from analysis.outcome import CutInOutcome
 from analysis.roots import bracketed_newton
 from analysis.superposition import CaseGroup, GroupSolution, forcing_breakpoints, solve_group
@@ -58,6 +69,10 @@ SCAN_STEP = 0.01
 SETS_PER_CHUNK = 64
 #: A follower speed below this (m/s) means the linear model would reverse.
 REVERSE_TOLERANCE = 1e-9
+#: With demand bounds, an element whose sampled unbounded demand comes this close (m/s²) to a
+#: bound is solved with bound events. Between samples SCAN_STEP apart a smooth demand exceeds
+#: the sampled maximum by at most SCAN_STEP²/8·|u''|: 0.01 m/s² covers |u''| up to 800 m/s⁴.
+BOUND_MARGIN = 0.01
 
 
 @dataclass(frozen=True)
@@ -436,6 +451,7 @@ def evaluate_catalogue(
     conditions: InitialConditions | None = None,
     *,
     kernel: KernelTable | None = None,
+    demand_bounds: tuple[float, float] = UNBOUNDED,
 ) -> CatalogueOutcomes:
     """Outcomes of ``base`` for every parameter set × initial condition.
 
@@ -451,13 +467,29 @@ def evaluate_catalogue(
     kernel : KernelTable, optional
         A table built by :func:`analysis.kernel.build_kernel` for this catalogue
         and delay (reuse it across calls that share them).
+    demand_bounds : (float, float)
+        ``(low, high)`` (m/s²), ``low < 0 < high``: the demand is clipped to
+        them (module notes); unbounded by default. ``used_events`` is then
+        also true where a bound was reached.
 
     Returns
     -------
     CatalogueOutcomes
         Arrays of shape ``(M, G)``.
+
+    Examples
+    --------
+    >>> from sumo_scenarios.files import load_scenario
+    >>> s = load_scenario("aggressive")
+    >>> sets = ParameterCatalogue.from_params(s.controller)
+    >>> free = evaluate_catalogue(s, sets)
+    >>> iso = evaluate_catalogue(s, sets, demand_bounds=(-3.5, 2.0))
+    >>> bool(iso.used_events[0, 0]), bool(iso.min_gap[0, 0] < free.min_gap[0, 0])  # braking capped: closer
+    (True, True)
     """
     conditions = InitialConditions.of(base) if conditions is None else conditions
+    if tuple(demand_bounds) != UNBOUNDED:
+        return _evaluate_bounded(base, catalogue, conditions, kernel, require_demand_bounds(demand_bounds))
     horizon = base.time.end - base.time.start
     if kernel is None and len(catalogue) > SETS_PER_CHUNK:
         parts = [
@@ -493,6 +525,139 @@ def evaluate_catalogue(
         collision[:, idx], ttc[:, idx], min_gap[:, idx], t_min_gap[:, idx] = c, t, m, tm
         used_events[:, idx] = events
     return CatalogueOutcomes(collision, ttc, min_gap, t_min_gap, used_events)
+
+
+def _bounded_base(base: Scenario, bounds: tuple[float, float]) -> Scenario:
+    """``base`` with its braking bound clipped to the demand bounds (a constant demand, clipped)."""
+    lo, hi = bounds
+    u_b = min(max(base.response.max_braking, lo), hi)
+    if u_b == base.response.max_braking:
+        return base
+    return replace(base, response=replace(base.response, max_braking=u_b))
+
+
+def _sampled_demand(
+    catalogue: ParameterCatalogue, group: CaseGroup, solution, times: np.ndarray
+) -> np.ndarray:
+    """The unbounded linear demand ``K·x(t - θ)`` of every element at ``times``: ``(M, G, n)``.
+
+    Under ``max-braking`` only the times before the switch are asked for.
+    """
+    r = times - group.delay
+    moving = r >= group.t_start
+    y = np.empty((len(catalogue), group.size, times.size, 3))
+    if moving.any():
+        y[:, :, moving] = solution.follower_shared(r[moving])
+    if (~moving).any():  # the constant-speed history
+        v0 = group.follower_speed[None, :, None]
+        y[:, :, ~moving, 0] = v0 * (r[~moving] - group.t_start)
+        y[:, :, ~moving, 1] = v0
+        y[:, :, ~moving, 2] = 0.0
+    k_f, w_row = feedback_rows(catalogue)
+    u = np.einsum("mgnk,mk->mgn", y, k_f)
+    on_cutin = times >= group.switch_time - 1e-11
+    for g in range(group.size):
+        v_f0 = group.follower_speed[g]
+        for tracks, deviation, sel in (
+            (group.leader, group.leader_spacing_deviation, ~on_cutin),
+            (group.cutin, group.cutin_spacing_deviation, on_cutin),
+        ):
+            if not sel.any():
+                continue
+            p, v, _ = tracks[g].state(r[sel])
+            spacing0 = deviation[g] + v_f0 * catalogue.time_gap + catalogue.standstill  # (M,)
+            p_abs = spacing0[:, None] + p[None, :]
+            u[:, g, sel] += w_row[:, 0:1] * p_abs + w_row[:, 1:2] * v[None, :] + w_row[:, 3:4]
+    return u
+
+
+def _solve_bounded_case(
+    params: ParameterCatalogue, base: Scenario, group: CaseGroup, g: int, bounds: tuple[float, float]
+) -> ChainSolution:
+    v0 = group.follower_speed[g]
+    c = params
+    s_l = group.leader_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
+    leader = replace(group.leader[g], positions=group.leader[g].positions + s_l)
+    s_c = group.cutin_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
+    cutin = replace(group.cutin[g], positions=group.cutin[g].positions + s_c)
+    return solve_bounded(
+        params,
+        v0,
+        leader,
+        cutin,
+        t_start=group.t_start,
+        t_end=group.t_end,
+        delay=group.delay,
+        switch_time=group.switch_time,
+        mode=group.mode,
+        max_braking=group.max_braking,
+        demand_bounds=bounds,
+    )
+
+
+def _bounded_solver(bounds: tuple[float, float]):
+    def solver(params, base, group, g):
+        return _solve_bounded_case(params, base, group, g, bounds)
+
+    return solver
+
+
+def _bound_reached(catalogue, group, solution, used_events, bounds) -> np.ndarray:
+    """Elements ``(M, G)`` whose unbounded solution does not hold under the bounds."""
+    lo, hi = bounds
+    last = group.t_end
+    if group.mode == "max-braking":
+        last = min(group.t_end, max(group.switch_time, group.t_start))
+    times = _scan_times(group.t_start, last) if last > group.t_start else np.array([group.t_start])
+    if group.mode == "max-braking":
+        times = times[times < group.switch_time - 1e-11]
+    if group.t_start < group.switch_time < last and group.mode != "max-braking":
+        times = np.union1d(times, [group.switch_time])
+    need = used_events.copy()
+    if times.size:
+        u = _sampled_demand(catalogue, group, solution, times)
+        need |= (u.max(axis=-1) >= hi - BOUND_MARGIN) | (u.min(axis=-1) <= lo + BOUND_MARGIN)
+    return need
+
+
+def _evaluate_bounded(
+    base: Scenario,
+    catalogue: ParameterCatalogue,
+    conditions: InitialConditions,
+    kernel: KernelTable | None,
+    bounds: tuple[float, float],
+) -> CatalogueOutcomes:
+    """:func:`evaluate_catalogue` under demand bounds (see the module notes)."""
+    base = _bounded_base(base, bounds)
+    if kernel is None and len(catalogue) > SETS_PER_CHUNK:
+        parts = [
+            _evaluate_bounded(base, catalogue.subset(slice(i, i + SETS_PER_CHUNK)), conditions, None, bounds)
+            for i in range(0, len(catalogue), SETS_PER_CHUNK)
+        ]
+        return _concatenate(parts)
+    if kernel is None:
+        kernel = build_kernel(catalogue, base.sensing.delay, base.time.end - base.time.start)
+    free = evaluate_catalogue(base, catalogue, conditions, kernel=kernel)
+    out = {f: getattr(free, f).copy() for f in CatalogueOutcomes.__dataclass_fields__}
+    for idx, group in _group_cases(base, conditions):
+        solution = solve_group(catalogue, kernel, group)
+        need = _bound_reached(catalogue, group, solution, free.used_events[:, idx], bounds)
+        spacing = (
+            group.cutin_spacing_deviation[None]
+            + group.follower_speed[None] * catalogue.time_gap[:, None]
+            + catalogue.standstill[:, None]
+        )
+        for mi, gi in zip(*np.nonzero(need)):
+            chain = _solve_bounded_case(catalogue.subset(np.array([mi])), base, group, gi, bounds)
+            sub_bank = TrackBank.from_tracks([group.cutin[gi]])
+            measures = _gap_measures(
+                _ChainEvaluator(chain), sub_bank, spacing[mi : mi + 1, gi : gi + 1], group.length
+            )
+            col = idx[gi]
+            for name, value in zip(("collision", "ttc", "min_gap", "t_min_gap"), measures[:4]):
+                out[name][mi, col] = value[0, 0]
+            out["used_events"][mi, col] = True
+    return CatalogueOutcomes(**out)
 
 
 @single_blas_thread
@@ -549,10 +714,14 @@ def _require_resolved_prediction(scenario: Scenario) -> None:
         )
 
 
-def evaluate(scenario: Scenario) -> CutInOutcome:
-    """The exact outcome of one scenario (prediction accuracy 1: see :meth:`Scenario.resolve_prediction`)."""
+def evaluate(scenario: Scenario, *, demand_bounds: tuple[float, float] = UNBOUNDED) -> CutInOutcome:
+    """The exact outcome of one scenario (prediction accuracy 1: see :meth:`Scenario.resolve_prediction`).
+
+    ``demand_bounds``: ``(low, high)`` (m/s²) clip the demand (see :func:`evaluate_catalogue`).
+    """
     _require_resolved_prediction(scenario)
-    return evaluate_catalogue(scenario, ParameterCatalogue.from_params(scenario.controller)).outcome(0, 0)
+    sets = ParameterCatalogue.from_params(scenario.controller)
+    return evaluate_catalogue(scenario, sets, demand_bounds=demand_bounds).outcome(0, 0)
 
 
 @single_blas_thread
@@ -654,8 +823,12 @@ def follower_trajectories(
 
 
 @single_blas_thread
-def solve(scenario: Scenario, times: np.ndarray | None = None) -> AnalyticSolution:
+def solve(
+    scenario: Scenario, times: np.ndarray | None = None, *, demand_bounds: tuple[float, float] = UNBOUNDED
+) -> AnalyticSolution:
     """Exact trajectories of one scenario on ``times`` (default: its time grid).
+
+    ``demand_bounds``: ``(low, high)`` (m/s²) clip the demand (see :func:`evaluate_catalogue`).
 
     Raises
     ------
@@ -674,13 +847,18 @@ def solve(scenario: Scenario, times: np.ndarray | None = None) -> AnalyticSoluti
         )
     catalogue = ParameterCatalogue.from_params(scenario.controller)
     conditions = InitialConditions.of(scenario)
+    bounded = tuple(demand_bounds) != UNBOUNDED
+    if bounded:
+        demand_bounds = require_demand_bounds(demand_bounds)
+        scenario = _bounded_base(scenario, demand_bounds)
     kernel = build_kernel(catalogue, scenario.sensing.delay, scenario.time.end - scenario.time.start)
     ((_, group),) = _group_cases(scenario, conditions)
     solution = solve_group(catalogue, kernel, group)
-    outcomes = evaluate_catalogue(scenario, catalogue, conditions, kernel=kernel)
+    outcomes = evaluate_catalogue(scenario, catalogue, conditions, kernel=kernel, demand_bounds=demand_bounds)
     evaluator = solution
     if outcomes.used_events[0, 0]:
-        evaluator = _ChainEvaluator(_solve_event_case(catalogue, scenario, group, 0))
+        solver = _solve_event_case if not bounded else _bounded_solver(demand_bounds)
+        evaluator = _ChainEvaluator(solver(catalogue, scenario, group, 0))
     y = evaluator.follower_shared(times)[0, 0]
     s_l = scenario.initial_spacing("leader")
     s_c = scenario.initial_spacing("cutin")
