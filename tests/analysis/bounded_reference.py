@@ -39,10 +39,20 @@ def solve_bounded_reference(
     max_braking: float,
     demand_bounds=(-math.inf, math.inf),
     desired_speed: float = math.inf,
+    follower_history=None,
     rtol: float = 1e-12,
     atol: float = 1e-12,
 ):
-    """Return a function ``t -> [p_f, v_f, a_f]``."""
+    """Return a function ``t -> [p_f, v_f, a_f]``.
+
+    ``follower_history``: ``t -> [p_f, v_f, a_f]`` for ``t <= t_start`` (its value at
+    ``t_start`` is the initial state); default: constant speed, ``a_f = 0``, front at 0.
+    """
+    if follower_history is None:
+
+        def follower_history(t):
+            return np.array([follower_speed * (t - t_start), follower_speed, 0.0])
+
     ks, kv, ka = params.ks, params.kv, params.ka
     tau, l0, lag = params.time_gap, params.standstill, params.lag
     lo, hi = demand_bounds
@@ -51,7 +61,7 @@ def solve_bounded_reference(
 
     def follower(t: float) -> np.ndarray:
         if t <= t_start:
-            return np.array([follower_speed * (t - t_start), follower_speed, 0.0])
+            return np.asarray(follower_history(t), dtype=float)
         for a, b, sol in reversed(pieces):
             if a <= t <= b + 1e-12:
                 return np.asarray(sol(min(t, b)), dtype=float)
@@ -115,7 +125,7 @@ def solve_bounded_reference(
             e.terminal = True
         return events
 
-    y = np.array([0.0, follower_speed, 0.0])
+    y = np.asarray(follower_history(t_start), dtype=float)
     a = t_start
     while a < t_end - 1e-12:
         b = min(c for c in cuts if c > a + 1e-12)
