@@ -144,3 +144,12 @@ def test_bad_bounds_are_refused(bounds, match):
     base = load_scenario("aggressive")
     with pytest.raises(ParameterError, match=match):
         evaluate_catalogue(base, ParameterCatalogue.from_params(base.controller), demand_bounds=bounds)
+
+
+@pytest.mark.parametrize("module", ["analysis.bounded", "analysis.replay", "analysis.exact"])
+def test_docstring_examples_run(module):
+    import doctest
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
+    assert result.failed == 0 and result.attempted > 0
