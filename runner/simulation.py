@@ -48,6 +48,7 @@ if TYPE_CHECKING:  # pandas is imported where a table is built: batch workers st
 from acc_controller.anticipation import IntentPredictor
 from acc_controller.controller import constant_speed_history
 from acc_controller.delay_line import delay_in_steps
+from acc_controller.network_profile import NetworkProfile
 from acc_controller.validation import ParameterError
 from analysis.outcome import CutInOutcome
 from runner.manoeuvres import ScriptedManoeuvres
@@ -275,6 +276,7 @@ def run_cutin(
     seed: int = 0,
     backend: str = "libsumo",
     gui: bool = False,
+    profile: NetworkProfile | None = None,
 ) -> SumoRun:
     """Run one cut-in scenario in SUMO with the external ACC on the follower.
 
@@ -305,6 +307,12 @@ def run_cutin(
     gui : bool
         Watch the run in ``sumo-gui`` (implies ``backend="traci"``; the GUI
         starts playing at once and closes at the end).
+    profile : NetworkProfile, optional
+        Drive the follower with the network ACC profile
+        (:mod:`acc_controller.network_profile`) instead of the study's
+        unbounded law: to check that its bounds, set speed, collision avoidance
+        and hand-over zones do not change what the study's model predicts on a
+        straight road.
 
     Returns
     -------
@@ -337,7 +345,15 @@ def run_cutin(
             stacklevel=2,
         )
     layout = scenario_layout_checked(scenario)
-    how = {"predictor": predictor, "seed": seed, "backend": "traci" if gui else backend, "gui": bool(gui)}
+    if profile is not None and not isinstance(profile, NetworkProfile):
+        raise ParameterError(f"profile must be a NetworkProfile or None, got {profile!r}")
+    how = {
+        "predictor": predictor,
+        "seed": seed,
+        "backend": "traci" if gui else backend,
+        "gui": bool(gui),
+        "profile": profile,
+    }
     if out_dir is not None:
         return _run_in(scenario, layout, Path(out_dir) / "sumo", True, fcd, ssm, **how)
     return _run_in(scenario, layout, _scratch_directory(), False, fcd, ssm, **how)
@@ -375,12 +391,13 @@ def _run_in(
     seed: int,
     backend: str,
     gui: bool,
+    profile: NetworkProfile | None,
 ) -> SumoRun:
     inputs = write_sumo_inputs(scenario, directory, fcd=fcd, ssm=ssm, collisions=keep, copy_network=keep)
     args = inputs.sumo_args() + (["--start", "true", "--quit-on-end", "true"] if gui else [])
     with Session(args, backend=backend, gui=gui, error_log=inputs.outputs["errors"]) as session:
         try:
-            result = _drive(session, scenario, layout, predictor, seed)
+            result = _drive(session, scenario, layout, predictor, seed, profile)
         except sumo_exceptions() as exc:
             detail = session.error_text()
             raise SumoError(
@@ -407,6 +424,7 @@ def _drive(
     layout: ScenarioLayout,
     predictor: str,
     seed: int,
+    profile: NetworkProfile | None = None,
 ) -> dict:
     conn = session.conn
     vehicle = conn.vehicle
@@ -430,6 +448,7 @@ def _drive(
         sensor_range=1e4,
         intent=intent,
         seed=seed,
+        profile=profile,
     )
     # SUMO time of paper time 0 (SUMO's state labels: paper = SUMO + start).
     cutin_sumo_time = -layout.start

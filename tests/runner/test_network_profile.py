@@ -181,3 +181,27 @@ def test_generated_corridor_ramp_lane_drop_and_traffic_light(corridor):
     # Nobody ran the red light into the cross traffic.
     assert not (result.collisions.acc_role == "junction").any()
     assert traffic["arrived_controlled"] > 0
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.1, 0.3])
+def test_delayed_network_acc_still_collides_where_the_bounded_model_says(delay):
+    """On a straight road the profile's set speed, collision avoidance and zones do not rescue the
+    delayed ACC: SUMO with the network profile gives the outcome of the exact engine with the same
+    demand bounds (analysis.bounded, an independent event solver) for the study's aggressive cut-in
+    under max braking at the profile's bound. Measured: min gaps within 0.01 m, TTC within 2 ms;
+    the tolerance (0.05 m, one step for the TTC) is the O(h²) hold error at h = 0.1 s."""
+    from analysis.exact import evaluate
+    from runner.simulation import run_cutin
+    from sumo_scenarios.files import load_scenario
+
+    scenario = load_scenario(
+        "aggressive", {"response.mode": "max-braking", "response.max_braking": -3.5, "sensing.delay": delay}
+    )
+    profile = NetworkProfile(reference_length=scenario.vehicle.length)
+    analytic = evaluate(scenario, demand_bounds=profile.demand_bounds)
+    sumo = run_cutin(scenario, profile=profile).outcome
+    assert sumo.collision == analytic.collision
+    assert sumo.min_gap == pytest.approx(analytic.min_gap, abs=0.05)
+    if analytic.collision:
+        assert sumo.ttc == pytest.approx(analytic.ttc, abs=scenario.time.step)
+    assert analytic.collision == (delay == 0.3)  # the delay, not the road, decides here
