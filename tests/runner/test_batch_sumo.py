@@ -117,6 +117,8 @@ def test_sumo_trajectories_are_kept(tmp_path):
     assert set(trajectories["vehicle"]) == {"follower", "leader", "cutin"}
 
 
+# 640 runs, one simulation each: several seconds on one worker, so that the batch is still
+# running when the test stops it (160 runs ended in about 1.5 s, sometimes before the signal).
 LONG = """\
 name = "interrupt-me"
 engines = ["sumo"]
@@ -125,7 +127,7 @@ scenario = "aggressive"
 [axes]
 sensing.delay = [0.0, 0.1, 0.2, 0.3]
 sensing.anticipation = [0.0, 0.5]
-catalogue = { n_sets = 20 }
+catalogue = { n_sets = 80 }
 """
 
 
