@@ -1,0 +1,264 @@
+"""The exact cut-in outcome of M parameter sets at one delay, each set with its own anticipation.
+
+:func:`analysis.exact.evaluate_catalogue` solves a catalogue for one sensing
+configuration: every set switches to the cut-in vehicle at the same time
+``t_s = θ - φ``. Root finding on the anticipation needs each set at its own
+``φ_m``. By linearity (DESIGN.md §2, :mod:`analysis.superposition`) the
+follower's solution with the switch at ``t_s`` is
+
+    y(t; t_s) = Y_l(t) + Σ_{β > t_s} Ŷ(t - β)·(c_c(β) - c_l(β)) + Ŷ(t - t_s)·d(t_s),
+
+where ``Y_l`` is the solution that follows the original leader throughout,
+``c_l(β)`` and ``c_c(β)`` are the superposition coefficients (jumps of the
+forcing ``f``) at the fixed breakpoints ``β`` (start, start + θ, the
+manoeuvres' breakpoints + θ) with the leader and with the cut-in vehicle
+reported, and ``d(t_s) = f_c(t_s) - f_l(t_s)`` (with its first two
+derivatives) is the jump the switch itself adds. ``Y_l`` and the shifted
+kernels at the fixed breakpoints are tabulated once per delay; each new set
+of switch times costs one kernel evaluation per set. Under ``max-braking`` the
+follower obeys ``Y_l`` up to the switch and the closed-form braking law after
+it. The minimum gap and the TTC are then located exactly as in
+:mod:`analysis.exact` (the same routine); a set whose follower would reverse
+under the linear law is re-solved by :func:`analysis.exact.evaluate_catalogue`
+(the event-handling solver).
+
+Every value equals :func:`analysis.exact.evaluate_catalogue` at the same
+``(θ, φ_m)`` to round-off (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from acc_controller.catalogue import ParameterCatalogue
+from acc_controller.parameters import SensingParams
+from analysis import exact as _exact
+from analysis import superposition as _sup
+from analysis.blas import single_blas_thread
+from analysis.exact import InitialConditions
+from analysis.kernel import KernelTable, build_kernel
+from analysis.tracks import TrackBank
+from sumo_scenarios.scenario import Scenario
+
+__all__ = ["FamilyOutcomes", "AnticipationFamily"]
+
+#: Times closer than this (s) count as the same breakpoint (as in :mod:`analysis.superposition`).
+SNAP = _sup.SNAP
+
+
+@dataclass(frozen=True)
+class FamilyOutcomes:
+    """Outcomes of K (set, anticipation) pairs, arrays of shape ``(K,)``.
+
+    Attributes
+    ----------
+    collision : bool array
+    ttc : TTC (s after the cut-in), NaN without collision
+    min_gap : minimum gap over ``0 < t <= t_end`` (m)
+    t_min_gap : its time (s)
+    """
+
+    collision: np.ndarray
+    ttc: np.ndarray
+    min_gap: np.ndarray
+    t_min_gap: np.ndarray
+
+
+class _Evaluator:
+    """The follower of K (set, switch time) pairs behind the interface :func:`analysis.exact._gap_measures` uses."""
+
+    def __init__(self, family: AnticipationFamily, rows: np.ndarray, t_switch: np.ndarray):
+        self.family, self.rows, self.t_switch = family, rows, t_switch
+        self.superposition_end = family.t_end
+        f = family
+        if f.mode == "max-braking":
+            self.t_eff = np.maximum(t_switch, f.t_start)
+            y_sw = f.leader_solution.follower_flat(self.t_eff, rows, np.zeros_like(rows))
+            self.y_sw = y_sw
+            stop = _sup._braking_stop_time(y_sw[:, None, :], f.catalogue.lag[rows], f.max_braking, 0.0)
+            self.stop = stop[:, 0] + self.t_eff
+        else:
+            # the switch's own jump d(t_s): forcing with the cut-in minus with the leader, right-hand values
+            self.d = f.switch_jump(rows, t_switch)  # (K, 6)
+            self.after = f.breakpoints[None, :] > t_switch[:, None] + SNAP  # (K, B)
+
+    def _linear_flat(self, times: np.ndarray, k: np.ndarray) -> np.ndarray:
+        f = self.family
+        m = self.rows[k]
+        y = f.leader_solution.follower_flat(times, m, np.zeros_like(m))
+        s = times[:, None] - f.breakpoints[None, :]
+        kern = f.kernel.evaluate(s, np.broadcast_to(m[:, None], s.shape))  # (K, B, 3, 6)
+        coef = f.delta_coefficients[m] * self.after[k][..., None]  # (K, B, 6)
+        y = y + np.einsum("kbrc,kbc->kr", kern, coef)
+        ks = f.kernel.evaluate(times - self.t_switch[k], m)  # (K, 3, 6)
+        return y + np.einsum("krc,kc->kr", ks, self.d[k])
+
+    def _braking_flat(self, times: np.ndarray, k: np.ndarray) -> np.ndarray:
+        f = self.family
+        m = self.rows[k]
+        y = f.leader_solution.follower_flat(np.minimum(times, self.t_eff[k]), m, np.zeros_like(m))
+        after = times > self.t_eff[k]
+        if after.any():
+            kk = k[after]
+            t_stop = self.stop[kk]
+            delta = np.minimum(times[after], t_stop) - self.t_eff[kk]
+            p0, v0, a0 = self.y_sw[kk].T
+            p, v, a = _sup._braking_state(p0, v0, a0, f.catalogue.lag[m[after]], f.max_braking, delta)
+            stopped = times[after] >= t_stop
+            y[after] = np.stack([p, np.where(stopped, 0.0, v), np.where(stopped, 0.0, a)], axis=-1)
+        return y
+
+    def follower_flat(self, times: np.ndarray, k: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` of pairs ``k`` at ``times`` (all ``(K',)``): ``(K', 3)``."""
+        times = np.asarray(times, dtype=float)
+        if self.family.mode == "max-braking":
+            return self._braking_flat(times, k)
+        return self._linear_flat(times, k)
+
+    def scan(self) -> tuple[np.ndarray, np.ndarray]:
+        """The follower on the scan grid: ``(times (n,), y (K, 1, n, 3))``."""
+        f = self.family
+        times = f.scan_times
+        n_pairs = self.rows.size
+        if f.mode == "max-braking":
+            k = np.repeat(np.arange(n_pairs), times.size)
+            t = np.tile(times, n_pairs)
+            before = t <= self.t_eff[k]
+            y = np.empty((t.size, 3))
+            y[before] = f.leader_scan[self.rows[k[before]], np.tile(np.arange(times.size), n_pairs)[before]]
+            if (~before).any():
+                y[~before] = self._braking_flat(t[~before], k[~before])
+            return times, y.reshape(n_pairs, 1, times.size, 3)
+        y = f.leader_scan[self.rows].copy()  # (K, n, 3)
+        y += np.einsum("kb,kbnr->knr", self.after.astype(float), f.shifted_deltas[self.rows])
+        s = times[None, :] - self.t_switch[:, None]  # (K, n)
+        ks = f.kernel.evaluate(s, np.broadcast_to(self.rows[:, None], s.shape))  # (K, n, 3, 6)
+        y += np.einsum("knrc,kc->knr", ks, self.d)
+        return times, y[:, None]
+
+
+class AnticipationFamily:
+    """One cut-in over a catalogue at one delay, evaluated at any anticipation per set.
+
+    Parameters
+    ----------
+    base : Scenario
+        Time grid, manoeuvres, delay θ (``sensing.delay``), response and
+        vehicle; its controller is replaced by ``catalogue`` and its
+        anticipation by the ones asked for.
+    catalogue : ParameterCatalogue
+        M parameter sets.
+    kernel : KernelTable, optional
+        The tabulated fundamental solution of ``catalogue`` at θ (built when omitted).
+
+    Examples
+    --------
+    >>> from sumo_scenarios.files import load_scenario
+    >>> from acc_controller.catalogue import ParameterCatalogue
+    >>> s = load_scenario("aggressive")
+    >>> family = AnticipationFamily(s, ParameterCatalogue.from_params(s.controller))
+    >>> out = family.outcomes(np.array([0.0]))
+    >>> bool(out.collision[0]), round(float(out.min_gap[0]), 4)
+    (False, 2.2924)
+    """
+
+    @single_blas_thread
+    def __init__(self, base: Scenario, catalogue: ParameterCatalogue, kernel: KernelTable | None = None):
+        self.base = base
+        self.catalogue = catalogue
+        self.delay = base.sensing.delay
+        self.t_start, self.t_end = base.time.start, base.time.end
+        self.mode = base.response.mode
+        self.max_braking = base.response.max_braking
+        self.kernel = (
+            build_kernel(catalogue, self.delay, self.t_end - self.t_start) if kernel is None else kernel
+        )
+        conditions = InitialConditions.of(base)
+        ((_, group),) = _exact._group_cases(
+            replace(base, sensing=SensingParams(delay=self.delay)), conditions
+        )
+        # the leader reported throughout, and the cut-in vehicle reported throughout (linear law)
+        self.leader_group = replace(group, switch_time=np.inf, mode="linear")
+        self.cutin_group = replace(group, switch_time=-np.inf, mode="linear")
+        self.leader_solution = _sup.solve_group(catalogue, self.kernel, self.leader_group)
+        self.breakpoints = self.leader_solution.breakpoints
+        cutin_solution = _sup.solve_group(catalogue, self.kernel, self.cutin_group)
+        self.delta_coefficients = (cutin_solution.coefficients - self.leader_solution.coefficients)[:, 0]
+        self.scan_times, leader_scan = self.leader_solution.scan()
+        self.leader_scan = leader_scan[:, 0]  # (M, n, 3)
+        if self.mode != "max-braking":
+            shifted = [
+                np.einsum(
+                    "mnrc,mc->mnr",
+                    self.kernel.evaluate_shared(self.scan_times - b),
+                    self.delta_coefficients[:, i],
+                )
+                for i, b in enumerate(self.breakpoints)
+            ]
+            self.shifted_deltas = np.stack(shifted, axis=1)  # (M, B, n, 3)
+        self.cutin_bank = TrackBank.from_tracks(group.cutin)
+        self.spacing = (
+            group.cutin_spacing_deviation[0]
+            + group.follower_speed[0] * catalogue.time_gap
+            + catalogue.standstill
+        )
+        self.length = group.length
+        self.group = group
+
+    @property
+    def largest_acting_anticipation(self) -> float:
+        """``θ - t_start`` (s): any larger φ switches at the start and gives the same run."""
+        return self.delay - self.t_start
+
+    def switch_jump(self, rows: np.ndarray, t_switch: np.ndarray) -> np.ndarray:
+        """``[0, 0, 0, Δf'', Δf', Δf]`` of the switch at ``t_switch`` per pair: ``(K, 6)``."""
+        t = np.maximum(t_switch, self.t_start)
+        sub = self.catalogue.subset(rows)
+        values = []
+        for group in (self.cutin_group, self.leader_group):
+            q = _sup._case_quantities(group, t, +1)
+            values.append(_sup._forcing(sub, group, q, group.follower_speed)[:, 0])  # (K, K, 3)
+        diff = values[0] - values[1]
+        idx = np.arange(rows.size)
+        jump = diff[idx, idx]  # (K, 3): Δf, Δf', Δf''
+        out = np.zeros((rows.size, 6))
+        out[:, 3], out[:, 4], out[:, 5] = jump[:, 2], jump[:, 1], jump[:, 0]
+        return out
+
+    @single_blas_thread
+    def outcomes(self, anticipation: np.ndarray, rows: np.ndarray | None = None) -> FamilyOutcomes:
+        """Collision, TTC and minimum gap of sets ``rows`` with anticipations ``anticipation``.
+
+        Parameters
+        ----------
+        anticipation : numpy.ndarray
+            φ (s) per pair, shape ``(K,)``, ``>= 0``; values above
+            :attr:`largest_acting_anticipation` act as it.
+        rows : numpy.ndarray, optional
+            Set index per pair, shape ``(K,)`` (default: every set, ``K = M``).
+
+        Returns
+        -------
+        FamilyOutcomes
+        """
+        rows = np.arange(len(self.catalogue)) if rows is None else np.asarray(rows, dtype=int)
+        anticipation = np.broadcast_to(np.asarray(anticipation, dtype=float), rows.shape)
+        if not np.all(anticipation >= 0):
+            raise ValueError(f"anticipation must be >= 0, got {anticipation[~(anticipation >= 0)][0]!r}")
+        t_switch = np.maximum(self.delay - anticipation, self.t_start)
+        evaluator = _Evaluator(self, rows, t_switch)
+        c, t, m, tm, reverses = _exact._gap_measures(
+            evaluator, self.cutin_bank, self.spacing[rows][:, None], self.length
+        )
+        collision, ttc, min_gap, t_min = c[:, 0], t[:, 0], m[:, 0], tm[:, 0]
+        for k in np.flatnonzero(reverses[:, 0]):
+            # the follower would reverse under the linear law: the event-handling solver
+            sensing = SensingParams(delay=self.delay, anticipation=float(anticipation[k]))
+            out = _exact.evaluate_catalogue(
+                replace(self.base, sensing=sensing), self.catalogue.subset(rows[k : k + 1])
+            )
+            collision[k], ttc[k] = out.collision[0, 0], out.ttc[0, 0]
+            min_gap[k], t_min[k] = out.min_gap[0, 0], out.t_min_gap[0, 0]
+        return FamilyOutcomes(collision, ttc, min_gap, t_min)
