@@ -98,8 +98,10 @@ class _Evaluator:
     def _braking_flat(self, times: np.ndarray, k: np.ndarray) -> np.ndarray:
         f = self.family
         m = self.rows[k]
-        y = f.leader_solution.follower_flat(np.minimum(times, self.t_eff[k]), m, np.zeros_like(m))
         after = times > self.t_eff[k]
+        y = np.empty((times.size, 3))
+        if (~after).any():
+            y[~after] = f.leader_solution.follower_flat(times[~after], m[~after], np.zeros_like(m[~after]))
         if after.any():
             kk = k[after]
             t_stop = self.stop[kk]
@@ -118,24 +120,28 @@ class _Evaluator:
         return self._linear_flat(times, k)
 
     def scan(self) -> tuple[np.ndarray, np.ndarray]:
-        """The follower on the scan grid: ``(times (n,), y (K, 1, n, 3))``."""
+        """The follower's position and speed on the scan grid: ``(times (n,), y (K, 1, n, 3))``.
+
+        Only ``y[..., :2]`` is filled (the minimum-gap scan reads position and
+        speed); the acceleration is NaN.
+        """
         f = self.family
         times = f.scan_times
-        n_pairs = self.rows.size
-        if f.mode == "max-braking":
-            k = np.repeat(np.arange(n_pairs), times.size)
-            t = np.tile(times, n_pairs)
-            before = t <= self.t_eff[k]
-            y = np.empty((t.size, 3))
-            y[before] = f.leader_scan[self.rows[k[before]], np.tile(np.arange(times.size), n_pairs)[before]]
-            if (~before).any():
-                y[~before] = self._braking_flat(t[~before], k[~before])
-            return times, y.reshape(n_pairs, 1, times.size, 3)
         y = f.leader_scan[self.rows].copy()  # (K, n, 3)
+        y[..., 2] = np.nan
+        if f.mode == "max-braking":
+            after = times[None, :] > self.t_eff[:, None]  # (K, n)
+            k, j = np.nonzero(after)
+            if k.size:
+                t_stop = self.stop[k]
+                delta = np.minimum(times[j], t_stop) - self.t_eff[k]
+                p0, v0, a0 = self.y_sw[k].T
+                p, v, _ = _sup._braking_state(p0, v0, a0, f.catalogue.lag[self.rows[k]], f.max_braking, delta)
+                y[k, j, 0] = p
+                y[k, j, 1] = np.where(times[j] >= t_stop, 0.0, v)
+            return times, y[:, None]
         y += np.einsum("kb,kbnr->knr", self.after.astype(float), f.shifted_deltas[self.rows])
-        s = times[None, :] - self.t_switch[:, None]  # (K, n)
-        ks = f.kernel.evaluate(s, np.broadcast_to(self.rows[:, None], s.shape))  # (K, n, 3, 6)
-        y += np.einsum("knrc,kc->knr", ks, self.d)
+        y[..., :2] += f.switch_term_on_scan(self.rows, self.t_switch, self.d)
         return times, y[:, None]
 
 
@@ -190,14 +196,12 @@ class AnticipationFamily:
         self.leader_scan = leader_scan[:, 0]  # (M, n, 3)
         if self.mode != "max-braking":
             shifted = [
-                np.einsum(
-                    "mnrc,mc->mnr",
-                    self.kernel.evaluate_shared(self.scan_times - b),
-                    self.delta_coefficients[:, i],
-                )
+                self._shifted_on_scan(b, self.delta_coefficients[:, i])
                 for i, b in enumerate(self.breakpoints)
             ]
             self.shifted_deltas = np.stack(shifted, axis=1)  # (M, B, n, 3)
+            # position and speed rows of the R_2, R_1, R_0 columns: what the switch's jump weights
+            self.switch_coef = np.ascontiguousarray(self.kernel.coef[:, :, :, :2, 3:])  # (M, A, n+1, 2, 3)
         self.cutin_bank = TrackBank.from_tracks(group.cutin)
         self.spacing = (
             group.cutin_spacing_deviation[0]
@@ -225,6 +229,58 @@ class AnticipationFamily:
         jump = diff[idx, idx]  # (K, 3): Δf, Δf', Δf''
         out = np.zeros((rows.size, 6))
         out[:, 3], out[:, 4], out[:, 5] = jump[:, 2], jump[:, 1], jump[:, 0]
+        return out
+
+    def _shifted_on_scan(self, beta: float, coefficients: np.ndarray) -> np.ndarray:
+        """``Ŷ(t - β)·c`` of every set on the scan grid for one breakpoint ``β``: ``(M, n, 3)``."""
+        h = self.kernel.step
+        times = self.scan_times
+        n_grid = int(np.floor((self.t_end - self.t_start) / h + 1e-9)) + 1
+        u = (self.t_start - beta) / h
+        base = int(np.floor(u + 1e-7))
+        frac = u - base
+        frac = 0.0 if abs(frac) < 1e-7 else max(frac, 0.0)
+        table = self.kernel.at_offset(frac)  # (M, A, 3, 6)
+        anchors = np.arange(n_grid) + base
+        valid = (anchors >= 0) & (anchors < table.shape[1])
+        out = np.zeros((len(self.catalogue), times.size, 3))
+        out[:, :n_grid][:, valid] = np.einsum("mnrc,mc->mnr", table[:, anchors[valid]], coefficients)
+        if times.size > n_grid:
+            out[:, n_grid:] = np.einsum(
+                "mnrc,mc->mnr", self.kernel.evaluate_shared(times[n_grid:] - beta), coefficients
+            )
+        return out
+
+    def switch_term_on_scan(self, rows: np.ndarray, t_switch: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """``Ŷ(t - t_s)·d`` (position and speed rows) on the scan grid per pair: ``(K, n, 2)``.
+
+        On the anchor grid ``t_k = t_start + k·h`` every ``t_k - t_s`` has the
+        same fractional anchor offset, so each pair's series is summed once per
+        anchor and gathered (as in :meth:`analysis.superposition.GroupSolution.scan`).
+        """
+        h = self.kernel.step
+        times = self.scan_times
+        n_grid = int(np.floor((self.t_end - self.t_start) / h + 1e-9)) + 1
+        u = (self.t_start - t_switch) / h
+        base = np.floor(u + 1e-7).astype(int)
+        frac = u - base
+        frac = np.where(np.abs(frac) < 1e-7, 0.0, np.maximum(frac, 0.0))
+        delta = (frac * h)[:, None, None, None]
+        coef = self.switch_coef
+        table = coef[rows, :, -1]
+        for n in range(coef.shape[2] - 2, -1, -1):
+            table = table * delta + coef[rows, :, n]  # (K, A, 2, 3)
+        anchors = base[:, None] + np.arange(n_grid)[None, :]  # (K, n_grid)
+        valid = (anchors >= 0) & (anchors < table.shape[1])
+        rows_k = np.broadcast_to(np.arange(rows.size)[:, None], anchors.shape)
+        gathered = np.zeros(anchors.shape + (2, 3))
+        gathered[valid] = table[rows_k[valid], anchors[valid]]
+        out = np.zeros((rows.size, times.size, 2))
+        out[:, :n_grid] = np.einsum("knrc,kc->knr", gathered, d[:, 3:])
+        if times.size > n_grid:  # the horizon's end, off the anchor grid
+            s = times[None, n_grid:] - t_switch[:, None]
+            kern = self.kernel.evaluate(s, np.broadcast_to(rows[:, None], s.shape))[..., :2, :]
+            out[:, n_grid:] = np.einsum("knrc,kc->knr", kern, d)
         return out
 
     @single_blas_thread
