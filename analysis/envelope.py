@@ -327,7 +327,7 @@ def critical_anticipation(
         chunk = catalogue.subset(slice(start, start + chunk_size))
         family = AnticipationFamily(plain, chunk)
         scan = np.stack([family.outcomes(np.full(len(chunk), phi)).min_gap for phi in grid], axis=1)
-        found = _crossings(grid, scan, lambda x, rows: family.outcomes(x, rows).min_gap, xtol)
+        found = _crossings(grid, scan, lambda x, rows, family=family: family.outcomes(x, rows).min_gap, xtol)
         values.append(scan)
         parts.append(replace(found, owner=found.owner + start))
     scan = np.concatenate(values, axis=0)
