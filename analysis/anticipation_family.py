@@ -201,7 +201,9 @@ class AnticipationFamily:
             ]
             self.shifted_deltas = np.stack(shifted, axis=1)  # (M, B, n, 3)
             # position and speed rows of the R_2, R_1, R_0 columns: what the switch's jump weights
-            self.switch_coef = np.ascontiguousarray(self.kernel.coef[:, :, :, :2, 3:])  # (M, A, n+1, 2, 3)
+            self.switch_coef = np.ascontiguousarray(
+                self.kernel.coef[:, :, :, :2, 3:].transpose(0, 1, 3, 4, 2)
+            )  # (M, A, 2, 3, n+1)
         self.cutin_bank = TrackBank.from_tracks(group.cutin)
         self.spacing = (
             group.cutin_spacing_deviation[0]
@@ -219,14 +221,16 @@ class AnticipationFamily:
     def switch_jump(self, rows: np.ndarray, t_switch: np.ndarray) -> np.ndarray:
         """``[0, 0, 0, Δf'', Δf', Δf]`` of the switch at ``t_switch`` per pair: ``(K, 6)``."""
         t = np.maximum(t_switch, self.t_start)
-        sub = self.catalogue.subset(rows)
-        values = []
-        for group in (self.cutin_group, self.leader_group):
-            q = _sup._case_quantities(group, t, +1)
-            values.append(_sup._forcing(sub, group, q, group.follower_speed)[:, 0])  # (K, K, 3)
-        diff = values[0] - values[1]
-        idx = np.arange(rows.size)
-        jump = diff[idx, idx]  # (K, 3): Δf, Δf', Δf''
+        jump = np.empty((rows.size, 3))  # Δf, Δf', Δf''
+        quantities = [_sup._case_quantities(g, t, +1) for g in (self.cutin_group, self.leader_group)]
+        for m in np.unique(rows):  # one set at a time: the forcing of set m at its pairs' switch times
+            sel = np.flatnonzero(rows == m)
+            one = self.catalogue.subset(np.array([m]))
+            f_c, f_l = (
+                _sup._forcing(one, g, {k: v[..., sel] for k, v in q.items()}, g.follower_speed)[0, 0]
+                for g, q in zip((self.cutin_group, self.leader_group), quantities)
+            )
+            jump[sel] = f_c - f_l
         out = np.zeros((rows.size, 6))
         out[:, 3], out[:, 4], out[:, 5] = jump[:, 2], jump[:, 1], jump[:, 0]
         return out
@@ -265,18 +269,20 @@ class AnticipationFamily:
         base = np.floor(u + 1e-7).astype(int)
         frac = u - base
         frac = np.where(np.abs(frac) < 1e-7, 0.0, np.maximum(frac, 0.0))
-        delta = (frac * h)[:, None, None, None]
-        coef = self.switch_coef
-        table = coef[rows, :, -1]
-        for n in range(coef.shape[2] - 2, -1, -1):
-            table = table * delta + coef[rows, :, n]  # (K, A, 2, 3)
+        powers = (frac * h)[:, None] ** np.arange(self.switch_coef.shape[-1])[None, :]  # (K, n+1)
+        weights = d[:, 3:, None] * powers[:, None, :]  # (K, 3, n+1): d_c·δ^n
+        n_anchor = self.switch_coef.shape[1]
+        table = np.empty((rows.size, n_anchor, 2))
+        for m in np.unique(rows):  # one matrix product per set: Σ_{c,n} coef[a, r, c, n]·d_c·δ^n
+            sel = np.flatnonzero(rows == m)
+            product = self.switch_coef[m].reshape(n_anchor * 2, -1) @ weights[sel].reshape(sel.size, -1).T
+            table[sel] = product.reshape(n_anchor, 2, sel.size).transpose(2, 0, 1)
         anchors = base[:, None] + np.arange(n_grid)[None, :]  # (K, n_grid)
-        valid = (anchors >= 0) & (anchors < table.shape[1])
-        rows_k = np.broadcast_to(np.arange(rows.size)[:, None], anchors.shape)
-        gathered = np.zeros(anchors.shape + (2, 3))
-        gathered[valid] = table[rows_k[valid], anchors[valid]]
+        valid = (anchors >= 0) & (anchors < n_anchor)
+        gathered = np.take_along_axis(table, np.clip(anchors, 0, n_anchor - 1)[..., None], axis=1)
+        gathered[~valid] = 0.0
         out = np.zeros((rows.size, times.size, 2))
-        out[:, :n_grid] = np.einsum("knrc,kc->knr", gathered, d[:, 3:])
+        out[:, :n_grid] = gathered
         if times.size > n_grid:  # the horizon's end, off the anchor grid
             s = times[None, n_grid:] - t_switch[:, None]
             kern = self.kernel.evaluate(s, np.broadcast_to(rows[:, None], s.shape))[..., :2, :]

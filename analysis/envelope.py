@@ -426,9 +426,9 @@ def critical_delay(
     Examples
     --------
     >>> from sumo_scenarios.files import load_scenario
-    >>> r = critical_delay(load_scenario("aggressive"), max_delay=0.6)
-    >>> float(r.min_gap_at_zero[0]) > 0 and 0 < float(r.value[0]) < 0.6
-    True
+    >>> r = critical_delay(load_scenario("aggressive"))
+    >>> round(float(r.value[0]), 3)  # collision-free for every θ up to 0.845 s
+    0.845
     """
     if not max_delay > 0:
         raise ParameterError(f"max_delay must be > 0 s, got {max_delay!r}")
@@ -646,7 +646,7 @@ def _spacing_floor(base: Scenario) -> float:
 def safe_boundary(
     base: Scenario,
     speed_differences: Sequence[float],
-    spacing_range: tuple[float, float] = (-15.0, 5.0),
+    spacing_range: tuple[float, float] = (-30.0, 5.0),
     *,
     scan_step: float = 0.5,
     xtol: float = XTOL,
@@ -674,7 +674,8 @@ def safe_boundary(
     --------
     >>> from sumo_scenarios.files import load_scenario
     >>> b = safe_boundary(load_scenario("aggressive"), [-5.0])
-    >>> [round(ds, 3) for ds, safe in b.crossings.of(0)]  # doctest: +SKIP
+    >>> [(round(ds, 2), safe) for ds, safe in b.crossings.of(0)]  # safe from Δs_c = -8.14 m on
+    [(-8.14, True)]
     """
     dv = np.asarray(speed_differences, dtype=float).ravel()
     if dv.size == 0:
