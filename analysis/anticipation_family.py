@@ -221,16 +221,11 @@ class AnticipationFamily:
     def switch_jump(self, rows: np.ndarray, t_switch: np.ndarray) -> np.ndarray:
         """``[0, 0, 0, Δf'', Δf', Δf]`` of the switch at ``t_switch`` per pair: ``(K, 6)``."""
         t = np.maximum(t_switch, self.t_start)
-        jump = np.empty((rows.size, 3))  # Δf, Δf', Δf''
-        quantities = [_sup._case_quantities(g, t, +1) for g in (self.cutin_group, self.leader_group)]
-        for m in np.unique(rows):  # one set at a time: the forcing of set m at its pairs' switch times
-            sel = np.flatnonzero(rows == m)
-            one = self.catalogue.subset(np.array([m]))
-            f_c, f_l = (
-                _sup._forcing(one, g, {k: v[..., sel] for k, v in q.items()}, g.follower_speed)[0, 0]
-                for g, q in zip((self.cutin_group, self.leader_group), quantities)
-            )
-            jump[sel] = f_c - f_l
+        qc, ql = (_sup._case_quantities(g, t, +1) for g in (self.cutin_group, self.leader_group))
+        d_ds, d_p, d_v, d_a = (qc[k][0] - ql[k][0] for k in ("ds", "p", "v", "a"))
+        ks, kv = self.catalogue.ks[rows], self.catalogue.kv[rows]
+        # the forcing of analysis.superposition._forcing, cut-in minus leader (the history term cancels)
+        jump = np.stack([ks * (d_ds + d_p) + kv * d_v, ks * d_v + kv * d_a, ks * d_a], axis=-1)
         out = np.zeros((rows.size, 6))
         out[:, 3], out[:, 4], out[:, 5] = jump[:, 2], jump[:, 1], jump[:, 0]
         return out
@@ -305,6 +300,10 @@ class AnticipationFamily:
         -------
         FamilyOutcomes
         """
+        return self.outcomes_unlimited(anticipation, rows)
+
+    def outcomes_unlimited(self, anticipation: np.ndarray, rows: np.ndarray | None = None) -> FamilyOutcomes:
+        """:meth:`outcomes` without limiting BLAS to one thread (for callers that already do)."""
         rows = np.arange(len(self.catalogue)) if rows is None else np.asarray(rows, dtype=int)
         anticipation = np.broadcast_to(np.asarray(anticipation, dtype=float), rows.shape)
         if not np.all(anticipation >= 0):

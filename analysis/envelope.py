@@ -43,7 +43,9 @@ from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import SensingParams
 from acc_controller.validation import ParameterError
 from analysis.anticipation_family import AnticipationFamily
+from analysis.blas import single_blas_thread
 from analysis.exact import SETS_PER_CHUNK, InitialConditions, evaluate_catalogue
+from analysis.kernel import build_kernel
 from sumo_scenarios.scenario import Scenario
 
 __all__ = [
@@ -280,6 +282,7 @@ class CriticalAnticipation:
         return unsafe ^ (flips % 2 == 1)
 
 
+@single_blas_thread
 def critical_anticipation(
     base: Scenario,
     catalogue: ParameterCatalogue | None = None,
@@ -287,6 +290,7 @@ def critical_anticipation(
     scan_step: float = 0.1,
     xtol: float = XTOL,
     chunk_size: int = SETS_PER_CHUNK,
+    kernel_cache: dict | None = None,
 ) -> CriticalAnticipation:
     """Least anticipation φ* ≥ 0 that makes the cut-in collision-free, per set, at ``base``'s delay.
 
@@ -300,6 +304,13 @@ def critical_anticipation(
         Step (s) of the scan that brackets the sign changes, ``> 0``.
     xtol : float
         Width (s) of every final bracket, ``> 0``.
+    chunk_size : int
+        Sets solved together (bounds memory, as :data:`analysis.exact.SETS_PER_CHUNK`).
+    kernel_cache : dict, optional
+        A dict owned by the caller, filled with the tabulated fundamental
+        solutions (:func:`analysis.kernel.build_kernel`) per chunk and delay and
+        reused by later calls with the same catalogue, chunk size and horizon
+        (e.g. the other response).
 
     Returns
     -------
@@ -325,9 +336,17 @@ def critical_anticipation(
     values, parts = [], []
     for start in range(0, len(catalogue), chunk_size):
         chunk = catalogue.subset(slice(start, start + chunk_size))
-        family = AnticipationFamily(plain, chunk)
-        scan = np.stack([family.outcomes(np.full(len(chunk), phi)).min_gap for phi in grid], axis=1)
-        found = _crossings(grid, scan, lambda x, rows, family=family: family.outcomes(x, rows).min_gap, xtol)
+        kernel = None
+        if kernel_cache is not None:
+            key = (start, chunk_size, delay, base.time.end - base.time.start)
+            if key not in kernel_cache:
+                kernel_cache[key] = build_kernel(chunk, delay, base.time.end - base.time.start)
+            kernel = kernel_cache[key]
+        family = AnticipationFamily(plain, chunk, kernel)
+        scan = np.stack([family.outcomes_unlimited(np.full(len(chunk), phi)).min_gap for phi in grid], axis=1)
+        found = _crossings(
+            grid, scan, lambda x, rows, family=family: family.outcomes_unlimited(x, rows).min_gap, xtol
+        )
         values.append(scan)
         parts.append(replace(found, owner=found.owner + start))
     scan = np.concatenate(values, axis=0)
@@ -396,6 +415,7 @@ def _min_gap_at_delays(
     return out
 
 
+@single_blas_thread
 def critical_delay(
     base: Scenario,
     catalogue: ParameterCatalogue | None = None,
@@ -504,6 +524,7 @@ def _needed(result: CriticalAnticipation, risk: float, p: float) -> tuple[float,
     return float("nan"), float("nan")
 
 
+@single_blas_thread
 def anticipation_needed(
     base: Scenario,
     catalogue: ParameterCatalogue,
@@ -643,6 +664,7 @@ def _spacing_floor(base: Scenario) -> float:
     return base.vehicle.length - base.follower_speed * c.time_gap - c.standstill
 
 
+@single_blas_thread
 def safe_boundary(
     base: Scenario,
     speed_differences: Sequence[float],
@@ -727,6 +749,7 @@ class CollisionLevels:
     curves: dict
 
 
+@single_blas_thread
 def collision_probability_levels(
     base: Scenario,
     catalogue: ParameterCatalogue,
