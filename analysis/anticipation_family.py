@@ -87,13 +87,15 @@ class _Evaluator:
     def _linear_flat(self, times: np.ndarray, k: np.ndarray) -> np.ndarray:
         f = self.family
         m = self.rows[k]
-        y = f.leader_solution.follower_flat(times, m, np.zeros_like(m))
-        s = times[:, None] - f.breakpoints[None, :]
-        kern = f.kernel.evaluate(s, np.broadcast_to(m[:, None], s.shape))  # (K, B, 3, 6)
-        coef = f.delta_coefficients[m] * self.after[k][..., None]  # (K, B, 6)
-        y = y + np.einsum("kbrc,kbc->kr", kern, coef)
-        ks = f.kernel.evaluate(times - self.t_switch[k], m)  # (K, 3, 6)
-        return y + np.einsum("krc,kc->kr", ks, self.d[k])
+        # the fixed breakpoints (leader coefficients, plus the change to the cut-in's after the
+        # switch) and the switch itself, in one kernel evaluation
+        s = np.concatenate(
+            [times[:, None] - f.breakpoints[None, :], (times - self.t_switch[k])[:, None]], axis=1
+        )
+        kern = f.kernel.evaluate(s, np.broadcast_to(m[:, None], s.shape))  # (K, B + 1, 3, 6)
+        coef = f.leader_solution.coefficients[m, 0] + f.delta_coefficients[m] * self.after[k][..., None]
+        coef = np.concatenate([coef, self.d[k][:, None, :]], axis=1)  # (K, B + 1, 6)
+        return np.einsum("kbrc,kbc->kr", kern, coef)
 
     def _braking_flat(self, times: np.ndarray, k: np.ndarray) -> np.ndarray:
         f = self.family
