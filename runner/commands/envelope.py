@@ -107,9 +107,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--max-delay",
         type=float,
-        default=1.0,
+        default=None,
         metavar="S",
-        help="end of the critical delay's search range (s, default 1)",
+        help="end of the critical delay's search range (s; default 1 for one set, 0.5 with --params: "
+        "past the sets' delay margins followers oscillate and stop, which the exact event solver "
+        "handles one case at a time)",
     )
     parser.add_argument(
         "--allow-unstable",
@@ -303,6 +305,7 @@ def _catalogue(args: argparse.Namespace, scenario: Scenario) -> int:
             "min_gap_at_zero_anticipation_m": phi.min_gap_at_zero,
             "anticipation_crossings": np.bincount(phi.crossings.owner, minlength=n),
             "critical_delay_s": theta.value,
+            "min_gap_at_zero_delay_m": theta.min_gap_at_zero,
             "collision_free_to_max_delay": theta.safe_to_limit,
             "delay_crossings": np.bincount(theta.crossings.owner, minlength=n),
             "delay_margin_s": margin,
@@ -318,6 +321,7 @@ def _catalogue(args: argparse.Namespace, scenario: Scenario) -> int:
                     "anticipation_needed_s": float(needed.needed[i, j]),
                     "collision_probability_at_needed": float(needed.probability_at_needed[i, j]),
                     "collision_probability_without_anticipation": float(needed.probability_without[j]),
+                    "collision_probability_at_largest_anticipation": float(needed.probability_at_largest[j]),
                     "largest_acting_anticipation_s": needed.per_delay[j].largest_acting,
                 }
             )
@@ -338,9 +342,13 @@ def _catalogue(args: argparse.Namespace, scenario: Scenario) -> int:
                 "prediction_accuracy": float(p),
                 "delays": needed.delays.tolist(),
                 "anticipation_needed": [_seconds(v) for v in needed.needed[i]],
+                "collision_probability_at_needed": [_seconds(v) for v in needed.probability_at_needed[i]],
             }
             for i, p in enumerate(needed.prediction_accuracies)
         ],
+        "collision_probability_without_anticipation": needed.probability_without.tolist(),
+        "collision_probability_at_largest_anticipation": needed.probability_at_largest.tolist(),
+        "largest_acting_anticipation": [r.largest_acting for r in needed.per_delay],
         "study_points": [{"delay": d, "anticipation": a} for d, a in STUDY_POINTS],
     }
     if args.out:
@@ -374,13 +382,15 @@ def _format_catalogue(result: dict, per_set, table, max_delay: float) -> str:
         f"  none up to θ - t_start        {int(np.isnan(phi).sum())}",
         f"  several sign changes          {result['sets_with_several_anticipation_crossings']}",
         f"critical delay θ*               {summary(theta)}",
-        f"  collision already at θ = 0    {int((~(per_set.min_gap_at_zero_anticipation_m > 0) & np.isnan(theta)).sum()) if result['anticipation'] == 0 else '-'}",
+        f"  collision already at θ = 0    {int((~(per_set.min_gap_at_zero_delay_m > 0)).sum())}",
         f"  collision-free to {max_delay:g} s        {int(per_set.collision_free_to_max_delay.sum())}",
         f"  several sign changes          {result['sets_with_several_delay_crossings']}",
         f"anticipation needed for P(collision) <= {result['risk']:g} (s):",
     ]
     accuracies = sorted(table.prediction_accuracy.unique(), reverse=True)
-    lines.append("   θ (s)  " + "".join(f"{f'p={p:g}':>10}" for p in accuracies) + "   P(φ=0)")
+    lines.append(
+        "   θ (s)  " + "".join(f"{f'p={p:g}':>10}" for p in accuracies) + "   P(φ=0)  P(φ=θ-t_start)"
+    )
     for d in sorted(table.delay_s.unique()):
         sub = table[table.delay_s == d]
         cells = []
@@ -388,7 +398,8 @@ def _format_catalogue(result: dict, per_set, table, max_delay: float) -> str:
             v = float(sub[sub.prediction_accuracy == p].anticipation_needed_s.iloc[0])
             cells.append(f"{'none' if not math.isfinite(v) else f'{v:.4f}':>10}")
         p0 = float(sub.collision_probability_without_anticipation.iloc[0])
-        lines.append(f"  {d:6.3f}  " + "".join(cells) + f"   {p0:.4f}")
+        p_top = float(sub.collision_probability_at_largest_anticipation.iloc[0])
+        lines.append(f"  {d:6.3f}  " + "".join(cells) + f"   {p0:.4f}  {p_top:.4f}")
     lines.append(
         "study: "
         + ", ".join(f"θ={d['delay']:g} s -> φ={d['anticipation']:g} s" for d in result["study_points"])
@@ -434,6 +445,8 @@ def _write_catalogue(args, scenario, catalogue, per_set, table, needed, result) 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``envelope``."""
+    if args.max_delay is None:
+        args.max_delay = 1.0 if args.params is None else 0.5
     if not args.max_delay > 0:
         raise UserError(f"--max-delay must be > 0 s, got {args.max_delay!r}")
     if args.out:
