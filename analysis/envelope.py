@@ -37,6 +37,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
+import contourpy
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
@@ -64,6 +65,7 @@ __all__ = [
     "collision_probability_levels",
     "study_manoeuvres",
     "bracket_roots",
+    "min_gap_at_delays",
 ]
 
 #: Default width (s, or m for the safe boundary) of the final bracket of every root:
@@ -193,9 +195,7 @@ def _scan_grid(stop: float, step: float) -> np.ndarray:
     return np.unique(np.append(np.minimum(step * np.arange(n + 1), stop), stop))
 
 
-def _crossings(
-    grid: np.ndarray, values: np.ndarray, func: Callable, xtol: float, increasing: bool = True
-) -> Crossings:
+def _crossings(grid: np.ndarray, values: np.ndarray, func: Callable, xtol: float) -> Crossings:
     """All sign changes of ``values > 0`` (``(N, n)`` on ``grid``), refined by :func:`bracket_roots`.
 
     ``func(x, owner) -> values`` evaluates owner ``owner[k]`` at ``x[k]``.
@@ -403,10 +403,36 @@ class CriticalDelay:
     scan_min_gap: np.ndarray
 
 
-def _min_gap_at_delays(
+def min_gap_at_delays(
     base: Scenario, catalogue: ParameterCatalogue, delays: np.ndarray, rows: np.ndarray
 ) -> np.ndarray:
-    """Minimum gap (m) of set ``rows[k]`` at delay ``delays[k]`` (one exact solve each)."""
+    """Minimum gap (m) of set ``rows[k]`` at delay ``delays[k]``, at ``base``'s anticipation.
+
+    One exact solve (:func:`analysis.exact.evaluate_catalogue`, its own kernel
+    table) per element: the delay changes the fundamental solution.
+
+    Parameters
+    ----------
+    base : Scenario
+    catalogue : ParameterCatalogue
+    delays : numpy.ndarray
+        θ (s), shape ``(K,)``.
+    rows : numpy.ndarray
+        Set index per element, shape ``(K,)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(K,)``.
+
+    Examples
+    --------
+    >>> from sumo_scenarios.files import load_scenario
+    >>> s = load_scenario("aggressive")
+    >>> c = ParameterCatalogue.from_params(s.controller)
+    >>> [round(float(g), 4) for g in min_gap_at_delays(s, c, np.array([0.3]), np.array([0]))]
+    [2.2924]
+    """
     phi = base.sensing.anticipation
     out = np.empty(delays.size)
     for k, (theta, m) in enumerate(zip(delays, rows)):
@@ -460,7 +486,7 @@ def critical_delay(
     sensings = [SensingParams(delay=float(theta), anticipation=phi) for theta in grid]
     outcomes = [evaluate_catalogue(replace(base, sensing=s), catalogue).min_gap[:, 0] for s in sensings]
     scan = np.stack(outcomes, axis=1)
-    crossings = _crossings(grid, scan, lambda x, rows: _min_gap_at_delays(base, catalogue, x, rows), xtol)
+    crossings = _crossings(grid, scan, lambda x, rows: min_gap_at_delays(base, catalogue, x, rows), xtol)
     safe0 = scan[:, 0] > 0
     downs = np.bincount(crossings.owner[~crossings.becomes_safe], minlength=len(catalogue))
     return CriticalDelay(
@@ -779,8 +805,6 @@ def collision_probability_levels(
     else:
         prob = with_phi
     prob = prob.reshape(ds.size, dv.size)
-    import contourpy
-
     gen = contourpy.contour_generator(dv, ds, prob)
     curves = {float(level): [line[:, ::-1] for line in gen.lines(level)] for level in levels}
     return CollisionLevels(ds, dv, prob, tuple(float(v) for v in levels), curves)

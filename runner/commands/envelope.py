@@ -162,7 +162,7 @@ def _one_set(args: argparse.Namespace, scenario: Scenario) -> int:
 
     from acc_controller.catalogue import ParameterCatalogue
     from analysis.anticipation_family import AnticipationFamily
-    from analysis.envelope import _min_gap_at_delays, critical_anticipation, critical_delay
+    from analysis.envelope import critical_anticipation, critical_delay, min_gap_at_delays
     from analysis.stability import delay_margin
 
     catalogue = ParameterCatalogue.from_params(scenario.controller)
@@ -180,7 +180,7 @@ def _one_set(args: argparse.Namespace, scenario: Scenario) -> int:
         else np.zeros(0)
     )
     near_theta = _near(theta_star, 0.0, theta.max_delay)
-    gaps_theta = _min_gap_at_delays(scenario, catalogue, np.array(near_theta), np.zeros(len(near_theta), int))
+    gaps_theta = min_gap_at_delays(scenario, catalogue, np.array(near_theta), np.zeros(len(near_theta), int))
     if theta.safe_to_limit[0]:
         status = f"collision-free up to the search limit θ={theta.max_delay:g} s"
     elif not theta.min_gap_at_zero[0] > 0:
