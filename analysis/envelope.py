@@ -343,7 +343,11 @@ def critical_anticipation(
                 kernel_cache[key] = build_kernel(chunk, delay, base.time.end - base.time.start)
             kernel = kernel_cache[key]
         family = AnticipationFamily(plain, chunk, kernel)
-        scan = np.stack([family.outcomes_unlimited(np.full(len(chunk), phi)).min_gap for phi in grid], axis=1)
+        # the whole scan in one call: every set at every grid point
+        rows = np.repeat(np.arange(len(chunk)), grid.size)
+        scan = family.outcomes_unlimited(np.tile(grid, len(chunk)), rows).min_gap.reshape(
+            len(chunk), grid.size
+        )
         found = _crossings(
             grid, scan, lambda x, rows, family=family: family.outcomes_unlimited(x, rows).min_gap, xtol
         )
