@@ -134,7 +134,7 @@ class PlugResult:
         ``mean_travel_time_s`` / ``mean_travel_time_controlled_s`` /
         ``mean_travel_time_uncontrolled_s`` of the arrived vehicles,
         ``stuck`` / ``stuck_controlled`` (vehicles whose SUMO waiting time passed 60 s),
-        ``max_stopped_s`` (longest stop of a controlled vehicle), and with a network profile ``vehicle_steps``,
+        ``max_stopped_s`` (longest SUMO waiting time of a controlled vehicle, sampled every 5 s), and with a network profile ``vehicle_steps``,
         ``zone_vehicle_steps``, ``road_vehicle_steps`` (by zone kind),
         ``road_steps`` and ``acc_law_share``.
     wall_time_s : float
@@ -254,7 +254,6 @@ def run_plugged(
     traffic = {"departed": 0, "arrived": 0, "arrived_controlled": 0, "teleported": 0, "emergency_stops": 0}
     departures: dict[str, float] = {}
     travel: dict[str, float] = {}
-    stopped_since: dict[str, float] = {}
     stopped_max: dict[str, float] = {}
     stuck: set[str] = set()
     native = None
@@ -293,6 +292,7 @@ def run_plugged(
                 profile=profile,
                 assign_sets="seeded" if profile is not None else "cyclic",
             )
+            controlled.update(dict.fromkeys(plugin.vehicle_ids))
         config_end = float(sim.getEndTime())
         stop = config_end if config_end >= 0 else math.inf  # ``end`` is SUMO's --end here
         step = 0
@@ -322,8 +322,11 @@ def run_plugged(
             if step % _WAIT_SAMPLE_STEPS == 0:
                 get_wait = conn.vehicle.getWaitingTime
                 for v in conn.vehicle.getIDList():
-                    if get_wait(v) > STUCK_AFTER_S:
+                    wait = get_wait(v)
+                    if wait > STUCK_AFTER_S:
                         stuck.add(v)
+                    if wait > 0 and v in controlled:
+                        stopped_max[v] = max(stopped_max.get(v, 0.0), wait)
             if plugin is None:
                 for c in sim.getCollisions():
                     role = collision_role(c.collider in controlled, c.victim in controlled, c.type, c.lane)
@@ -341,8 +344,11 @@ def run_plugged(
             commanded = plugin.step().copy()
             state_time = round(float(plugin.readings_time), 6)  # SUMO's times, without float noise
             ids = plugin.vehicle_ids
-            rows = {v: i for i, v in enumerate(ids)}
-            for c in sim.getCollisions():
+            if departed:  # attached by this step (departures are the only way in)
+                controlled.update(dict.fromkeys(ids))
+            reported = sim.getCollisions()
+            rows = {v: i for i, v in enumerate(ids)} if reported else {}
+            for c in reported:
                 if (c.collider, c.victim) in collisions:
                     continue
                 role = collision_role(c.collider in rows, c.victim in rows, c.type, c.lane)
@@ -359,16 +365,6 @@ def run_plugged(
                     state_time, c.collider, c.victim, c.colliderType, c.victimType, c.type, c.lane, c.pos,
                     role, acc, sensed, spacing, demand,
                 )  # fmt: skip
-            controlled.update(dict.fromkeys(ids))
-            if ids:
-                speed_now, _ = plugin.controller.last_state()
-                slow = np.flatnonzero(speed_now < 0.1)
-                moving = set(stopped_since) - {ids[i] for i in slow}
-                for v in moving:
-                    del stopped_since[v]
-                for i in slow.tolist():
-                    since = stopped_since.setdefault(ids[i], state_time)
-                    stopped_max[ids[i]] = max(stopped_max.get(ids[i], 0.0), state_time - since)
             if ids and step % record_every == 0:
                 readings = plugin.readings
                 speed, accel = plugin.controller.last_state()
