@@ -1,6 +1,7 @@
 """The network profile on SUMO's shipped scenarios and the generated corridor: the README's table.
 
-For each configuration: SUMO alone, then the network ACC at penetration 0.3 and 1.0 and
+SUMO's shipped ``ramp.sumocfg`` and ``fkk_in.sumocfg``, a configuration written here around the
+shipped ``highway/`` network and routes, and the generated corridor. For each configuration: SUMO alone, then the network ACC at penetration 0.3 and 1.0 and
 θ = 0 and 0.3 s (the example controller, step 0.1 s, collisions as physical overlap).
 
     python scripts/network_table.py
@@ -27,8 +28,17 @@ STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.a
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
+        highway = Path(tmp) / "highway.sumocfg"
+        highway.write_text(
+            "<configuration>\n"
+            f'  <input><net-file value="{GAME / "highway" / "highway.net.xml"}"/>'
+            f'<route-files value="{GAME / "highway" / "highway.rou.xml"}"/></input>\n'
+            '  <time><end value="300"/></time>\n'
+            "</configuration>\n"
+        )
         configs = {
             "ramp.sumocfg (400 s)": (GAME / "ramp.sumocfg", None),
+            "highway/ (Bremen motorway and on-ramp, 7,500 veh/h, 300 s)": (highway, None),
             "fkk_in.sumocfg (Ingolstadt, traffic lights, 180 s)": (GAME / "fkk_in.sumocfg", None),
             "corridor (generated, 600 s)": (corridor_config(tmp, end=600.0), None),
         }
