@@ -43,14 +43,14 @@ from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.delay_line import delay_in_steps
 from acc_controller.validation import ParameterError
 from analysis.outcome import CutInOutcome
-from runner.manoeuvres import SCRIPTED_SPEED_MODE, scripted_speeds
+from runner.manoeuvres import ScriptedManoeuvres
 from runner.outcome_rules import pair_collision_times, sumo_outcome
 from runner.plugin import AccPlugin
 from runner.session import Session, SumoError, sumo_exceptions
 from runner.simulation import SumoCollision, delay_line_history
 from sumo_scenarios.network import build_cached_network
 from sumo_scenarios.scenario import Scenario
-from sumo_scenarios.sumo_inputs import FOLLOWER_LANE, ScenarioLayout, scenario_layout, write_sumo_inputs
+from sumo_scenarios.sumo_inputs import ScenarioLayout, scenario_layout, write_sumo_inputs
 
 __all__ = ["PackedRun", "pack_key", "run_cutins_packed", "MAX_PACK"]
 
@@ -60,7 +60,6 @@ MAX_PACK = 256
 #: roads at or above the number of cut-ins (spare roads stay empty), so a few
 #: cached networks serve every pack size.
 _MIN_ROADS = 8
-_LANE_CHANGE_HOLD_MARGIN = 10.0
 #: Distance (m) between the parallel roads (far beyond any sensor or collision check across roads).
 _ROAD_SPACING = 30.0
 
@@ -217,17 +216,7 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
     scripted = []
     for (follower, leader, cutin), s, layout in zip(ids, scenarios, layouts):
         vehicle.setLaneChangeMode(follower, 0)
-        scripted.append(
-            (
-                leader,
-                scripted_speeds(layout.speeds["leader"], s.leader.accel, times),
-                cutin,
-                scripted_speeds(layout.speeds["cutin"], s.cutin.accel, times),
-            )
-        )
-        for v in (leader, cutin):
-            vehicle.setSpeedMode(v, SCRIPTED_SPEED_MODE)
-            vehicle.setLaneChangeMode(v, 0)
+        scripted.append(ScriptedManoeuvres(conn, s, layout, leader, cutin))
     plugin = AccPlugin(
         conn,
         ParameterCatalogue.from_params([s.controller for s in scenarios]),
@@ -253,9 +242,7 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
     follower_pos = np.empty((n, n_pairs))
     cutin_pos = np.empty((n, n_pairs))
     collisions: list[SumoCollision] = []
-    get_pos, set_speed = vehicle.getLanePosition, vehicle.setSpeed
-    command_index = int(round((first.lane_change_command_time - first.start) / first.step))
-    hold = float(times[-1] - times[0]) + _LANE_CHANGE_HOLD_MARGIN
+    get_pos = vehicle.getLanePosition
     for k in range(n):
         for i, (follower, _, cutin) in enumerate(ids):
             follower_pos[k, i] = get_pos(follower)
@@ -265,12 +252,8 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
         if k == n - 1:
             break
         plugin.step()
-        for leader, leader_speeds, cutin, cutin_speeds in scripted:
-            set_speed(leader, float(leader_speeds[k + 1]))
-            set_speed(cutin, float(cutin_speeds[k + 1]))
-        if k == command_index:
-            for _, _, cutin in ids:
-                vehicle.changeLane(cutin, FOLLOWER_LANE, hold)
+        for manoeuvres in scripted:
+            manoeuvres.command(k)
         conn.simulationStep()
         if conn.simulation.getArrivedNumber():
             raise SumoError(
