@@ -46,8 +46,8 @@ from analysis.outcome import CutInOutcome
 from runner.manoeuvres import ScriptedManoeuvres
 from runner.outcome_rules import pair_collision_times, sumo_outcome
 from runner.plugin import AccPlugin
-from runner.session import Session, SumoError, sumo_exceptions
-from runner.simulation import SumoCollision, delay_line_history
+from runner.session import Session, sumo_exceptions
+from runner.simulation import SumoCollision, delay_line_history, left_the_road
 from sumo_scenarios.network import build_cached_network
 from sumo_scenarios.scenario import Scenario
 from sumo_scenarios.sumo_inputs import ScenarioLayout, scenario_layout, write_sumo_inputs
@@ -192,10 +192,7 @@ def run_cutins_packed(scenarios: Sequence[Scenario]) -> list[PackedRun]:
             try:
                 return _drive(session, scenarios, layouts)
             except sumo_exceptions() as exc:
-                detail = session.error_text()
-                raise SumoError(
-                    f"SUMO failed during the packed run: {exc}" + (f" ({detail})" if detail else "")
-                ) from None
+                raise session.failure(exc, "the packed run") from None
 
 
 def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLayout]) -> list[PackedRun]:
@@ -204,14 +201,7 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
     first, base = layouts[0], scenarios[0]
     n_pairs = len(scenarios)
     ids = [_ids(i) for i in range(n_pairs)]
-    conn.simulationStep()  # inserts every vehicle: the state at time.start
-    present = set(vehicle.getIDList())
-    missing = [v for trio in ids for v in trio if v not in present]
-    if missing:
-        detail = session.error_text()
-        raise SumoError(
-            f"SUMO did not insert {', '.join(missing[:5])} at the start" + (f": {detail}" if detail else "")
-        )
+    session.insert(v for trio in ids for v in trio)  # the state at time.start
     times = first.times
     scripted = []
     for (follower, leader, cutin), s, layout in zip(ids, scenarios, layouts):
@@ -256,10 +246,7 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
             manoeuvres.command(k)
         conn.simulationStep()
         if conn.simulation.getArrivedNumber():
-            raise SumoError(
-                f"a vehicle left the {first.road.length:.0f} m road at t = {times[k + 1]:.3f} s "
-                "(speeds beyond the network's bound)"
-            )
+            raise left_the_road(first, times[k + 1])
     version = session.version().replace("SUMO ", "").strip()
     runs = []
     for i, (follower, _, cutin) in enumerate(ids):

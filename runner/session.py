@@ -30,6 +30,7 @@ import os
 import sys
 import tempfile
 import threading
+from collections.abc import Iterable
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -336,6 +337,24 @@ class Session:
     def version(self) -> str:
         """SUMO's version string, e.g. ``"SUMO 1.28.0"``."""
         return str(self.conn.getVersion()[1])
+
+    def failure(self, exc: BaseException, during: str) -> SumoError:
+        """The :class:`SumoError` for an exception SUMO raised during ``during``, with its error log."""
+        detail = self.error_text()
+        return SumoError(f"SUMO failed during {during}: {exc}" + (f" ({detail})" if detail else ""))
+
+    def insert(self, vehicle_ids: Iterable[str]) -> None:
+        """Step once (SUMO inserts the vehicles departing at the start) and require ``vehicle_ids``."""
+        self._check_open()
+        self.conn.simulationStep()
+        present = set(self.conn.vehicle.getIDList())
+        missing = [v for v in vehicle_ids if v not in present]
+        if missing:
+            detail = self.error_text()
+            raise SumoError(
+                f"SUMO did not insert {', '.join(missing[:5])} at the start"
+                + (f": {detail}" if detail else "")
+            )
 
     def load(self, args: list[str]) -> None:
         """Restart the simulation in place with new arguments (libsumo ``load``; traci ``load``)."""

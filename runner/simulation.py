@@ -64,6 +64,7 @@ __all__ = [
     "run_cutin",
     "scenario_layout_checked",
     "delay_line_history",
+    "left_the_road",
     "TRAJECTORY_COLUMNS",
     "PREDICTORS",
 ]
@@ -370,6 +371,13 @@ def _scratch_directory() -> Path:
     return Path(scratch.name)
 
 
+def left_the_road(layout: ScenarioLayout, time: float) -> SumoError:
+    """The error of a run in which a vehicle drove off the end of the scenario's road."""
+    return SumoError(
+        f"a vehicle left the {layout.road.length:.0f} m road at t = {time:.3f} s (speeds beyond the network's bound)"
+    )
+
+
 def scenario_layout_checked(scenario: Scenario) -> ScenarioLayout:
     """:func:`~sumo_scenarios.sumo_inputs.scenario_layout` plus the controller's own checks."""
     layout = scenario_layout(scenario)
@@ -399,10 +407,7 @@ def _run_in(
         try:
             result = _drive(session, scenario, layout, predictor, seed, profile)
         except sumo_exceptions() as exc:
-            detail = session.error_text()
-            raise SumoError(
-                f"SUMO failed during the run: {exc}" + (f" ({detail})" if detail else "")
-            ) from None
+            raise session.failure(exc, "the run") from None
     files = {}
     if keep:
         files.update(
@@ -428,14 +433,7 @@ def _drive(
 ) -> dict:
     conn = session.conn
     vehicle = conn.vehicle
-    conn.simulationStep()  # inserts the three vehicles: the state at time.start
-    present = set(vehicle.getIDList())
-    missing = [r for r in ROLES if r not in present]
-    if missing:
-        detail = session.error_text()
-        raise SumoError(
-            f"SUMO did not insert {', '.join(missing)} at the start" + (f": {detail}" if detail else "")
-        )
+    session.insert(ROLES)  # the state at time.start
     vehicle.setLaneChangeMode("follower", 0)
     manoeuvres = ScriptedManoeuvres(conn, scenario, layout)
     phi = scenario.sensing.anticipation
@@ -490,10 +488,7 @@ def _drive(
         manoeuvres.command(k)
         step()
         if get_arrived():
-            raise SumoError(
-                f"a vehicle left the {layout.road.length:.0f} m road at t = {times[k + 1]:.3f} s "
-                "(speeds beyond the network's bound)"
-            )
+            raise left_the_road(layout, times[k + 1])
     recorded = np.array(state).reshape(n, 3, 4)
     position, speed = recorded[:, :, 0], recorded[:, :, 1]
     lane, lateral = recorded[:, :, 2].astype(np.int64), recorded[:, :, 3]
