@@ -50,15 +50,16 @@ def _seed(text: str) -> int:
     return seed
 
 
-def add_seed_argument(parser: argparse.ArgumentParser) -> None:
-    """``--seed``: the draw that decides whether a single run's cut-in is predicted (p < 1)."""
-    parser.add_argument(
-        "--seed",
-        type=_seed,
-        default=0,
-        help="with sensing.prediction_accuracy p < 1: seed of the draw that decides whether the run's "
-        "cut-in is predicted, the same draw in `run`, `analytic` and `compare` (default 0)",
-    )
+_SEED_HELP = (
+    "with sensing.prediction_accuracy p < 1: seed of the draw that decides whether the run's "
+    "cut-in is predicted, the same draw in `run`, `analytic` and `compare` (default 0)"
+)
+
+
+def add_seed_argument(parser: argparse.ArgumentParser, help: str = _SEED_HELP) -> None:
+    """``--seed``: an integer >= 0 (by default the draw that decides whether a single run's cut-in is
+    predicted, p < 1; ``help`` says what else it seeds)."""
+    parser.add_argument("--seed", type=_seed, default=0, metavar="N", help=help)
 
 
 def resolved_prediction(scenario: Scenario, seed: int) -> tuple[Scenario, bool | None]:

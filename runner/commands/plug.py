@@ -10,7 +10,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from runner.commands.analytic import add_params_argument, catalogue_from_args
+from runner.commands.analytic import add_params_argument, add_seed_argument, catalogue_from_args
 from runner.commands.common import add_set_argument, json_ready, output_folder, print_json
 
 if TYPE_CHECKING:
@@ -88,13 +88,7 @@ def add_parser(subparsers) -> None:
         metavar="P",
         help="share in [0, 1] of the --vtype (default: passenger-class) vehicles the ACC drives (default 1)",
     )
-    parser.add_argument(
-        "--seed",
-        type=_seed,
-        default=0,
-        metavar="N",
-        help="seed of the penetration draw and the catalogue sets per vehicle (default 0)",
-    )
+    add_seed_argument(parser, "seed of the penetration draw and the catalogue sets per vehicle (default 0)")
     parser.add_argument(
         "--profile",
         choices=("network", "study"),
@@ -150,16 +144,6 @@ def add_parser(subparsers) -> None:
     )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.set_defaults(func=run, sumo_args=[])
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"seed must be an integer >= 0, got {text!r}")
-    return value
 
 
 def _profile(args: argparse.Namespace):
@@ -283,42 +267,32 @@ def run(args: argparse.Namespace) -> int:
         sumo_args=[*_COLLISION_DEFAULTS, *args.sumo_args],
         progress=progress,
     )
+    fleet = dict(
+        vtypes=args.vtypes,
+        vehicles=args.vehicles,
+        vclasses=vclasses,
+        penetration=args.penetration,
+        seed=args.seed,
+        params=params,
+        sensing=sensing,
+        response=response,
+    )
     try:
         result = run_plugged(
             args.config,
-            vtypes=args.vtypes,
-            vehicles=args.vehicles,
-            vclasses=vclasses,
-            penetration=args.penetration,
-            seed=args.seed,
             profile=profile,
-            params=params,
-            sensing=sensing,
-            response=response,
             sensor_range=args.sensor_range,
             desired_speed=args.desired_speed,
             intent=intent,
             record_every=args.record_every,
+            **fleet,
             **common,
         )
         alone = native = None
         if args.baseline:
-            alone = run_plugged(
-                args.config, params=params, sensing=sensing, response=response, driver="sumo", **common
-            )
-            native = run_plugged(
-                args.config,
-                vtypes=args.vtypes,
-                vehicles=args.vehicles,
-                vclasses=vclasses,
-                penetration=args.penetration,
-                seed=args.seed,
-                params=params,
-                sensing=sensing,
-                response=response,
-                driver="sumo-acc",
-                **common,
-            )
+            alone = run_plugged(args.config, **{**fleet, "vtypes": (), "vehicles": (), "vclasses": ()},
+                                driver="sumo", **common)  # fmt: skip
+            native = run_plugged(args.config, driver="sumo-acc", **fleet, **common)
     except (SumoError, SessionError) as exc:
         raise UserError(str(exc)) from None
     except PluginError as exc:
