@@ -44,23 +44,22 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import brentq
 
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.validation import ParameterError
 from analysis.blas import single_blas_thread
 from analysis.chain import (
-    _J_EXO,
-    EVENT_SCAN_STEP,
-    EVENT_XTOL,
-    REVERSE_TOLERANCE,
     SNAP,
     ChainSolution,
+    MethodOfSteps,
     Segment,
+    _exo_state,
+    _first_positive,
+    _first_reversing,
     _propagate,
-    _propagate_grid,
+    _refine,
+    _scan,
 )
-from analysis.model import feedback_rows, follower_matrices
 from analysis.tracks import Track
 
 __all__ = ["solve_bounded", "require_demand_bounds", "UNBOUNDED"]
@@ -161,45 +160,12 @@ def solve_bounded(
         raise ParameterError(f"desired_speed must be >= 0 m/s, got {desired_speed!r}")
     if not delay >= 0:
         raise ParameterError(f"delay must be >= 0 s, got {delay!r}")
-    m3, b = follower_matrices(catalogue.lag)
-    m3, b = m3[0], b[0]
-    k_f, w_row = feedback_rows(catalogue)
-    k_f, w_row = k_f[0], w_row[0]
+    steps = MethodOfSteps(catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode)
+    b, k_f, w_row, theta = steps.b, steps.k_f, steps.w_row, steps.theta
     kv = float(catalogue.kv[0])
-    theta = float(delay)
     cruising = math.isfinite(v_set)
     braking_demand = min(max(float(max_braking), lo), hi)
-
-    history = Segment(
-        t_a=t_start,
-        t_b=t_start,
-        F=np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
-        z_a=np.array([0.0, follower_speed, 0.0]),
-        kind="history",
-    )
-    segments: list[Segment] = [history]
-
-    def lookup(t: float) -> Segment:
-        if t < t_start - SNAP:
-            return history
-        for seg in reversed(segments[1:]):
-            if seg.t_a <= t + SNAP:
-                return seg
-        return history
-
-    def switched(t: float) -> bool:
-        return t >= switch_time - SNAP  # as in analysis.chain: segment starts carry round-off
-
-    def track_for(t: float) -> Track:
-        return cutin if switched(t) else leader
-
-    def exo_state(track: Track, r: float) -> np.ndarray:
-        p, v, a = track.state(np.array([r]), side=1, snap=SNAP)
-        return np.array([p[0], v[0], a[0], 1.0])
-
-    def next_exo_break(track: Track, r: float) -> float:
-        later = track.breakpoints[track.breakpoints > r + SNAP]
-        return float(later[0]) if later.size else np.inf
+    segments = steps.segments
 
     def laws_from(y_delayed: np.ndarray, exo: np.ndarray) -> dict[str, float]:
         """Values (m/s²) of the candidate laws from the delayed follower and target states."""
@@ -220,23 +186,23 @@ def solve_bounded(
 
     def demand_at(t: float, y_now: np.ndarray) -> float:
         """The clipped demand at ``t`` from the solution so far (``y_now``: the state at ``t`` if θ = 0)."""
-        if mode == "max-braking" and switched(t):
+        if steps.braking(t):
             return braking_demand
         r = t - theta
-        y_d = y_now if theta == 0 else lookup(r).follower(r)
-        values = laws_from(y_d, exo_state(track_for(t), r))
+        y_d = y_now if theta == 0 else steps.lookup(r).follower(r)
+        values = laws_from(y_d, _exo_state(steps.track_for(t), r))
         law = select(values)
         return {_LOW: lo, _HIGH: hi}.get(law, values.get(law, 0.0))
 
     def law_at(t: float) -> str:
-        if mode == "max-braking" and switched(t):
+        if steps.braking(t):
             return _BRAKING
         r = t - theta
-        y_d = y if theta == 0 else lookup(r).follower(r)
-        return select(laws_from(y_d, exo_state(track_for(t), r)))
+        y_d = y if theta == 0 else steps.lookup(r).follower(r)
+        return select(laws_from(y_d, _exo_state(steps.track_for(t), r)))
 
     t = t_start
-    y = history.z_a.copy()
+    y = steps.history.z_a.copy()
     law = law_at(t)
     stopped = False
     while t < t_end - SNAP:
@@ -249,38 +215,12 @@ def solve_bounded(
                 law = law_at(t)
             continue
         ends = [t_end]
-        if not switched(t):
-            ends.append(switch_time)
-        track = track_for(t)
         if law == _BRAKING:
-            F = np.zeros((4, 4))
-            F[:3, :3] = m3
-            F[:3, 3] = b * braking_demand
-            z = np.concatenate([y, [1.0]])
-            rows = {}
+            F, z = steps.braking_system(y, braking_demand)
+            rows = {}  # a constant demand from the switch on: nothing else ends the segment
         else:
-            if theta > 0:
-                r = t - theta
-                delayed = lookup(r)
-                z_delayed = delayed.state(r)
-                d_j = z_delayed.size
-                n = 3 + d_j + 4
-                F = np.zeros((n, n))
-                F[3 : 3 + d_j, 3 : 3 + d_j] = delayed.F
-                F[3 + d_j :, 3 + d_j :] = _J_EXO
-                z = np.concatenate([y, z_delayed, exo_state(track, r)])
-                y_cols, exo = np.arange(3, 6), 3 + d_j
-                delayed_end = delayed.t_b if delayed.kind != "history" else t_start
-                if delayed_end > r + SNAP:
-                    ends.append(delayed_end + theta)
-                ends.append(next_exo_break(track, r) + theta)
-            else:
-                F = np.zeros((7, 7))
-                F[3:, 3:] = _J_EXO
-                z = np.concatenate([y, exo_state(track, t)])
-                y_cols, exo = np.arange(3), 3
-                ends.append(next_exo_break(track, t))
-            F[:3, :3] += m3
+            F, z, y_cols, exo, more = steps.open_loop(t, y)
+            ends += more
             rows = _law_rows(F.shape[0], y_cols, exo, k_f, w_row, kv, v_set, cruising, lo, hi)
             F[:3, :] += np.outer(b, rows[law])
         t_b = min(e for e in ends if e > t + SNAP)
@@ -296,9 +236,9 @@ def solve_bounded(
             stopped = True
         elif event is not None:
             law = event
-        elif not switched(t_prev) and switched(t) and t < t_end - SNAP:
+        elif not steps.switched(t_prev) and steps.switched(t) and t < t_end - SNAP:
             law = law_at(t)  # the target changes: u_gap jumps
-    return ChainSolution(tuple(segments), t_start, t_end)
+    return steps.solution(t_end)
 
 
 def _law_rows(n, y_cols, exo, k_f, w_row, kv, v_set, cruising, lo, hi) -> dict[str, np.ndarray]:
@@ -333,12 +273,8 @@ def _selected(values: np.ndarray, names: list[str], lo: float, hi: float) -> np.
 
 def _first_event(F, z, t_a, t_b, law, rows, lo, hi, cruising) -> tuple[float | None, str | None]:
     """The first event in ``(t_a, t_b]``: a stop (``"stop"``) or the next active law, with its time."""
-    n = max(1, int(np.ceil((t_b - t_a) / EVENT_SCAN_STEP)))
-    h = (t_b - t_a) / n
-    grid = _propagate_grid(F, z, h, n)
-    speeds = grid[:, 1]
-    below = np.flatnonzero(speeds[1:] < -REVERSE_TOLERANCE)
-    k_stop = int(below[0]) + 1 if below.size else None
+    h, grid = _scan(F, z, t_a, t_b)
+    k_stop = _first_reversing(grid)
     k_law = None
     if law != _BRAKING:
         names = [_GAP, _CRUISE] if cruising else [_GAP]
@@ -363,7 +299,7 @@ def _first_event(F, z, t_a, t_b, law, rows, lo, hi, cruising) -> tuple[float | N
             return t_lo
         if f_lo * f_hi > 0:  # two crossings inside one scan interval: take its end
             return t_hi
-        return brentq(f, t_lo, t_hi, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
+        return _refine(f, t_lo, t_hi)
 
     candidates = []
     if k_stop is not None:
@@ -399,22 +335,6 @@ def _restart(
     held = np.array([y[0], 0.0, 0.0])
     stop = Segment(t_a, t_end, np.zeros((3, 3)), held, "stopped")
     segments.append(stop)  # the demand while stopped reads the stopped state θ earlier
-    n = max(1, int(np.ceil((t_end - t_a) / EVENT_SCAN_STEP)))
-    times = np.linspace(t_a, t_end, n + 1)
-
-    def demand(t: float) -> float:
-        return demand_at(t, held)
-
-    t_restart = t_end
-    previous = times[0]
-    for t in times[1:]:
-        if demand(t) > 0.0:
-            t_restart = (
-                previous
-                if demand(previous) > 0.0
-                else brentq(demand, previous, t, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
-            )
-            break
-        previous = t
+    t_restart = _first_positive(lambda t: demand_at(t, held), t_a, t_end)
     segments[-1] = Segment(t_a, t_restart, stop.F, held, "stopped")
     return t_restart

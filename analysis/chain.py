@@ -17,7 +17,9 @@ follower restarts when its demand becomes positive again.
 
 This solver handles every case and is the reference of the vectorized
 engine in :mod:`analysis.superposition`; its cost grows with the number of
-segments, so use it for single runs and event cases.
+segments, so use it for single runs and event cases. The bounded-law solver
+:mod:`analysis.bounded` steps with the same :class:`MethodOfSteps` (history,
+solved segments, switch, augmented system) and the same event scans.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from analysis.blas import single_blas_thread
 from analysis.model import feedback_rows, follower_matrices
 from analysis.tracks import Track
 
-__all__ = ["Segment", "ChainSolution", "solve_chain"]
+__all__ = ["Segment", "ChainSolution", "MethodOfSteps", "solve_chain"]
 
 #: Sampling step (s) used to bracket events inside a segment before root finding.
 EVENT_SCAN_STEP = 0.01
@@ -126,6 +128,131 @@ class ChainSolution:
         return out
 
 
+class MethodOfSteps:
+    """The solution so far of one cut-in: the constant-speed history and the solved segments.
+
+    The part shared by the event solvers :func:`solve_chain` and
+    :func:`analysis.bounded.solve_bounded`: the segment holding ``t - θ``, the
+    sensor's switch, the scripted vehicle acted on, and the augmented
+    (method-of-steps) system of the next segment before the controller's law
+    is added to it.
+
+    Parameters
+    ----------
+    catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode
+        As for :func:`solve_chain`; before ``t_start`` the follower drove at
+        ``follower_speed`` with ``a_f = 0`` (the history segment).
+    """
+
+    def __init__(self, catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode):
+        m3, b = follower_matrices(catalogue.lag)
+        self.m3, self.b = m3[0], b[0]
+        k_f, w_row = feedback_rows(catalogue)
+        self.k_f, self.w_row = k_f[0], w_row[0]
+        self.theta = float(delay)
+        self.leader, self.cutin = leader, cutin
+        self.t_start, self.switch_time, self.mode = t_start, switch_time, mode
+        self.history = Segment(
+            t_a=t_start,
+            t_b=t_start,
+            F=np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+            z_a=np.array([0.0, follower_speed, 0.0]),
+            kind="history",
+        )
+        self.segments: list[Segment] = [self.history]
+
+    def lookup(self, t: float) -> Segment:
+        """The segment holding ``t`` (the later one at a boundary, within :data:`SNAP`)."""
+        if t < self.t_start - SNAP:
+            return self.history
+        for seg in reversed(self.segments[1:]):
+            if seg.t_a <= t + SNAP:
+                return seg
+        return self.history
+
+    def switched(self, t: float) -> bool:
+        """Whether the controller acts on the cut-in vehicle at ``t``."""
+        # Segment starts are sums of θ-steps and carry round-off: a start a hair
+        # before the switch is at the switch (else a whole segment of length θ
+        # would still act on the original leader).
+        return t >= self.switch_time - SNAP
+
+    def braking(self, t: float) -> bool:
+        """Whether the follower demands its braking bound at ``t`` (``max-braking``, switched)."""
+        return self.mode == "max-braking" and self.switched(t)
+
+    def track_for(self, t: float) -> Track:
+        """The scripted vehicle the controller acts on at ``t``."""
+        return self.cutin if self.switched(t) else self.leader
+
+    def braking_system(self, y: np.ndarray, u: float) -> tuple[np.ndarray, np.ndarray]:
+        """``F`` and ``z`` of a segment from follower state ``y`` under the constant demand ``u``."""
+        F = np.zeros((4, 4))
+        F[:3, :3] = self.m3
+        F[:3, 3] = self.b * u
+        return F, np.concatenate([y, [1.0]])
+
+    def open_loop(self, t: float, y: np.ndarray):
+        """The augmented system of a segment from ``t`` with follower state ``y``, without the law.
+
+        Returns
+        -------
+        F : numpy.ndarray
+            The follower's own dynamics ``M`` in the first three rows, the
+            delayed segment's and the scripted vehicle's blocks below; the
+            caller adds its law ``b ⊗ row`` to the first three rows.
+        z : numpy.ndarray
+            ``[y, z(t - θ), p, v, a, 1]`` (no delayed block when θ = 0).
+        y_cols : numpy.ndarray
+            The columns of ``z`` holding ``y(t - θ)``.
+        exo : int
+            The first column of the scripted vehicle's ``[p, v, a, 1]``.
+        ends : list of float
+            Times where the right-hand side changes form: the switch, the end
+            of the delayed segment (+θ), the next breakpoint of the scripted
+            vehicle (+θ).
+        """
+        track = self.track_for(t)
+        ends = [] if self.switched(t) else [self.switch_time]
+        if self.theta > 0:
+            r = t - self.theta
+            delayed = self.lookup(r)
+            z_delayed = delayed.state(r)
+            d_j = z_delayed.size
+            F = np.zeros((3 + d_j + 4, 3 + d_j + 4))
+            F[3 : 3 + d_j, 3 : 3 + d_j] = delayed.F
+            z = np.concatenate([y, z_delayed, _exo_state(track, r)])
+            y_cols, exo = np.arange(3, 6), 3 + d_j
+            delayed_end = delayed.t_b if delayed.kind != "history" else self.t_start
+            if delayed_end > r + SNAP:
+                ends.append(delayed_end + self.theta)
+            ends.append(_next_exo_break(track, r) + self.theta)
+        else:
+            F = np.zeros((7, 7))
+            z = np.concatenate([y, _exo_state(track, t)])
+            y_cols, exo = np.arange(3), 3
+            ends.append(_next_exo_break(track, t))
+        F[:3, :3] = self.m3
+        F[exo:, exo:] = _J_EXO
+        return F, z, y_cols, exo, ends
+
+    def solution(self, t_end: float) -> ChainSolution:
+        """The segments solved so far as a :class:`ChainSolution` up to ``t_end``."""
+        return ChainSolution(tuple(self.segments), self.t_start, t_end)
+
+
+def _exo_state(track: Track, r: float) -> np.ndarray:
+    """The scripted vehicle's ``[p, v, a, 1]`` at ``r`` (right-continuous, snapped)."""
+    p, v, a = track.state(np.array([r]), side=1, snap=SNAP)
+    return np.array([p[0], v[0], a[0], 1.0])
+
+
+def _next_exo_break(track: Track, r: float) -> float:
+    """The scripted vehicle's first breakpoint after ``r`` (``inf``: none)."""
+    later = track.breakpoints[track.breakpoints > r + SNAP]
+    return float(later[0]) if later.size else np.inf
+
+
 @single_blas_thread
 def solve_chain(
     catalogue: ParameterCatalogue,
@@ -162,101 +289,39 @@ def solve_chain(
     """
     if len(catalogue) != 1:
         raise ValueError(f"solve_chain takes one parameter set, got {len(catalogue)}")
-    m3, b = follower_matrices(catalogue.lag)
-    m3, b = m3[0], b[0]
-    k_f, w_row = feedback_rows(catalogue)
-    k_f, w_row = k_f[0], w_row[0]
-    theta = float(delay)
-
-    history = Segment(
-        t_a=t_start,
-        t_b=t_start,
-        F=np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
-        z_a=np.array([0.0, follower_speed, 0.0]),
-        kind="history",
-    )
-    segments: list[Segment] = [history]
-
-    def lookup(t: float) -> Segment:
-        if t < t_start - SNAP:
-            return history
-        for seg in reversed(segments[1:]):
-            if seg.t_a <= t + SNAP:
-                return seg
-        return history
-
-    def switched(t: float) -> bool:
-        # Segment starts are sums of θ-steps and carry round-off: a start a hair
-        # before the switch is at the switch (else a whole segment of length θ
-        # would still act on the original leader).
-        return t >= switch_time - SNAP
-
-    def track_for(t: float) -> Track:
-        return cutin if switched(t) else leader
-
-    def exo_state(track: Track, r: float) -> np.ndarray:
-        p, v, a = track.state(np.array([r]), side=1, snap=SNAP)
-        return np.array([p[0], v[0], a[0], 1.0])
-
-    def next_exo_break(track: Track, r: float) -> float:
-        later = track.breakpoints[track.breakpoints > r + SNAP]
-        return float(later[0]) if later.size else np.inf
+    steps = MethodOfSteps(catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode)
+    b, k_f, w_row, theta = steps.b, steps.k_f, steps.w_row, steps.theta
 
     def demand(t: float) -> float:
         """The controller's demand u(t) (m/s²) from the solution so far."""
-        if mode == "max-braking" and switched(t):
+        if steps.braking(t):
             return max_braking
         r = t - theta
-        y = lookup(r).follower(r)
-        p, v, _ = track_for(t).state(np.array([r]), side=1)
+        y = steps.lookup(r).follower(r)
+        p, v, _ = steps.track_for(t).state(np.array([r]), side=1)
         return float(k_f @ y + w_row @ np.array([p[0], v[0], 0.0, 1.0]))
 
     t = t_start
-    y = history.z_a.copy()
+    y = steps.history.z_a.copy()
     stopped = False
     while t < t_end - SNAP:
         ends = [t_end]
         if stopped:
-            t_b = _restart_time(demand, t, t_end, mode == "max-braking" and switched(t))
+            t_b = t_end if steps.braking(t) else _first_positive(demand, t, t_end)
             seg = Segment(t, t_b, np.zeros((3, 3)), np.array([y[0], 0.0, 0.0]), "stopped")
-            segments.append(seg)
+            steps.segments.append(seg)
             y = np.array([y[0], 0.0, 0.0])
             t = t_b
             stopped = False
             continue
-        if mode == "max-braking" and switched(t):
-            F = np.zeros((4, 4))
-            F[:3, :3] = m3
-            F[:3, 3] = b * max_braking
-            z = np.concatenate([y, [1.0]])
+        if steps.braking(t):
+            F, z = steps.braking_system(y, max_braking)
             kind = "max-braking"
         else:
-            if not switched(t):
-                ends.append(switch_time)
-            track = track_for(t)
-            if theta > 0:
-                r = t - theta
-                delayed = lookup(r)
-                z_delayed = delayed.state(r)
-                d_j = z_delayed.size
-                F = np.zeros((3 + d_j + 4, 3 + d_j + 4))
-                F[:3, :3] = m3
-                F[:3, 3:6] += np.outer(b, k_f)
-                F[:3, 3 + d_j :] = np.outer(b, w_row)
-                F[3 : 3 + d_j, 3 : 3 + d_j] = delayed.F
-                F[3 + d_j :, 3 + d_j :] = _J_EXO
-                z = np.concatenate([y, z_delayed, exo_state(track, r)])
-                delayed_end = delayed.t_b if delayed.kind != "history" else t_start
-                if delayed_end > r + SNAP:
-                    ends.append(delayed_end + theta)
-                ends.append(next_exo_break(track, r) + theta)
-            else:
-                F = np.zeros((7, 7))
-                F[:3, :3] = m3 + np.outer(b, k_f)
-                F[:3, 3:] = np.outer(b, w_row)
-                F[3:, 3:] = _J_EXO
-                z = np.concatenate([y, exo_state(track, t)])
-                ends.append(next_exo_break(track, t))
+            F, z, y_cols, exo, more = steps.open_loop(t, y)
+            F[:3, y_cols] += np.outer(b, k_f)
+            F[:3, exo:] = np.outer(b, w_row)
+            ends += more
             kind = "feedback"
         t_b = min(e for e in ends if e > t + SNAP)
         t_stop = _stop_time(F, z, t, t_b)
@@ -264,23 +329,41 @@ def solve_chain(
             t_b = t_stop
             stopped = True
         seg = Segment(t, t_b, F, z, kind)
-        segments.append(seg)
+        steps.segments.append(seg)
         y = seg.follower(t_b)
         if stopped:
             y = np.array([y[0], 0.0, 0.0])
         t = t_b
-    return ChainSolution(tuple(segments), t_start, t_end)
+    return steps.solution(t_end)
+
+
+def _scan(F: np.ndarray, z: np.ndarray, t_a: float, t_b: float) -> tuple[float, np.ndarray]:
+    """The stacked state sampled on ``[t_a, t_b]`` at most :data:`EVENT_SCAN_STEP` apart.
+
+    Returns the sampling step ``h`` and the samples, shape ``(n + 1, len(z))``.
+    """
+    n = max(1, int(np.ceil((t_b - t_a) / EVENT_SCAN_STEP)))
+    h = (t_b - t_a) / n
+    return h, _propagate_grid(F, z, h, n)
+
+
+def _first_reversing(grid: np.ndarray) -> int | None:
+    """The first sample after the start whose speed counts as reversing, or None."""
+    below = np.flatnonzero(grid[1:, 1] < -REVERSE_TOLERANCE)
+    return int(below[0]) + 1 if below.size else None
+
+
+def _refine(f, t_lo: float, t_hi: float) -> float:
+    """The root of ``f`` in ``[t_lo, t_hi]`` (a sign change) to :data:`EVENT_XTOL`."""
+    return brentq(f, t_lo, t_hi, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
 
 
 def _stop_time(F: np.ndarray, z: np.ndarray, t_a: float, t_b: float) -> float | None:
     """First time in ``(t_a, t_b]`` at which the follower's speed falls to 0, or None."""
-    n = max(1, int(np.ceil((t_b - t_a) / EVENT_SCAN_STEP)))
-    h = (t_b - t_a) / n
-    speeds = _propagate_grid(F, z, h, n)[:, 1]
-    below = np.flatnonzero(speeds[1:] < -REVERSE_TOLERANCE)
-    if below.size == 0:
+    h, grid = _scan(F, z, t_a, t_b)
+    k = _first_reversing(grid)
+    if k is None:
         return None
-    k = int(below[0]) + 1
     t_lo, t_hi = t_a + (k - 1) * h, t_a + k * h
 
     def speed(t: float) -> float:
@@ -288,16 +371,15 @@ def _stop_time(F: np.ndarray, z: np.ndarray, t_a: float, t_b: float) -> float | 
 
     if speed(t_lo) <= 0.0:
         return t_lo
-    return brentq(speed, t_lo, t_hi, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
+    return _refine(speed, t_lo, t_hi)
 
 
-def _restart_time(demand, t_a: float, t_end: float, braking: bool) -> float:
-    """First time after ``t_a`` at which a stopped follower's demand is positive (else t_end).
+def _first_positive(demand, t_a: float, t_end: float) -> float:
+    """First time after ``t_a`` at which a stopped follower's demand is positive (else ``t_end``).
 
-    ``braking``: the follower demands its braking bound from ``t_a`` on, so it never restarts.
+    The demand is scanned every :data:`EVENT_SCAN_STEP` and the first positive
+    sample's interval refined with ``brentq``.
     """
-    if braking:
-        return t_end
     n = max(1, int(np.ceil((t_end - t_a) / EVENT_SCAN_STEP)))
     times = np.linspace(t_a, t_end, n + 1)
     previous = times[0]
@@ -305,6 +387,6 @@ def _restart_time(demand, t_a: float, t_end: float, braking: bool) -> float:
         if demand(t) > 0.0:
             if demand(previous) > 0.0:
                 return previous
-            return brentq(demand, previous, t, xtol=EVENT_XTOL, rtol=4 * np.finfo(float).eps)
+            return _refine(demand, previous, t)
         previous = t
     return t_end

@@ -420,25 +420,35 @@ def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, l
     return tuple(a.reshape(shape) for a in (collision, ttc, g_min, t_min, reverses))
 
 
-def _solve_event_case(params: ParameterCatalogue, base: Scenario, group: CaseGroup, g: int) -> ChainSolution:
+def _solve_event_case(
+    params: ParameterCatalogue,
+    base: Scenario,
+    group: CaseGroup,
+    g: int,
+    bounds: tuple[float, float] | None = None,
+) -> ChainSolution:
+    """Case ``g`` of ``group`` for one parameter set by an event solver.
+
+    :func:`analysis.chain.solve_chain`, or with ``bounds`` (``(low, high)``,
+    m/s²) :func:`analysis.bounded.solve_bounded` under those demand bounds.
+    """
     v0 = group.follower_speed[g]
     c = params
     s_l = group.leader_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
     leader = replace(group.leader[g], positions=group.leader[g].positions + s_l)
     s_c = group.cutin_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
     cutin = replace(group.cutin[g], positions=group.cutin[g].positions + s_c)
-    return solve_chain(
-        params,
-        v0,
-        leader,
-        cutin,
-        t_start=group.t_start,
-        t_end=group.t_end,
-        delay=group.delay,
-        switch_time=group.switch_time,
-        mode=group.mode,
-        max_braking=group.max_braking,
-    )
+    timing = {
+        "t_start": group.t_start,
+        "t_end": group.t_end,
+        "delay": group.delay,
+        "switch_time": group.switch_time,
+        "mode": group.mode,
+        "max_braking": group.max_braking,
+    }
+    if bounds is None:
+        return solve_chain(params, v0, leader, cutin, **timing)
+    return solve_bounded(params, v0, leader, cutin, **timing, demand_bounds=bounds)
 
 
 # --------------------------------------------------------------------------- public API
@@ -571,37 +581,6 @@ def _sampled_demand(
     return u
 
 
-def _solve_bounded_case(
-    params: ParameterCatalogue, base: Scenario, group: CaseGroup, g: int, bounds: tuple[float, float]
-) -> ChainSolution:
-    v0 = group.follower_speed[g]
-    c = params
-    s_l = group.leader_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
-    leader = replace(group.leader[g], positions=group.leader[g].positions + s_l)
-    s_c = group.cutin_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
-    cutin = replace(group.cutin[g], positions=group.cutin[g].positions + s_c)
-    return solve_bounded(
-        params,
-        v0,
-        leader,
-        cutin,
-        t_start=group.t_start,
-        t_end=group.t_end,
-        delay=group.delay,
-        switch_time=group.switch_time,
-        mode=group.mode,
-        max_braking=group.max_braking,
-        demand_bounds=bounds,
-    )
-
-
-def _bounded_solver(bounds: tuple[float, float]):
-    def solver(params, base, group, g):
-        return _solve_bounded_case(params, base, group, g, bounds)
-
-    return solver
-
-
 def _bound_reached(catalogue, group, solution, used_events, bounds) -> np.ndarray:
     """Elements ``(M, G)`` whose unbounded solution does not hold under the bounds."""
     lo, hi = bounds
@@ -648,7 +627,7 @@ def _evaluate_bounded(
             + catalogue.standstill[:, None]
         )
         for mi, gi in zip(*np.nonzero(need)):
-            chain = _solve_bounded_case(catalogue.subset(np.array([mi])), base, group, gi, bounds)
+            chain = _solve_event_case(catalogue.subset(np.array([mi])), base, group, gi, bounds)
             sub_bank = TrackBank.from_tracks([group.cutin[gi]])
             measures = _gap_measures(
                 _ChainEvaluator(chain), sub_bank, spacing[mi : mi + 1, gi : gi + 1], group.length
@@ -857,8 +836,8 @@ def solve(
     outcomes = evaluate_catalogue(scenario, catalogue, conditions, kernel=kernel, demand_bounds=demand_bounds)
     evaluator = solution
     if outcomes.used_events[0, 0]:
-        solver = _solve_event_case if not bounded else _bounded_solver(demand_bounds)
-        evaluator = _ChainEvaluator(solver(catalogue, scenario, group, 0))
+        chain = _solve_event_case(catalogue, scenario, group, 0, demand_bounds if bounded else None)
+        evaluator = _ChainEvaluator(chain)
     y = evaluator.follower_shared(times)[0, 0]
     s_l = scenario.initial_spacing("leader")
     s_c = scenario.initial_spacing("cutin")
