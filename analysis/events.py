@@ -1,0 +1,456 @@
+"""Cut-in events in a plug run's recorded states: detection, the study's initial states, outcomes, flags.
+
+A *cut-in event* (issue 13) is a step at which a controlled vehicle's sensed
+vehicle changes to another one that is closer than the previous one while the
+follower keeps its lane; the new vehicle is then ahead in the follower's lane
+(the sensor is SUMO's ``getLeader``). The follower's own lane change is not a
+cut-in; a change across an edge boundary (a new lane id on the next edge) is
+not a lane change.
+
+Per event, with ``t0`` the first recorded state at which the new vehicle is
+sensed (paper time 0) and the study's ``t^l = t0 - before``:
+
+* the study's initial state at ``t^l`` (docs/design.md §2): follower speed,
+  ``Δs_l = s_l - (v_f·τ + l0)``, ``Δv_l``, ``Δs_c``, ``Δv_c`` with the
+  follower's own τ and l0. The cut-in vehicle is not sensed before ``t0``, so
+  its spacing at ``t^l`` is carried back from ``t0`` with the displacements
+  of both vehicles (Euler positions, ``x_k = x_{k-1} + v_k·Δt``): the
+  follower's from its recorded speeds; the cut-in vehicle's from its own
+  recorded speeds when it is controlled too (``cutin_state_source =
+  "recorded"``), else at its speed at ``t0`` held constant, the study's
+  assumption before the cut-in (``"constant-speed"``);
+* the observed accelerations of the leader (``[t^l, t0)``, while sensed) and
+  of the cut-in vehicle (``[t0, t0 + horizon]``, while sensed), from the
+  sensed speeds;
+* the outcome over ``[t0, t0 + horizon]`` while the cut-in vehicle is sensed:
+  minimum gap (spacing minus the study's length l'), instantaneous minimum TTC
+  (gap over closing speed, ``inf`` when never closing), the collision from
+  SUMO's collision table and its time;
+* flags for what breaks the study's assumptions (:data:`FLAGS`); ``clean`` is
+  none of them.
+
+Everything here is table work on arrays (no I/O, no SUMO): the window of every
+event is gathered at once as ``(n_events, n_window)`` matrices.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pandas as pd
+
+from acc_controller.validation import ParameterError
+
+__all__ = [
+    "FLAGS",
+    "EVENT_COLUMNS",
+    "PARAM_COLUMNS",
+    "extract_events",
+    "recording_step",
+]
+
+#: What breaks the study's assumptions, one boolean column ``flag_<name>`` each.
+FLAGS = (
+    "second_cutin",  # another cut-in in front of the follower inside the window
+    "cutin_left",  # the cut-in vehicle stops being sensed (left the lane, out of range)
+    "follower_left",  # the follower changed lanes or left the network inside the window
+    "leader_changed",  # the sensed vehicle in [t^l, t0) was not always the previous one
+    "bound",  # a demand bound or jerk limit set the demand (law == "bound")
+    "speed_control",  # speed control set the demand (law == "cruise")
+    "avoidance",  # collision avoidance set the demand (law == "avoid")
+    "road",  # SUMO's safe speed in a hand-over zone set the speed (road_set != "")
+    "truncated",  # the window is cut by the start or the end of the records
+)
+#: Controller parameters per follower (the columns of the ``params`` table).
+PARAM_COLUMNS = ("ks", "kv", "ka", "time_gap", "standstill", "lag")
+#: Columns of :func:`extract_events`' table, in order (then ``flag_*`` and ``clean``).
+EVENT_COLUMNS = (
+    "event",
+    "follower",
+    "cutin_vehicle",
+    "previous_vehicle",
+    "time",
+    "time_start",
+    "lane",
+    "previous_lane",
+    *PARAM_COLUMNS,
+    "follower_speed",
+    "follower_accel",
+    "leader_spacing",
+    "leader_spacing_deviation",
+    "leader_speed_difference",
+    "cutin_spacing",
+    "cutin_spacing_deviation",
+    "cutin_speed_difference",
+    "cutin_state_source",
+    "accepted_gap",
+    "cutin_relative_speed",
+    "leader_accel_min",
+    "leader_accel_max",
+    "cutin_accel_min",
+    "cutin_accel_max",
+    "cutin_accel_mean",
+    "observed_duration",
+    "observed_min_gap",
+    "observed_t_min_gap",
+    "observed_min_ttc",
+    "observed_collision",
+    "collision_time",
+)
+
+
+def recording_step(states: pd.DataFrame) -> float:
+    """The interval (s) between a vehicle's recorded states: the smallest step between distinct times.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from analysis.events import recording_step
+    >>> recording_step(pd.DataFrame({"time": [0.0, 0.1, 0.1, 0.3]}))
+    0.1
+    """
+    times = np.unique(np.asarray(states["time"], dtype=float))
+    if times.size < 2:
+        raise ParameterError("states must hold at least two recorded times to find the step")
+    return float(np.round(np.diff(times).min(), 9))
+
+
+def _edge_and_index(lanes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edge and lane index codes of SUMO lane ids (``edge_index``; internal lanes ``:node_k_i`` alike)."""
+    codes, uniques = pd.factorize(lanes)
+    split = [str(u).rsplit("_", 1) for u in uniques]
+    edge_codes, _ = pd.factorize(np.array([p[0] for p in split] + [""], dtype=object))
+    index = np.array([int(p[1]) if len(p) == 2 and p[1].isdigit() else -1 for p in split] + [-1])
+    return edge_codes[codes], index[codes]
+
+
+def extract_events(
+    states: pd.DataFrame,
+    params: pd.DataFrame,
+    collisions: pd.DataFrame | None = None,
+    *,
+    length: float = 3.0,
+    before: float = 1.0,
+    horizon: float = 5.0,
+    end_time: float | None = None,
+) -> pd.DataFrame:
+    """The cut-in events of a plug run's states, one row each (:data:`EVENT_COLUMNS`).
+
+    Parameters
+    ----------
+    states : pandas.DataFrame
+        :attr:`runner.plug.PlugResult.states` (columns ``time, vehicle, speed_mps,
+        accel_mps2, lane, target, spacing_m, target_speed_mps, law, road_set``), at
+        one recording step.
+    params : pandas.DataFrame
+        The controller of every follower, indexed by vehicle id, columns
+        :data:`PARAM_COLUMNS` (τ and l0 give the deviations).
+    collisions : pandas.DataFrame, optional
+        :attr:`runner.plug.PlugResult.collisions` (``time, collider, victim``).
+    length : float
+        The study's vehicle length l' (m): gap = spacing - l' (the network
+        profile's ``reference_length``, which its spacings include).
+    before : float
+        ``t0 - t^l`` (s), the study's 1 s.
+    horizon : float
+        Outcome window after ``t0`` (s), the study's ``time.end`` (5 s).
+    end_time : float, optional
+        Last state time of the run (s); default the last recorded time. A window
+        that reaches past it is flagged ``truncated``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per event in the order (time, follower); ``time`` is ``t0`` and
+        ``time_start`` ``t^l`` (SUMO times, s); ``*_accel_*`` in m/s²; times of
+        the outcome (``observed_t_min_gap``, ``collision_time``) relative to
+        ``t0``; ``observed_min_ttc`` is ``inf`` when the gap never closes and 0
+        once it is closed; quantities that the window does not hold are NaN.
+
+    Raises
+    ------
+    ParameterError
+        Missing columns, a follower without parameters, bad window lengths.
+
+    Examples
+    --------
+    One follower ``f`` behind ``l``; ``c`` appears 20 m ahead at t = 1.5 s (30 m/s for f, 25 m/s
+    for c, all at constant speed):
+
+    >>> import numpy as np, pandas as pd
+    >>> from analysis.events import extract_events
+    >>> t = np.round(np.arange(0, 3.01, 0.1), 1)
+    >>> cut = t >= 1.5
+    >>> states = pd.DataFrame({
+    ...     "time": t, "vehicle": "f", "speed_mps": 30.0, "accel_mps2": 0.0, "lane": "e_0",
+    ...     "target": np.where(cut, "c", "l"),
+    ...     "spacing_m": np.where(cut, 23.0 - 5.0 * (t - 1.5), 50.0),
+    ...     "target_speed_mps": np.where(cut, 25.0, 30.0), "law": "gap", "road_set": ""})
+    >>> params = pd.DataFrame({"ks": [0.26], "kv": [0.71], "ka": [-1.31], "time_gap": [1.18],
+    ...                        "standstill": [7.64], "lag": [0.37]}, index=["f"])
+    >>> ev = extract_events(states, params, horizon=1.0)
+    >>> ev[["follower", "cutin_vehicle", "time", "time_start", "accepted_gap"]].to_dict("records")
+    [{'follower': 'f', 'cutin_vehicle': 'c', 'time': 1.5, 'time_start': 0.5, 'accepted_gap': 20.0}]
+    >>> round(float(ev.cutin_spacing[0]), 6), round(float(ev.observed_min_gap[0]), 6)  # 23 + 1 s · 5 m/s
+    (28.0, 15.0)
+    >>> round(float(ev.observed_min_ttc[0]), 6), bool(ev.clean[0])
+    (3.0, True)
+    """
+    required = ("time", "vehicle", "speed_mps", "accel_mps2", "lane", "target", "spacing_m")
+    required += ("target_speed_mps", "law", "road_set")
+    missing = [c for c in required if c not in states.columns]
+    if missing:
+        raise ParameterError(f"states lack the columns {missing} (a plug run's states.parquet has them)")
+    if not (math.isfinite(before) and before > 0):
+        raise ParameterError(f"before must be > 0 s, got {before!r}")
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise ParameterError(f"horizon must be > 0 s, got {horizon!r}")
+    if not (math.isfinite(length) and length >= 0):
+        raise ParameterError(f"length must be >= 0 m, got {length!r}")
+    missing = [c for c in PARAM_COLUMNS if c not in params.columns]
+    if missing:
+        raise ParameterError(f"params lack the columns {missing}")
+    if len(states) < 2:
+        return _empty()
+    dt = recording_step(states)
+    # one code space for vehicles and targets ("" = none, code 0), factorized column by column
+    v_codes, v_names = pd.factorize(states["vehicle"], sort=False)
+    t_codes, t_names = pd.factorize(states["target"].fillna(""), sort=False)
+    names = pd.Index([""]).append(pd.Index(np.asarray(v_names, dtype=object))).append(
+        pd.Index(np.asarray(t_names, dtype=object))
+    ).unique()
+    codes = np.concatenate([names.get_indexer(np.asarray(v_names, dtype=object))[v_codes],
+                            names.get_indexer(np.asarray(t_names, dtype=object))[t_codes]])
+    names = np.asarray(names, dtype=object)
+    none_code = 0  # "" is factorized first
+    n_all = np.round(states["time"].to_numpy(dtype=float) / dt).astype(np.int64)
+    order = np.lexsort((n_all, codes[: len(states)]))
+    s = states.iloc[order].reset_index(drop=True)
+    vcode, tcode = codes[: len(states)][order], codes[len(states) : 2 * len(states)][order]
+    n = n_all[order]
+    speed = s["speed_mps"].to_numpy(dtype=float)
+    accel = s["accel_mps2"].to_numpy(dtype=float)
+    spacing = s["spacing_m"].to_numpy(dtype=float)
+    tspeed = s["target_speed_mps"].to_numpy(dtype=float)
+    lanes_col = s["lane"].fillna("")
+    edge, index = _edge_and_index(lanes_col)
+    law_codes, law_names = pd.factorize(s["law"].fillna(""))
+    law = np.asarray(law_names, dtype=object)[law_codes] if len(law_names) else np.full(len(s), "", object)
+    road_codes, road_names = pd.factorize(s["road_set"].fillna(""))
+    road = (np.asarray(road_names, dtype=object) != "")[road_codes] if len(road_names) else np.zeros(len(s), bool)
+
+    # --- detection: consecutive rows of one vehicle, target changed to a closer vehicle, lane kept
+    prev = np.arange(len(s)) - 1
+    ok = np.zeros(len(s), dtype=bool)
+    ok[1:] = (vcode[1:] == vcode[:-1]) & (n[1:] == n[:-1] + 1)
+    prev = np.maximum(prev, 0)
+    has_target = tcode != none_code
+    lane_change = (edge == edge[prev]) & (index != index[prev])
+    is_event = (
+        ok
+        & has_target
+        & has_target[prev]
+        & (tcode != tcode[prev])
+        & (spacing < spacing[prev])
+        & ~lane_change
+    )
+    rows = np.flatnonzero(is_event)
+    if rows.size == 0:
+        return _empty()
+
+    # --- windows: row of (vehicle, n0 + k) for k = -nb .. nh, -1 where not recorded
+    nb, nh = int(round(before / dt)), int(round(horizon / dt))
+    if nb < 1:
+        raise ParameterError(f"before ({before} s) must be at least one recording step ({dt} s)")
+    n_min = int(n.min())
+    stride = int(n.max()) - n_min + nb + nh + 3
+    key = vcode.astype(np.int64) * stride + (n - n_min + nb + 1)  # sorted: rows are by (vehicle, time)
+    offsets = np.arange(-nb, nh + 1)
+    wanted = key[rows][:, None] + offsets[None, :]
+    pos = np.searchsorted(key, wanted).clip(0, len(key) - 1)
+    W = np.where(key[pos] == wanted, pos, -1)  # (E, nb + nh + 1)
+    present = W >= 0
+    Wc = np.where(present, W, 0)
+    E = rows.size
+    col0 = nb  # t0's column
+    c_code = tcode[rows]
+    p_code = tcode[rows - 1]
+    f_code = vcode[rows]
+
+    def take(a, fill=np.nan):
+        out = a[Wc]
+        if out.dtype == bool:
+            return out & present
+        out = out.astype(float) if out.dtype.kind in "iuf" else out
+        if out.dtype.kind == "f":
+            out[~present] = fill
+        return out
+
+    tg = np.where(present, tcode[Wc], -2)
+    is_c = tg == c_code[:, None]
+    is_p = tg == p_code[:, None]
+    # the run continues: c sensed contiguously from t0 until col_end (exclusive)
+    after = np.arange(W.shape[1]) >= col0
+    not_c_after = after[None, :] & ~is_c
+    ends = np.where(not_c_after.any(axis=1), np.argmax(not_c_after, axis=1), W.shape[1])
+    in_c = after[None, :] & (np.arange(W.shape[1])[None, :] < ends[:, None])
+
+    # --- flags
+    last_time = float(s["time"].max()) if end_time is None else float(end_time)
+    first_time = float(s["time"].min())
+    t0 = n[rows] * dt
+    truncated = (t0 + horizon > last_time + 1e-9) | (t0 - before < first_time - 1e-9)
+    gone = ~present & after[None, :]
+    # what ended the cut-in vehicle's window
+    end_row = np.take_along_axis(Wc, np.minimum(ends, W.shape[1] - 1)[:, None], axis=1)[:, 0]
+    end_present = (ends < W.shape[1]) & np.take_along_axis(
+        present, np.minimum(ends, W.shape[1] - 1)[:, None], axis=1
+    )[:, 0]
+    end_prev = np.take_along_axis(Wc, np.maximum(ends - 1, 0)[:, None], axis=1)[:, 0]
+    follower_lane_change = end_present & (edge[end_row] == edge[end_prev]) & (index[end_row] != index[end_prev])
+    second = (
+        end_present
+        & ~follower_lane_change
+        & has_target[end_row]
+        & (spacing[end_row] < spacing[end_prev])
+    )
+    cutin_left = end_present & ~follower_lane_change & ~second
+    # a follower lane change anywhere in the window after t0, or the follower gone before the horizon
+    win_edge = np.where(present, edge[Wc], -1)
+    win_index = np.where(present, index[Wc], -1)
+    lc = (win_edge[:, 1:] == win_edge[:, :-1]) & (win_index[:, 1:] != win_index[:, :-1])
+    lc &= present[:, 1:] & present[:, :-1] & after[None, 1:]
+    follower_left = lc.any(axis=1) | (gone.any(axis=1) & ~truncated)
+    before_cols = ~after[None, :] & present
+    leader_changed = (before_cols & ~is_p).any(axis=1) | ~present[:, 0]
+    # the controller's law and the road over [t^l, end of the cut-in vehicle's window)
+    relevant = present & (np.arange(W.shape[1])[None, :] < ends[:, None])
+    win_law = np.where(relevant, law[Wc], "")
+    flags = {
+        "second_cutin": second,
+        "cutin_left": cutin_left,
+        "follower_left": follower_left,
+        "leader_changed": leader_changed,
+        "bound": (win_law == "bound").any(axis=1),
+        "speed_control": (win_law == "cruise").any(axis=1),
+        "avoidance": (win_law == "avoid").any(axis=1),
+        "road": (road[Wc] & relevant).any(axis=1),
+        "truncated": truncated,
+    }
+
+    # --- follower parameters
+    followers = names[f_code].astype(str)
+    unknown = sorted(set(followers) - set(params.index.astype(str)))
+    if unknown:
+        raise ParameterError(f"no controller parameters for the followers {unknown[:3]}")
+    par = params.copy()
+    par.index = par.index.astype(str)
+    par = par.loc[followers, list(PARAM_COLUMNS)].reset_index(drop=True)
+    tau, l0 = par["time_gap"].to_numpy(float), par["standstill"].to_numpy(float)
+
+    # --- initial states at t^l (column 0)
+    v_f = np.where(present[:, 0], speed[Wc[:, 0]], np.nan)
+    a_f = np.where(present[:, 0], accel[Wc[:, 0]], np.nan)
+    sensed0 = present[:, 0] & has_target[Wc[:, 0]]
+    s_l = np.where(sensed0, spacing[Wc[:, 0]], np.nan)
+    v_l = np.where(sensed0, tspeed[Wc[:, 0]], np.nan)
+    sp = take(speed)
+    disp_f = dt * sp[:, 1 : col0 + 1].sum(axis=1)  # NaN when a step is missing
+    s_c0 = spacing[rows]
+    v_c0 = tspeed[rows]
+    # the cut-in vehicle's own records, when it is controlled
+    ckey_base = c_code.astype(np.int64) * stride + (n[rows] - n_min + nb + 1)
+    cwanted = ckey_base[:, None] + offsets[None, : col0 + 1]
+    cpos = np.searchsorted(key, cwanted).clip(0, len(key) - 1)
+    cfound = key[cpos] == cwanted
+    recorded = cfound.all(axis=1)
+    v_c_rec = np.where(cfound, speed[cpos], np.nan)
+    disp_c = np.where(recorded, dt * v_c_rec[:, 1:].sum(axis=1), dt * col0 * v_c0)
+    v_c_l = np.where(recorded, v_c_rec[:, 0], v_c0)
+    s_c = s_c0 - disp_c + disp_f
+    desired = v_f * tau + l0
+
+    # --- observed accelerations (m/s²) from the sensed speeds
+    ts = take(tspeed)
+    dv = np.diff(ts, axis=1) / dt
+    pair_p = is_p[:, 1:] & is_p[:, :-1] & ~after[None, 1:]
+    pair_c = in_c[:, 1:] & in_c[:, :-1]
+
+    def masked(stat, values, mask):
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: NaN, as wanted
+            out = stat(np.where(mask, values, np.nan), axis=1)
+        return np.where(mask.any(axis=1), out, np.nan)
+
+    # --- outcome while the cut-in vehicle is sensed
+    gap = take(spacing) - length
+    gap_c = np.where(in_c, gap, np.inf)
+    k_min = np.argmin(gap_c, axis=1)
+    min_gap = gap_c[np.arange(E), k_min]
+    closing = sp - ts
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ttc = np.where(gap <= 0, 0.0, np.where(closing > 0, gap / closing, np.inf))
+    ttc = np.where(in_c, ttc, np.inf)
+    collision_time = np.full(E, np.nan)
+    if collisions is not None and len(collisions):
+        cf = collisions["collider"].astype(str).to_numpy()
+        cv = collisions["victim"].astype(str).to_numpy()
+        ct = collisions["time"].to_numpy(dtype=float)
+        index_of = {}
+        for i, (a, b, t) in enumerate(zip(cf, cv, ct)):
+            index_of.setdefault((a, b), []).append(t)
+            index_of.setdefault((b, a), []).append(t)
+        c_names = names[c_code].astype(str)
+        for e in range(E):
+            for t in index_of.get((followers[e], c_names[e]), ()):
+                if t0[e] - 1e-9 <= t <= t0[e] + horizon + 1e-9:
+                    collision_time[e] = t - t0[e]
+                    break
+
+    table = {
+        "event": np.arange(E),
+        "follower": followers,
+        "cutin_vehicle": names[c_code].astype(str),
+        "previous_vehicle": names[p_code].astype(str),
+        "time": np.round(t0, 9),
+        "time_start": np.round(t0 - nb * dt, 9),
+        "lane": np.asarray(lanes_col.iloc[rows], dtype=object),
+        "previous_lane": np.where(present[:, 0], np.asarray(lanes_col.iloc[Wc[:, 0]], dtype=object), ""),
+        **{c: par[c].to_numpy(float) for c in PARAM_COLUMNS},
+        "follower_speed": v_f,
+        "follower_accel": a_f,
+        "leader_spacing": s_l,
+        "leader_spacing_deviation": s_l - desired,
+        "leader_speed_difference": v_l - v_f,
+        "cutin_spacing": s_c,
+        "cutin_spacing_deviation": s_c - desired,
+        "cutin_speed_difference": v_c_l - v_f,
+        "cutin_state_source": np.where(recorded, "recorded", "constant-speed"),
+        "accepted_gap": s_c0 - length,
+        "cutin_relative_speed": v_c0 - speed[rows],
+        "leader_accel_min": masked(np.nanmin, dv, pair_p),
+        "leader_accel_max": masked(np.nanmax, dv, pair_p),
+        "cutin_accel_min": masked(np.nanmin, dv, pair_c),
+        "cutin_accel_max": masked(np.nanmax, dv, pair_c),
+        "cutin_accel_mean": masked(np.nanmean, dv, pair_c),
+        "observed_duration": (ends - col0 - 1) * dt,
+        "observed_min_gap": min_gap,
+        "observed_t_min_gap": (k_min - col0) * dt,
+        "observed_min_ttc": ttc.min(axis=1),
+        "observed_collision": ~np.isnan(collision_time) | (min_gap <= 0),
+        "collision_time": collision_time,
+    }
+    out = pd.DataFrame(table)
+    for name in FLAGS:
+        out[f"flag_{name}"] = flags[name]
+    out["clean"] = ~np.column_stack([flags[f] for f in FLAGS]).any(axis=1)
+    out = out.sort_values(["time", "follower"], kind="stable").reset_index(drop=True)
+    out["event"] = np.arange(len(out))
+    return out
+
+
+def _empty() -> pd.DataFrame:
+    columns = list(EVENT_COLUMNS) + [f"flag_{f}" for f in FLAGS] + ["clean"]
+    return pd.DataFrame({c: pd.Series(dtype=bool if c.startswith("flag_") or c == "clean" else float) for c in columns})
