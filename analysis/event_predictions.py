@@ -106,7 +106,11 @@ def event_conditions(events: pd.DataFrame) -> tuple[InitialConditions, np.ndarra
     An event whose state at ``t^l`` is incomplete (no leader sensed, records
     missing) has none; only the others are in the conditions.
     """
-    values = np.column_stack([events[c].to_numpy(dtype=float) for c in _STATE]) if len(events) else np.zeros((0, 5))
+    values = (
+        np.column_stack([events[c].to_numpy(dtype=float) for c in _STATE])
+        if len(events)
+        else np.zeros((0, 5))
+    )
     ok = np.isfinite(values).all(axis=1)
     return InitialConditions(*(values[ok, k] for k in range(5))), ok
 

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -44,6 +45,7 @@ import pandas as pd
 from acc_controller.validation import ParameterError
 
 __all__ = [
+    "EventWindows",
     "FLAGS",
     "EVENT_COLUMNS",
     "PARAM_COLUMNS",
@@ -56,12 +58,12 @@ FLAGS = (
     "second_cutin",  # another cut-in in front of the follower inside the window
     "cutin_left",  # the cut-in vehicle stops being sensed (left the lane, out of range)
     "follower_left",  # the follower changed lanes or left the network inside the window
-    "leader_changed",  # the sensed vehicle in [t^l, t0) was not always the previous one
+    "leader_changed",  # the sensed vehicle in [t^l - history, t0) was not always the previous one
     "bound",  # a demand bound or jerk limit set the demand (law == "bound")
     "speed_control",  # speed control set the demand (law == "cruise")
     "avoidance",  # collision avoidance set the demand (law == "avoid")
     "road",  # SUMO's safe speed in a hand-over zone set the speed (road_set != "")
-    "truncated",  # the window is cut by the start or the end of the records
+    "truncated",  # the window (with its history) is cut by the start or the end of the records
 )
 #: Controller parameters per follower (the columns of the ``params`` table).
 PARAM_COLUMNS = ("ks", "kv", "ka", "time_gap", "standstill", "lag")
@@ -101,6 +103,51 @@ EVENT_COLUMNS = (
 )
 
 
+@dataclass(frozen=True)
+class EventWindows:
+    """The recorded states of every event's window, arrays ``(E, W)`` (``W = (before + horizon)/step + 1``).
+
+    Row ``e`` is event ``e`` of the table; column ``j`` is the state at ``t^l + j·step``
+    (column :attr:`start_column` is ``t0``). NaN (or False) where nothing was recorded.
+
+    Attributes
+    ----------
+    step : float
+        Recording step (s).
+    start_column : int
+        Column of ``t0`` (``before / step``).
+    present : bool array
+        The follower has a recorded state.
+    follower_speed, follower_accel : float arrays
+        Its speed (m/s) and realised acceleration (m/s²).
+    spacing, target_speed : float arrays
+        Spacing (m) to and speed (m/s) of whatever it sensed.
+    set_speed : float array
+        Its set speed (m/s, ``inf`` for none).
+    is_leader, is_cutin : bool arrays
+        It sensed the previous vehicle / the cut-in vehicle (contiguously from ``t0``).
+    cutin_own_speed : float array, shape (E, start_column + 1)
+        The cut-in vehicle's own recorded speed over ``[t^l, t0]`` when it is controlled too.
+    history : float array, shape (E, K, 4)
+        Readings before ``t^l``, entry ``k`` taken ``k + 1`` steps earlier:
+        spacing (m) and speed (m/s) of the vehicle sensed at ``t^l`` (NaN where it
+        was another one), own speed (m/s) and acceleration (m/s²).
+    """
+
+    step: float
+    start_column: int
+    present: np.ndarray
+    follower_speed: np.ndarray
+    follower_accel: np.ndarray
+    spacing: np.ndarray
+    target_speed: np.ndarray
+    set_speed: np.ndarray
+    is_leader: np.ndarray
+    is_cutin: np.ndarray
+    cutin_own_speed: np.ndarray
+    history: np.ndarray
+
+
 def recording_step(states: pd.DataFrame) -> float:
     """The interval (s) between a vehicle's recorded states: the smallest step between distinct times.
 
@@ -135,7 +182,9 @@ def extract_events(
     before: float = 1.0,
     horizon: float = 5.0,
     end_time: float | None = None,
-) -> pd.DataFrame:
+    history: float = 1.0,
+    windows: bool = False,
+) -> pd.DataFrame | tuple[pd.DataFrame, EventWindows]:
     """The cut-in events of a plug run's states, one row each (:data:`EVENT_COLUMNS`).
 
     Parameters
@@ -159,6 +208,13 @@ def extract_events(
     end_time : float, optional
         Last state time of the run (s); default the last recorded time. A window
         that reaches past it is flagged ``truncated``.
+    history : float
+        How far (s) before ``t^l`` the follower's readings must be of the previous
+        vehicle (the delay line still acts on them; flag ``leader_changed``) and
+        recorded (else ``truncated``); with ``windows`` they are its history.
+    windows : bool
+        Also return the events' :class:`EventWindows` (what a replay needs; ``None``
+        without events).
 
     Returns
     -------
@@ -176,23 +232,23 @@ def extract_events(
 
     Examples
     --------
-    One follower ``f`` behind ``l``; ``c`` appears 20 m ahead at t = 1.5 s (30 m/s for f, 25 m/s
+    One follower ``f`` behind ``l``; ``c`` appears 20 m ahead at t = 2.5 s (30 m/s for f, 25 m/s
     for c, all at constant speed):
 
     >>> import numpy as np, pandas as pd
     >>> from analysis.events import extract_events
-    >>> t = np.round(np.arange(0, 3.01, 0.1), 1)
-    >>> cut = t >= 1.5
+    >>> t = np.round(np.arange(0, 4.01, 0.1), 1)
+    >>> cut = t >= 2.5
     >>> states = pd.DataFrame({
     ...     "time": t, "vehicle": "f", "speed_mps": 30.0, "accel_mps2": 0.0, "lane": "e_0",
     ...     "target": np.where(cut, "c", "l"),
-    ...     "spacing_m": np.where(cut, 23.0 - 5.0 * (t - 1.5), 50.0),
+    ...     "spacing_m": np.where(cut, 23.0 - 5.0 * (t - 2.5), 50.0),
     ...     "target_speed_mps": np.where(cut, 25.0, 30.0), "law": "gap", "road_set": ""})
     >>> params = pd.DataFrame({"ks": [0.26], "kv": [0.71], "ka": [-1.31], "time_gap": [1.18],
     ...                        "standstill": [7.64], "lag": [0.37]}, index=["f"])
     >>> ev = extract_events(states, params, horizon=1.0)
     >>> ev[["follower", "cutin_vehicle", "time", "time_start", "accepted_gap"]].to_dict("records")
-    [{'follower': 'f', 'cutin_vehicle': 'c', 'time': 1.5, 'time_start': 0.5, 'accepted_gap': 20.0}]
+    [{'follower': 'f', 'cutin_vehicle': 'c', 'time': 2.5, 'time_start': 1.5, 'accepted_gap': 20.0}]
     >>> round(float(ev.cutin_spacing[0]), 6), round(float(ev.observed_min_gap[0]), 6)  # 23 + 1 s · 5 m/s
     (28.0, 15.0)
     >>> round(float(ev.observed_min_ttc[0]), 6), bool(ev.clean[0])
@@ -213,16 +269,23 @@ def extract_events(
     if missing:
         raise ParameterError(f"params lack the columns {missing}")
     if len(states) < 2:
-        return _empty()
+        return (_empty(), None) if windows else _empty()
     dt = recording_step(states)
     # one code space for vehicles and targets ("" = none, code 0), factorized column by column
     v_codes, v_names = pd.factorize(states["vehicle"], sort=False)
     t_codes, t_names = pd.factorize(states["target"].fillna(""), sort=False)
-    names = pd.Index([""]).append(pd.Index(np.asarray(v_names, dtype=object))).append(
-        pd.Index(np.asarray(t_names, dtype=object))
-    ).unique()
-    codes = np.concatenate([names.get_indexer(np.asarray(v_names, dtype=object))[v_codes],
-                            names.get_indexer(np.asarray(t_names, dtype=object))[t_codes]])
+    names = (
+        pd.Index([""])
+        .append(pd.Index(np.asarray(v_names, dtype=object)))
+        .append(pd.Index(np.asarray(t_names, dtype=object)))
+        .unique()
+    )
+    codes = np.concatenate(
+        [
+            names.get_indexer(np.asarray(v_names, dtype=object))[v_codes],
+            names.get_indexer(np.asarray(t_names, dtype=object))[t_codes],
+        ]
+    )
     names = np.asarray(names, dtype=object)
     none_code = 0  # "" is factorized first
     n_all = np.round(states["time"].to_numpy(dtype=float) / dt).astype(np.int64)
@@ -239,7 +302,11 @@ def extract_events(
     law_codes, law_names = pd.factorize(s["law"].fillna(""))
     law = np.asarray(law_names, dtype=object)[law_codes] if len(law_names) else np.full(len(s), "", object)
     road_codes, road_names = pd.factorize(s["road_set"].fillna(""))
-    road = (np.asarray(road_names, dtype=object) != "")[road_codes] if len(road_names) else np.zeros(len(s), bool)
+    road = (
+        (np.asarray(road_names, dtype=object) != "")[road_codes]
+        if len(road_names)
+        else np.zeros(len(s), bool)
+    )
 
     # --- detection: consecutive rows of one vehicle, target changed to a closer vehicle, lane kept
     prev = np.arange(len(s)) - 1
@@ -249,28 +316,26 @@ def extract_events(
     has_target = tcode != none_code
     lane_change = (edge == edge[prev]) & (index != index[prev])
     is_event = (
-        ok
-        & has_target
-        & has_target[prev]
-        & (tcode != tcode[prev])
-        & (spacing < spacing[prev])
-        & ~lane_change
+        ok & has_target & has_target[prev] & (tcode != tcode[prev]) & (spacing < spacing[prev]) & ~lane_change
     )
     rows = np.flatnonzero(is_event)
     if rows.size == 0:
-        return _empty()
+        return (_empty(), None) if windows else _empty()
 
     # --- windows: row of (vehicle, n0 + k) for k = -nb .. nh, -1 where not recorded
     nb, nh = int(round(before / dt)), int(round(horizon / dt))
     if nb < 1:
         raise ParameterError(f"before ({before} s) must be at least one recording step ({dt} s)")
+    nk = int(round(history / dt))
     n_min = int(n.min())
-    stride = int(n.max()) - n_min + nb + nh + 3
-    key = vcode.astype(np.int64) * stride + (n - n_min + nb + 1)  # sorted: rows are by (vehicle, time)
-    offsets = np.arange(-nb, nh + 1)
+    stride = int(n.max()) - n_min + nk + nb + nh + 3
+    key = vcode.astype(np.int64) * stride + (n - n_min + nk + nb + 1)  # sorted: rows are by (vehicle, time)
+    offsets = np.arange(-nb - nk, nh + 1)
     wanted = key[rows][:, None] + offsets[None, :]
     pos = np.searchsorted(key, wanted).clip(0, len(key) - 1)
-    W = np.where(key[pos] == wanted, pos, -1)  # (E, nb + nh + 1)
+    W_all = np.where(key[pos] == wanted, pos, -1)  # (E, nk + nb + nh + 1)
+    W_hist, W = W_all[:, :nk], W_all[:, nk:]
+    offsets = offsets[nk:]
     present = W >= 0
     Wc = np.where(present, W, 0)
     E = rows.size
@@ -309,12 +374,11 @@ def extract_events(
         present, np.minimum(ends, W.shape[1] - 1)[:, None], axis=1
     )[:, 0]
     end_prev = np.take_along_axis(Wc, np.maximum(ends - 1, 0)[:, None], axis=1)[:, 0]
-    follower_lane_change = end_present & (edge[end_row] == edge[end_prev]) & (index[end_row] != index[end_prev])
+    follower_lane_change = (
+        end_present & (edge[end_row] == edge[end_prev]) & (index[end_row] != index[end_prev])
+    )
     second = (
-        end_present
-        & ~follower_lane_change
-        & has_target[end_row]
-        & (spacing[end_row] < spacing[end_prev])
+        end_present & ~follower_lane_change & has_target[end_row] & (spacing[end_row] < spacing[end_prev])
     )
     cutin_left = end_present & ~follower_lane_change & ~second
     # a follower lane change anywhere in the window after t0, or the follower gone before the horizon
@@ -324,7 +388,11 @@ def extract_events(
     lc &= present[:, 1:] & present[:, :-1] & after[None, 1:]
     follower_left = lc.any(axis=1) | (gone.any(axis=1) & ~truncated)
     before_cols = ~after[None, :] & present
-    leader_changed = (before_cols & ~is_p).any(axis=1) | ~present[:, 0]
+    # ... also in the history before t^l, which the delay line still acts on
+    hist_rec = W_hist >= 0
+    hist_other = hist_rec & (tcode[np.where(hist_rec, W_hist, 0)] != p_code[:, None])
+    leader_changed = (before_cols & ~is_p).any(axis=1) | ~present[:, 0] | hist_other.any(axis=1)
+    truncated |= ~hist_rec.all(axis=1)
     # the controller's law and the road over [t^l, end of the cut-in vehicle's window)
     relevant = present & (np.arange(W.shape[1])[None, :] < ends[:, None])
     win_law = np.where(relevant, law[Wc], "")
@@ -361,7 +429,7 @@ def extract_events(
     s_c0 = spacing[rows]
     v_c0 = tspeed[rows]
     # the cut-in vehicle's own records, when it is controlled
-    ckey_base = c_code.astype(np.int64) * stride + (n[rows] - n_min + nb + 1)
+    ckey_base = c_code.astype(np.int64) * stride + (n[rows] - n_min + nk + nb + 1)
     cwanted = ckey_base[:, None] + offsets[None, : col0 + 1]
     cpos = np.searchsorted(key, cwanted).clip(0, len(key) - 1)
     cfound = key[cpos] == cwanted
@@ -446,11 +514,47 @@ def extract_events(
     for name in FLAGS:
         out[f"flag_{name}"] = flags[name]
     out["clean"] = ~np.column_stack([flags[f] for f in FLAGS]).any(axis=1)
-    out = out.sort_values(["time", "follower"], kind="stable").reset_index(drop=True)
+    order = np.lexsort((out["follower"].to_numpy(dtype=str), out["time"].to_numpy()))
+    out = out.iloc[order].reset_index(drop=True)
     out["event"] = np.arange(len(out))
-    return out
+    if not windows:
+        return out
+    hist_present = W_hist >= 0
+    Whc = np.where(hist_present, W_hist, 0)
+    hist_same = hist_present & (tcode[Whc] == tg[:, :1])
+    set_speed = (
+        s["set_speed_mps"].to_numpy(dtype=float) if "set_speed_mps" in s.columns else np.full(len(s), np.inf)
+    )
+    own_c = np.zeros((E, col0 + 1))
+    own_c[:] = np.nan
+    own_c[recorded] = v_c_rec[recorded]
+    win = EventWindows(
+        step=dt,
+        start_column=col0,
+        present=present[order],
+        follower_speed=sp[order],
+        follower_accel=take(accel)[order],
+        spacing=take(spacing)[order],
+        target_speed=ts[order],
+        set_speed=take(set_speed)[order],
+        is_leader=is_p[order],
+        is_cutin=in_c[order],
+        cutin_own_speed=own_c[order],
+        history=np.stack(
+            [
+                np.where(hist_same, spacing[Whc], np.nan),
+                np.where(hist_same, tspeed[Whc], np.nan),
+                np.where(hist_present, speed[Whc], np.nan),
+                np.where(hist_present, accel[Whc], np.nan),
+            ],
+            axis=-1,
+        )[order, ::-1],
+    )
+    return out, win
 
 
 def _empty() -> pd.DataFrame:
     columns = list(EVENT_COLUMNS) + [f"flag_{f}" for f in FLAGS] + ["clean"]
-    return pd.DataFrame({c: pd.Series(dtype=bool if c.startswith("flag_") or c == "clean" else float) for c in columns})
+    return pd.DataFrame(
+        {c: pd.Series(dtype=bool if c.startswith("flag_") or c == "clean" else float) for c in columns}
+    )
