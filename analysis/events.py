@@ -88,6 +88,7 @@ EVENT_COLUMNS = (
     "cutin_speed_difference",
     "cutin_state_source",
     "accepted_gap",
+    "cutin_speed",
     "cutin_relative_speed",
     "leader_accel_min",
     "leader_accel_max",
@@ -467,7 +468,7 @@ def extract_events(
         cv = collisions["victim"].astype(str).to_numpy()
         ct = collisions["time"].to_numpy(dtype=float)
         index_of = {}
-        for i, (a, b, t) in enumerate(zip(cf, cv, ct)):
+        for a, b, t in zip(cf, cv, ct):
             index_of.setdefault((a, b), []).append(t)
             index_of.setdefault((b, a), []).append(t)
         c_names = names[c_code].astype(str)
@@ -497,6 +498,7 @@ def extract_events(
         "cutin_speed_difference": v_c_l - v_f,
         "cutin_state_source": np.where(recorded, "recorded", "constant-speed"),
         "accepted_gap": s_c0 - length,
+        "cutin_speed": v_c0,
         "cutin_relative_speed": v_c0 - speed[rows],
         "leader_accel_min": masked(np.nanmin, dv, pair_p),
         "leader_accel_max": masked(np.nanmax, dv, pair_p),

@@ -1,0 +1,324 @@
+"""Cut-in events of a plug run and their validation: read a results folder, analyse, write.
+
+:func:`analyse_run` takes a run's states, collisions and settings (a
+:class:`~runner.plug.PlugResult` with the settings of ``summary.json``, or the
+folder's files) and returns an :class:`EventAnalysis`: the events table
+(:func:`analysis.events.extract_events`) joined with the replay
+(:func:`analysis.event_replay.replay_events`) and the study's SSM
+(:func:`analysis.event_predictions.predict_events`), and the validation
+(:func:`analysis.event_scores.validation_summary`). :func:`analyse_folder`
+reads a ``cutin-acc plug`` results folder, :func:`write_analysis` writes
+``events.parquet``, ``validation.json`` and the figures.
+
+The follower's parameters are the run's: the one controller of
+``summary.json``, or, with a catalogue, the set the plugin gave each vehicle
+(the same seeded draw, :meth:`runner.fleet.FleetSelection.set_index`).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from acc_controller.catalogue import CATALOGUE_COLUMNS, ParameterCatalogue
+from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
+from acc_controller.validation import ParameterError
+from analysis.event_predictions import predict_events, prediction_scenario
+from analysis.event_replay import replay_events
+from analysis.event_scores import validation_summary
+from analysis.events import EventWindows, extract_events
+from runner.fleet import FleetSelection
+
+__all__ = [
+    "EventAnalysis",
+    "EventSettings",
+    "follower_parameters",
+    "analyse_run",
+    "analyse_folder",
+    "write_analysis",
+    "ASSUMPTIONS",
+]
+
+#: The study's assumed manoeuvre of prediction (b): ``dip`` (the cut-in vehicle's velocity dip, the
+#: follower's response as in the run) or ``max-braking`` (the dip, and the follower at u_b from its switch).
+ASSUMPTIONS = ("dip", "max-braking")
+
+
+@dataclass(frozen=True)
+class EventSettings:
+    """How events are cut out and predicted.
+
+    Attributes
+    ----------
+    before : float
+        ``t0 - t^l`` (s), the study's 1 s.
+    horizon : float
+        Window after the cut-in (s), the study's 5 s.
+    assume : str
+        One of :data:`ASSUMPTIONS`.
+    max_braking : float or None
+        u_b (m/s²) for ``assume="max-braking"``; default the run's response's.
+    n_sets : int
+        Catalogue sets of the stochastic SSM: a seeded sample of this many of
+        ``catalogue`` (0: all).
+    sample_seed : int
+        Seed of that sample.
+    """
+
+    before: float = 1.0
+    horizon: float = 5.0
+    assume: str = "dip"
+    max_braking: float | None = None
+    n_sets: int = 20
+    sample_seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.assume not in ASSUMPTIONS:
+            raise ParameterError(f"assume must be one of {', '.join(ASSUMPTIONS)}, got {self.assume!r}")
+        if not (isinstance(self.n_sets, int) and self.n_sets >= 0):
+            raise ParameterError(f"n_sets must be an integer >= 0, got {self.n_sets!r}")
+        if self.max_braking is not None and not (math.isfinite(self.max_braking) and self.max_braking < 0):
+            raise ParameterError(f"max_braking must be < 0 m/s², got {self.max_braking!r}")
+
+
+@dataclass
+class EventAnalysis:
+    """Events of one run (or pooled runs) with both predictions and their validation.
+
+    Attributes
+    ----------
+    events : pandas.DataFrame
+        One row per event: :data:`analysis.events.EVENT_COLUMNS`, ``flag_*``,
+        ``clean``, :data:`analysis.event_replay.REPLAY_COLUMNS`,
+        :data:`analysis.event_predictions.PREDICTION_COLUMNS`.
+    windows : EventWindows or None
+        The recorded windows (None without events).
+    validation : dict
+        :func:`analysis.event_scores.validation_summary`, with ``settings`` and ``notes``.
+    """
+
+    events: pd.DataFrame
+    windows: EventWindows | None
+    validation: dict = field(default_factory=dict)
+
+
+def follower_parameters(summary: dict, vehicles, config_dir: Path | None = None) -> pd.DataFrame:
+    """Each controlled vehicle's controller (columns of the catalogue), from a plug run's settings.
+
+    Parameters
+    ----------
+    summary : dict
+        ``summary.json`` of ``cutin-acc plug`` (``controller``: the parameters, or
+        ``"catalogue PATH"``; ``seed``).
+    vehicles : iterable of str
+        The vehicle ids.
+
+    Examples
+    --------
+    >>> from runner.events import follower_parameters
+    >>> p = follower_parameters({"controller": {"ks": 0.26, "kv": 0.71, "ka": -1.31, "time_gap": 1.18,
+    ...                          "standstill": 7.64, "lag": 0.37}, "seed": 0}, ["a", "b"])
+    >>> p.loc["b", "time_gap"], list(p.index)
+    (1.18, ['a', 'b'])
+    """
+    from sumo_scenarios.files import load_catalogue
+
+    vehicles = [str(v) for v in vehicles]
+    controller = summary.get("controller")
+    if isinstance(controller, dict):
+        params = ControllerParams(**{c: float(controller[c]) for c in CATALOGUE_COLUMNS})
+        return pd.DataFrame(
+            {c: np.full(len(vehicles), getattr(params, c)) for c in CATALOGUE_COLUMNS}, index=vehicles
+        )
+    if isinstance(controller, str) and controller.startswith("catalogue "):
+        source = controller[len("catalogue ") :]
+        path = None if source in ("default", "None") else Path(source)
+        if path is not None and not path.is_absolute() and config_dir is not None and not path.exists():
+            path = config_dir / path
+        catalogue = load_catalogue(path)
+        fleet = FleetSelection(seed=int(summary.get("seed", 0)))
+        index = np.array([fleet.set_index(v, len(catalogue)) for v in vehicles], dtype=np.int64)
+        sets = catalogue.subset(index) if len(vehicles) else catalogue.subset(np.zeros(0, dtype=np.int64))
+        return pd.DataFrame({c: getattr(sets, c) for c in CATALOGUE_COLUMNS}, index=vehicles)
+    raise ParameterError(
+        f"summary.json's controller must be the parameters or 'catalogue PATH', got {controller!r}"
+    )
+
+
+def _sample(catalogue: ParameterCatalogue, n_sets: int, seed: int) -> ParameterCatalogue:
+    if n_sets == 0 or n_sets >= len(catalogue):
+        return catalogue
+    rng = np.random.default_rng(seed)
+    return catalogue.subset(np.sort(rng.choice(len(catalogue), size=n_sets, replace=False)))
+
+
+def analyse_run(
+    states: pd.DataFrame,
+    collisions: pd.DataFrame,
+    summary: dict,
+    *,
+    settings: EventSettings | None = None,
+    catalogue: ParameterCatalogue | None = None,
+    params: pd.DataFrame | None = None,
+) -> EventAnalysis:
+    """Events, replay, predictions and validation of one plug run.
+
+    Parameters
+    ----------
+    states, collisions : pandas.DataFrame
+        :attr:`runner.plug.PlugResult.states` and ``.collisions`` (or the folder's files).
+    summary : dict
+        The run's settings as in ``summary.json`` (``sensing``, ``response``,
+        ``network_profile``, ``controller``, ``seed``, ``end_time``).
+    settings : EventSettings, optional
+    catalogue : ParameterCatalogue, optional
+        The catalogue of the stochastic SSM (default the shipped one), sampled per ``settings.n_sets``.
+    params : pandas.DataFrame, optional
+        The followers' parameters (default :func:`follower_parameters` of ``summary``).
+    """
+    from sumo_scenarios.files import load_catalogue
+
+    settings = EventSettings() if settings is None else settings
+    sensing = SensingParams(**{k: v for k, v in summary["sensing"].items() if k != "prediction_accuracy"})
+    response = ResponseParams(**summary["response"])
+    profile = summary.get("network_profile")
+    length = float(profile["reference_length"]) if profile else 3.0
+    bounds = (float(profile["min_accel"]), float(profile["max_accel"])) if profile else (-math.inf, math.inf)
+    if params is None:
+        params = follower_parameters(summary, pd.unique(states["vehicle"]) if len(states) else [])
+    events, windows = extract_events(
+        states,
+        params,
+        collisions,
+        length=length,
+        before=settings.before,
+        horizon=settings.horizon,
+        end_time=summary.get("end_time"),
+        windows=True,
+    )
+    notes = []
+    if response.mode == "max-braking":
+        replay_braking = response.max_braking
+    else:
+        replay_braking = None
+    try:
+        replayed = replay_events(
+            events,
+            windows,
+            delay=sensing.delay,
+            demand_bounds=bounds,
+            max_braking=replay_braking,
+            length=length,
+        )
+    except ParameterError as exc:  # θ = 0 or off the grid: the replay needs a whole number of steps
+        notes.append(f"no replay: {exc}")
+        replayed = replay_events(events.iloc[:0], None, delay=sensing.delay)
+        replayed = replayed.reindex(events.index)
+        replayed["replayed"] = False
+        replayed["replay_collision"] = False
+    if settings.assume == "max-braking":
+        u_b = response.max_braking if settings.max_braking is None else settings.max_braking
+        assumed = ResponseParams(mode="max-braking", max_braking=u_b)
+    else:
+        assumed = response
+    scenario = prediction_scenario(
+        sensing, assumed, before=settings.before, horizon=settings.horizon, length=length
+    )
+    sample = _sample(
+        load_catalogue() if catalogue is None else catalogue, settings.n_sets, settings.sample_seed
+    )
+    predicted = predict_events(events, scenario, sample)
+    table = events.join(replayed).join(predicted)
+    if profile:
+        notes.append(
+            "network profile: the replay models the demand bounds and the set speed, not collision "
+            "avoidance, the jerk limit nor SUMO's safe speed in hand-over zones (flags avoidance, road)"
+        )
+    else:
+        notes.append(
+            "study profile: gap = spacing - l' is the bumper gap only behind vehicles of length l' "
+            "(the law's spacing includes the sensed vehicle's own length)"
+        )
+    validation = validation_summary(table)
+    validation["settings"] = {
+        "before_s": settings.before,
+        "horizon_s": settings.horizon,
+        "assume": settings.assume,
+        "response": {"mode": assumed.mode, "max_braking": assumed.max_braking},
+        "delay_s": sensing.delay,
+        "anticipation_s": sensing.anticipation,
+        "length_m": length,
+        "demand_bounds": [b if math.isfinite(b) else None for b in bounds],
+        "catalogue_sets": len(sample),
+        "sample_seed": settings.sample_seed,
+    }
+    validation["notes"] = notes
+    return EventAnalysis(table, windows, validation)
+
+
+def analyse_folder(
+    folder: str | Path, *, settings: EventSettings | None = None, catalogue: ParameterCatalogue | None = None
+) -> EventAnalysis:
+    """:func:`analyse_run` on a ``cutin-acc plug`` results folder.
+
+    Raises
+    ------
+    FileNotFoundError
+        No ``states.parquet`` or ``summary.json`` in ``folder``.
+    """
+    folder = Path(folder)
+    for name in ("states.parquet", "summary.json"):
+        if not (folder / name).is_file():
+            raise FileNotFoundError(f"{folder} is not a plug results folder: no {name}")
+    states = pd.read_parquet(folder / "states.parquet")
+    summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+    path = folder / "collisions.csv"
+    collisions = pd.read_csv(path) if path.is_file() and path.stat().st_size else None
+    config = summary.get("config")
+    return analyse_run(
+        states,
+        collisions,
+        summary,
+        settings=settings,
+        catalogue=catalogue,
+        params=follower_parameters(
+            summary,
+            pd.unique(states["vehicle"]) if len(states) else [],
+            Path(config).parent if config else None,
+        ),
+    )
+
+
+def write_analysis(analysis: EventAnalysis, out: str | Path, dpi: int = 120) -> list[Path]:
+    """Write ``events.parquet``, ``validation.json`` and the figures into ``out``; returns the files."""
+    import matplotlib.pyplot as plt
+
+    from analysis import figures_events as fe
+    from runner.commands.common import json_ready
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "events.parquet", out / "validation.json"]
+    analysis.events.to_parquet(files[0], index=False)
+    files[1].write_text(json.dumps(json_ready(analysis.validation), indent=2) + "\n", encoding="utf-8")
+    ev = analysis.events
+    figures = {
+        "events_min_gap.png": lambda: fe.min_gap_figure(ev),
+        "events_roc.png": lambda: fe.roc_figure(ev),
+        "events_inverse_ttc.png": lambda: fe.inverse_ttc_figure(ev),
+        "events_distributions.png": lambda: fe.distributions_figure(ev),
+    }
+    if len(ev) and analysis.windows is not None:
+        worst = int(np.nanargmin(np.where(np.isfinite(ev.observed_min_gap), ev.observed_min_gap, np.inf)))
+        figures["events_worst_time_space.png"] = lambda: fe.time_space_figure(ev, analysis.windows, worst)
+    for name, make in figures.items():
+        fig = make()
+        fig.savefig(out / name, dpi=dpi)
+        plt.close(fig)
+        files.append(out / name)
+    return files
