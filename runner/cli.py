@@ -12,14 +12,14 @@ import argparse
 import sys
 
 from acc_controller.validation import ParameterError
-from runner.commands import analytic, batch, compare, plug, report, reproduce, run, stability
+from runner.commands import analytic, batch, compare, events, plug, report, reproduce, run, stability
 from runner.commands.common import UserError
 from sumo_scenarios.files import ScenarioError
 
 __all__ = ["main", "build_parser", "UserError"]
 
 #: The sub-command modules, in the order ``--help`` lists them.
-COMMANDS = (analytic, run, compare, stability, batch, report, reproduce, plug)
+COMMANDS = (analytic, run, compare, stability, batch, report, reproduce, plug, events)
 
 
 class _OneLineErrors(argparse.ArgumentParser):
