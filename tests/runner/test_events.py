@@ -1,0 +1,134 @@
+"""Cut-in events of real plug runs and ``cutin-acc events``.
+
+Network: SUMO's own shipped ``tools/game/ramp.sumocfg`` (a motorway with on- and
+off-ramps; nobody here wrote it), 30 % of the passenger cars on the network ACC,
+θ = 0.3 s, step 0.1 s, 200 simulated seconds. References: the plugin's own cut-in
+counter (``states.cutins``, counted inside the sensor from SUMO's ``getLeader``), which
+every extracted event must have incremented; the run itself repeated with the same seed.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from acc_controller.network_profile import NetworkProfile
+from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
+from runner.cli import main
+from runner.events import analyse_run
+from runner.plug import run_plugged
+
+SUMO_HOME = Path(__import__("sumo").SUMO_HOME)
+RAMP = SUMO_HOME / "tools" / "game" / "ramp.sumocfg"
+STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
+END = 200.0
+
+
+def _run():
+    profile = NetworkProfile()
+    result = run_plugged(
+        RAMP, vclasses=("passenger",), penetration=0.3, seed=1, profile=profile, params=EXAMPLE_CONTROLLER,
+        sensing=SensingParams(delay=0.3), response=ResponseParams(), end=END, sumo_args=STEP,
+    )  # fmt: skip
+    summary = {
+        "controller": asdict(EXAMPLE_CONTROLLER),
+        "sensing": asdict(SensingParams(delay=0.3)),
+        "response": asdict(ResponseParams()),
+        "network_profile": asdict(profile),
+        "seed": 1,
+        "end_time": result.end_time - 0.1,
+    }
+    return result, summary
+
+
+@pytest.fixture(scope="module")
+def run():
+    return _run()
+
+
+@pytest.fixture(scope="module")
+def analysis(run):
+    result, summary = run
+    from runner.events import EventSettings
+
+    return analyse_run(result.states, result.collisions, summary, settings=EventSettings(n_sets=4))
+
+
+def test_every_event_is_one_the_sensor_counted(run, analysis):
+    states = run[0].states.sort_values(["vehicle", "time"])
+    step = states.groupby("vehicle").cutins.diff()
+    counted = set(zip(states.vehicle[step > 0], np.round(states.time[step > 0], 6)))
+    ev = analysis.events
+    assert len(ev) >= 20
+    assert set(zip(ev.follower, np.round(ev.time, 6))) <= counted
+    # each event: a new vehicle, closer than the previous one, at t0
+    for e in ev.itertuples():
+        rows = states[
+            (states.vehicle == e.follower) & states.time.between(e.time - 0.1 - 1e-6, e.time + 1e-6)
+        ]
+        before, at = rows.iloc[0], rows.iloc[-1]
+        assert before.target == e.previous_vehicle and at.target == e.cutin_vehicle
+        assert at.spacing_m < before.spacing_m
+
+
+def test_the_table_has_the_issues_columns_and_validation(analysis):
+    for column in ("clean", "observed_min_gap", "replay_min_gap", "predicted_collision_probability",
+                   "observed_min_ttc", "time_start", "cutin_spacing_deviation"):  # fmt: skip
+        assert column in analysis.events.columns
+    v = analysis.validation
+    assert v["counts"]["events"] == len(analysis.events)
+    assert v["settings"]["catalogue_sets"] == 4
+    assert analysis.events.predicted.any() and analysis.events.replayed.any()
+    # an observed min gap is a min over the samples it was sensed: never above the accepted gap
+    ev = analysis.events
+    assert (ev.observed_min_gap <= ev.accepted_gap + 1e-9).all()
+
+
+def test_the_same_seed_gives_identical_events(run, analysis):
+    again, summary = _run()
+    from runner.events import EventSettings
+
+    other = analyse_run(again.states, again.collisions, summary, settings=EventSettings(n_sets=4))
+    pd.testing.assert_frame_equal(analysis.events, other.events)
+
+
+def test_events_command_writes_its_files(tmp_path, capsys):
+    out = tmp_path / "plug"
+    code = main(["plug", str(RAMP), "--penetration", "0.3", "--seed", "1", "--end", "120", "--out", str(out),
+                 "--", "--step-length", "0.1"])  # fmt: skip
+    capsys.readouterr()
+    assert code == 0
+    code = main(["events", str(out), "--n-sets", "2", "--json"])
+    stdout, _ = capsys.readouterr()
+    assert code == 0
+    validation = json.loads(stdout)
+    assert validation["counts"]["events"] == len(pd.read_parquet(out / "events.parquet"))
+    for name in ("validation.json", "events_min_gap.png", "events_roc.png", "events_inverse_ttc.png",
+                 "events_distributions.png"):  # fmt: skip
+        assert (out / name).is_file()
+    code = main(["events", str(out), str(out), "--n-sets", "2", "--out", str(tmp_path / "pooled")])
+    stdout, _ = capsys.readouterr()
+    pooled = json.loads((tmp_path / "pooled" / "validation.json").read_text())
+    assert code == 0 and pooled["counts"]["events"] == 2 * validation["counts"]["events"]
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["nowhere"], "is not a plug results folder"),
+        (["a", "b"], "give --out FOLDER"),
+        (["x", "--n-sets", "-2"], "--n-sets must be >= 0"),
+        (["x", "--horizon", "0"], "--horizon must be > 0"),
+        (["x", "--max-braking", "-4"], "--max-braking is the braking bound of --assume max-braking"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
+    code = main(["events", *[str(tmp_path / a) if a in ("nowhere", "a", "b", "x") else a for a in argv]])
+    _, stderr = capsys.readouterr()
+    assert code == 2
+    assert message in stderr and len(stderr.strip().splitlines()) == 1
