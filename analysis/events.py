@@ -185,6 +185,7 @@ def extract_events(
     end_time: float | None = None,
     history: float = 1.0,
     windows: bool = False,
+    neighbours: pd.DataFrame | None = None,
 ) -> pd.DataFrame | tuple[pd.DataFrame, EventWindows]:
     """The cut-in events of a plug run's states, one row each (:data:`EVENT_COLUMNS`).
 
@@ -216,6 +217,12 @@ def extract_events(
     windows : bool
         Also return the events' :class:`EventWindows` (what a replay needs; ``None``
         without events).
+    neighbours : pandas.DataFrame, optional
+        The adjacent-lane leaders of the controlled vehicles per step (columns
+        ``time, vehicle, other, spacing_m, speed_mps``, as recorded by
+        :class:`runner.events.NeighbourRecorder`): where it holds the cut-in vehicle
+        beside the follower at ``t^l``, its spacing and speed there are taken from
+        it (``cutin_state_source = "neighbours"``) instead of being carried back.
 
     Returns
     -------
@@ -419,6 +426,7 @@ def extract_events(
     par = par.loc[followers, list(PARAM_COLUMNS)].reset_index(drop=True)
     tau, l0 = par["time_gap"].to_numpy(float), par["standstill"].to_numpy(float)
 
+    followers_pre = names[f_code].astype(str)
     # --- initial states at t^l (column 0)
     v_f = np.where(present[:, 0], speed[Wc[:, 0]], np.nan)
     a_f = np.where(present[:, 0], accel[Wc[:, 0]], np.nan)
@@ -439,6 +447,25 @@ def extract_events(
     disp_c = np.where(recorded, dt * v_c_rec[:, 1:].sum(axis=1), dt * col0 * v_c0)
     v_c_l = np.where(recorded, v_c_rec[:, 0], v_c0)
     s_c = s_c0 - disp_c + disp_f
+    source = np.where(recorded, "recorded", "constant-speed").astype(object)
+    if neighbours is not None and len(neighbours):
+        nb_t = np.round(neighbours["time"].to_numpy(dtype=float) / dt).astype(np.int64)
+        lookup = {
+            (int(k), str(f), str(o)): (s_, v_)
+            for k, f, o, s_, v_ in zip(
+                nb_t,
+                neighbours["vehicle"],
+                neighbours["other"],
+                neighbours["spacing_m"],
+                neighbours["speed_mps"],
+            )
+        }
+        c_names = names[c_code].astype(str)
+        for e in range(E):
+            hit = lookup.get((int(n[rows[e]] - nb), followers_pre[e], c_names[e]))
+            if hit is not None:
+                s_c[e], v_c_l[e] = hit
+                source[e] = "neighbours"
     desired = v_f * tau + l0
 
     # --- observed accelerations (m/s²) from the sensed speeds
@@ -496,7 +523,7 @@ def extract_events(
         "cutin_spacing": s_c,
         "cutin_spacing_deviation": s_c - desired,
         "cutin_speed_difference": v_c_l - v_f,
-        "cutin_state_source": np.where(recorded, "recorded", "constant-speed"),
+        "cutin_state_source": source,
         "accepted_gap": s_c0 - length,
         "cutin_speed": v_c0,
         "cutin_relative_speed": v_c0 - speed[rows],

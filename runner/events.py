@@ -35,6 +35,8 @@ from analysis.events import EventWindows, extract_events
 from runner.fleet import FleetSelection
 
 __all__ = [
+    "NeighbourRecorder",
+    "NEIGHBOUR_COLUMNS",
     "EventAnalysis",
     "EventSettings",
     "follower_parameters",
@@ -150,6 +152,68 @@ def follower_parameters(summary: dict, vehicles, config_dir: Path | None = None)
     )
 
 
+#: Columns of :meth:`NeighbourRecorder.table`.
+NEIGHBOUR_COLUMNS = ("time", "vehicle", "other", "side", "spacing_m", "speed_mps")
+#: getNeighbors modes: bit 0 right (1) / left (0), bit 1 leaders (as runner.plugin's).
+_NEIGHBOUR_MODES = ((+1, 0b010), (-1, 0b011))
+
+
+class NeighbourRecorder:
+    """Per step, the adjacent-lane leaders of the controlled vehicles: a cut-in vehicle before it is sensed.
+
+    The plug run's states hold only what each controlled vehicle's sensor reported,
+    so a cut-in vehicle's state at ``t^l`` (1 s before it is sensed) is carried back
+    from the cut-in (:mod:`analysis.events`). A plug loop that calls
+    :meth:`record` after each ``plugin.step()`` keeps it instead: for every
+    controlled vehicle, SUMO's ``getNeighbors`` left and right leaders with the
+    spacing the sensor would report (the gap plus the follower's minGap plus
+    ``reference_length``, or the neighbour's own length for the study's law:
+    the conversion of :class:`runner.plugin.AccPlugin`) and their speed. Cost: two
+    ``getNeighbors`` calls per controlled vehicle and step, one ``getSpeed`` per
+    neighbour. :func:`analysis.events.extract_events` takes the table as ``neighbours``.
+
+    Parameters
+    ----------
+    reference_length : float or None
+        The network profile's ``reference_length`` (m); ``None``: the neighbour's length.
+    """
+
+    def __init__(self, reference_length: float | None = None) -> None:
+        self.reference_length = reference_length
+        self._rows: list[tuple] = []
+        self._min_gap: dict[str, float] = {}
+        self._length: dict[str, float] = {}
+
+    def record(self, vehicle_domain, vehicle_ids, state_time: float) -> None:
+        """Record the neighbours of ``vehicle_ids`` (libsumo/traci ``vehicle`` domain) at ``state_time`` (s)."""
+        get = vehicle_domain.getNeighbors
+        for v in vehicle_ids:
+            if v not in self._min_gap:
+                self._min_gap[v] = vehicle_domain.getMinGap(v)
+            for side, mode in _NEIGHBOUR_MODES:
+                for other, dist in get(v, mode):
+                    if self.reference_length is None:
+                        if other not in self._length:
+                            self._length[other] = vehicle_domain.getLength(other)
+                        length = self._length[other]
+                    else:
+                        length = self.reference_length
+                    self._rows.append(
+                        (
+                            state_time,
+                            v,
+                            other,
+                            side,
+                            dist + self._min_gap[v] + length,
+                            vehicle_domain.getSpeed(other),
+                        )
+                    )
+
+    def table(self) -> pd.DataFrame:
+        """Everything recorded, columns :data:`NEIGHBOUR_COLUMNS`."""
+        return pd.DataFrame(self._rows, columns=list(NEIGHBOUR_COLUMNS))
+
+
 def _sample(catalogue: ParameterCatalogue, n_sets: int, seed: int) -> ParameterCatalogue:
     if n_sets == 0 or n_sets >= len(catalogue):
         return catalogue
@@ -165,6 +229,7 @@ def analyse_run(
     settings: EventSettings | None = None,
     catalogue: ParameterCatalogue | None = None,
     params: pd.DataFrame | None = None,
+    neighbours: pd.DataFrame | None = None,
 ) -> EventAnalysis:
     """Events, replay, predictions and validation of one plug run.
 
@@ -180,6 +245,8 @@ def analyse_run(
         The catalogue of the stochastic SSM (default the shipped one), sampled per ``settings.n_sets``.
     params : pandas.DataFrame, optional
         The followers' parameters (default :func:`follower_parameters` of ``summary``).
+    neighbours : pandas.DataFrame, optional
+        :meth:`NeighbourRecorder.table` of the run, if it was recorded.
     """
     from sumo_scenarios.files import load_catalogue
 
@@ -200,6 +267,7 @@ def analyse_run(
         horizon=settings.horizon,
         end_time=summary.get("end_time"),
         windows=True,
+        neighbours=neighbours,
     )
     notes = []
     if response.mode == "max-braking":
@@ -264,7 +332,7 @@ def analyse_run(
 def analyse_folder(
     folder: str | Path, *, settings: EventSettings | None = None, catalogue: ParameterCatalogue | None = None
 ) -> EventAnalysis:
-    """:func:`analyse_run` on a ``cutin-acc plug`` results folder.
+    """:func:`analyse_run` on a ``cutin-acc plug`` results folder (with ``neighbours.parquet`` if there).
 
     Raises
     ------
@@ -280,6 +348,8 @@ def analyse_folder(
     path = folder / "collisions.csv"
     collisions = pd.read_csv(path) if path.is_file() and path.stat().st_size else None
     config = summary.get("config")
+    path = folder / "neighbours.parquet"
+    neighbours = pd.read_parquet(path) if path.is_file() else None
     return analyse_run(
         states,
         collisions,

@@ -132,3 +132,46 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
     _, stderr = capsys.readouterr()
     assert code == 2
     assert message in stderr and len(stderr.strip().splitlines()) == 1
+
+
+def test_neighbour_records_give_the_cutin_vehicles_state_before_it_is_sensed():
+    """Reference: the sensor's own spacing to the cut-in vehicle at t0 (getLeader), against the
+    recorder's (getNeighbors) one step earlier: they differ by one Euler step of relative motion."""
+    from runner.events import NeighbourRecorder
+    from runner.plugin import AccPlugin
+    from runner.session import Session
+
+    profile = NetworkProfile()
+    recorder = NeighbourRecorder(profile.reference_length)
+    sensed = []
+    args = ["-c", str(RAMP), "--no-step-log", "true", "--end", "150", *STEP]
+    with Session(args) as session:
+        conn = session.conn
+        plugin = AccPlugin(conn, EXAMPLE_CONTROLLER, SensingParams(delay=0.3), ResponseParams(), vclasses=("passenger",),
+                           penetration=0.3, seed=1, profile=profile, assign_sets="seeded")  # fmt: skip
+        while conn.simulation.getTime() < 150.0 - 1e-9:
+            conn.simulationStep()
+            plugin.step()
+            t = round(plugin.readings_time, 6)
+            recorder.record(conn.vehicle, plugin.vehicle_ids, t)
+            speeds, _ = plugin.controller.last_state()
+            for v, target, s, vf in zip(
+                plugin.vehicle_ids, plugin.sensed_ids(), plugin.readings.spacing, speeds
+            ):
+                sensed.append((t, v, target, s, vf))
+    table = recorder.table()
+    states = pd.DataFrame(sensed, columns=["time", "vehicle", "target", "spacing", "speed"])
+    states = states.sort_values(["vehicle", "time"])
+    change = (states.vehicle == states.vehicle.shift()) & (states.target != states.target.shift())
+    change &= (states.target != "") & (states.spacing < states.spacing.shift())
+    checked = 0
+    for row in states[change].itertuples():
+        before = table[(table.vehicle == row.vehicle) & (table.other == row.target)
+                       & np.isclose(table.time, row.time - 0.1)]  # fmt: skip
+        if len(before):
+            # one step of relative motion at most 40 m/s, plus the lateral change of reference
+            # Euler: s(t0) = s(t0 - h) + h·(v_c - v_f), speeds of t0 (v_c taken one step earlier)
+            expected = row.spacing - 0.1 * (before.speed_mps.iloc[0] - row.speed)
+            assert before.spacing_m.iloc[0] == pytest.approx(expected, abs=0.05)
+            checked += 1
+    assert checked >= 5

@@ -1,0 +1,101 @@
+"""Issue 13's acceptance measurements of the cut-in events: the figures of docs/events.md.
+
+SUMO's shipped ``tools/game/ramp.sumocfg`` and the generated corridor
+(:func:`sumo_scenarios.corridor.corridor_config`), 30 % of the passenger cars on the
+ACC (the example controller), θ = 0.3 s, 600 simulated seconds, step 0.1 s, physical-overlap
+collisions; the network profile (``cutin-acc plug``'s default) and the study's law
+(``--profile study``). Per run: events, clean events, flags, the replay's minimum-gap
+error (clean and all), the predictive scores, the accepted gap; whether a second run
+with the same seed gives identical events; the time each part takes.
+
+    python scripts/events_table.py [--quick]
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import sumo  # noqa: E402
+
+from acc_controller.network_profile import NetworkProfile  # noqa: E402
+from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
+from runner.events import EventSettings, analyse_run  # noqa: E402
+from runner.plug import run_plugged  # noqa: E402
+from sumo_scenarios.corridor import corridor_config  # noqa: E402
+
+RAMP = Path(sumo.SUMO_HOME) / "tools" / "game" / "ramp.sumocfg"
+STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
+
+
+def run(config, profile, end):
+    sensing, response = SensingParams(delay=0.3), ResponseParams()
+    t = time.perf_counter()
+    result = run_plugged(
+        config, vclasses=("passenger",), penetration=0.3, seed=1, profile=profile, params=EXAMPLE_CONTROLLER,
+        sensing=sensing, response=response, end=end, sumo_args=STEP,
+    )  # fmt: skip
+    wall = time.perf_counter() - t
+    summary = {
+        "controller": asdict(EXAMPLE_CONTROLLER),
+        "sensing": asdict(sensing),
+        "response": asdict(response),
+        "network_profile": asdict(profile) if profile is not None else None,
+        "seed": 1,
+        "end_time": result.end_time - 0.1,
+    }
+    return result, summary, wall
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv
+    end = 120.0 if quick else 600.0
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        configs = {"ramp.sumocfg": RAMP, "corridor": corridor_config(tmp, end=end)}
+        for label, config in configs.items():
+            for pname, profile in (("network", NetworkProfile()), ("study", None)):
+                result, summary, sim_wall = run(config, profile, end)
+                t = time.perf_counter()
+                a = analyse_run(result.states, result.collisions, summary, settings=EventSettings(n_sets=20))
+                ana_wall = time.perf_counter() - t
+                again, summary2, _ = run(config, profile, end)
+                b = analyse_run(again.states, again.collisions, summary2, settings=EventSettings(n_sets=1))
+                same = a.events.drop(columns=[c for c in a.events if c.startswith("predicted")]).equals(
+                    b.events.drop(columns=[c for c in b.events if c.startswith("predicted")])
+                )
+                v = a.validation
+                rows.append((label, pname, v, same, sim_wall, ana_wall))
+                print(f"## {label}, {pname} profile: SUMO run {sim_wall:.1f} s, analysis {ana_wall:.1f} s, "
+                      f"same seed identical events: {same}", flush=True)  # fmt: skip
+                print(json.dumps({k: v[k] for k in ("counts", "replay", "predictive", "distributions")},
+                                 default=str, indent=1)[:20000], flush=True)  # fmt: skip
+    print("| network | profile | events | clean | replay clean: n, median / 95 % / max (m), ≤ 0.3 m | "
+          "replay all: median / 95 % / max (m), ≤ 0.3 m | conflicts / collisions | own set: precision / recall | "
+          "P ≥ 0.5: precision / recall | ROC AUC (P) | Spearman | accepted gap median (m) | same seed |")  # fmt: skip
+    print("|" + "---|" * 13)
+    for label, pname, v, same, _, _ in rows:
+        rc, ra = v["replay"]["clean"]["min_gap_error_m"], v["replay"]["all"]["min_gap_error_m"]
+        p = v["predictive"]["all"]
+
+        def f(x, d=3):
+            return "-" if x is None else f"{x:.{d}f}"
+
+        own, cat = p["own_set_collision_vs_conflict"], p.get("catalogue_vs_conflict", {})
+        print(f"| {label} | {pname} | {v['counts']['events']} | {v['counts']['clean']} | "
+              f"{rc['n']}, {f(rc['median'])} / {f(rc['p95'])} / {f(rc['max'])}, {f(rc['share_within_0.3_m'], 2)} | "
+              f"{f(ra['median'])} / {f(ra['p95'])} / {f(ra['max'])}, {f(ra['share_within_0.3_m'], 2)} | "
+              f"{p['observed_conflicts']} / {p['observed_collisions']} | {f(own['precision'], 2)} / {f(own['recall'], 2)} | "
+              f"{f(cat.get('precision'), 2)} / {f(cat.get('recall'), 2)} | {f(p.get('roc_auc_probability_vs_conflict'))} | "
+              f"{f(p.get('spearman_mean_inverse_ttc_vs_observed_inverse_min_ttc'))} | "
+              f"{f(v['distributions']['accepted_gap_m']['0.5'], 1)} | {same} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
