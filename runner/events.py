@@ -361,6 +361,7 @@ def analyse_folder(
             pd.unique(states["vehicle"]) if len(states) else [],
             Path(config).parent if config else None,
         ),
+        neighbours=neighbours,
     )
 
 
