@@ -385,7 +385,9 @@ def write_analysis(analysis: EventAnalysis, out: str | Path, dpi: int = 120) -> 
         "events_distributions.png": lambda: fe.distributions_figure(ev),
     }
     if len(ev) and analysis.windows is not None:
-        worst = int(np.nanargmin(np.where(np.isfinite(ev.observed_min_gap), ev.observed_min_gap, np.inf)))
+        # the worst event: the smallest observed minimum TTC, then the smallest minimum gap
+        gap = np.where(np.isfinite(ev.observed_min_gap), ev.observed_min_gap, np.inf)
+        worst = int(np.lexsort((gap, np.nan_to_num(ev.observed_min_ttc.to_numpy(float), nan=np.inf)))[0])
         figures["events_worst_time_space.png"] = lambda: fe.time_space_figure(ev, analysis.windows, worst)
     for name, make in figures.items():
         fig = make()
