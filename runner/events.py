@@ -43,6 +43,8 @@ __all__ = [
     "analyse_run",
     "analyse_folder",
     "write_analysis",
+    "pool_analyses",
+    "sweep_events",
     "ASSUMPTIONS",
 ]
 
@@ -395,3 +397,127 @@ def write_analysis(analysis: EventAnalysis, out: str | Path, dpi: int = 120) -> 
         plt.close(fig)
         files.append(out / name)
     return files
+
+
+def pool_analyses(analyses: list[EventAnalysis], names: list[str]) -> EventAnalysis:
+    """Several runs' analyses as one: events stacked (with their ``run``), one validation."""
+    tables = []
+    for name, a in zip(names, analyses):
+        t = a.events.copy()
+        t.insert(0, "run", name)
+        tables.append(t)
+    events = pd.concat(tables, ignore_index=True)
+    events["event"] = np.arange(len(events))
+    wins = [a.windows for a in analyses if a.windows is not None]
+    windows = None
+    if wins and all(w.present.shape[1] == wins[0].present.shape[1] and w.step == wins[0].step for w in wins):
+        windows = EventWindows(
+            step=wins[0].step,
+            start_column=wins[0].start_column,
+            **{
+                f: np.concatenate([getattr(w, f) for w in wins])
+                for f in EventWindows.__dataclass_fields__
+                if f not in ("step", "start_column")
+            },
+        )
+        if windows.present.shape[0] != len(events):
+            windows = None
+    validation = validation_summary(events)
+    validation["runs"] = names
+    validation["settings"] = analyses[0].validation.get("settings", {})
+    validation["notes"] = sorted({n for a in analyses for n in a.validation.get("notes", [])})
+    return EventAnalysis(events, windows, validation)
+
+
+def _sweep_run(task: dict) -> tuple[dict, EventAnalysis]:
+    """One plug run of a sweep and its events (in a worker process: one SUMO per process)."""
+    from acc_controller.network_profile import NetworkProfile
+    from acc_controller.parameters import EXAMPLE_CONTROLLER
+    from runner.plug import run_plugged
+
+    profile = NetworkProfile()
+    sensing = SensingParams(delay=task["delay"], anticipation=task["anticipation"])
+    response = ResponseParams()
+    intent = None
+    if task["anticipation"] > 0:
+        from acc_controller.anticipation import IntentPredictor
+
+        intent = IntentPredictor(task["anticipation"])
+    result = run_plugged(
+        task["config"], vclasses=("passenger",), penetration=task["penetration"], seed=task["seed"],
+        profile=profile, params=EXAMPLE_CONTROLLER, sensing=sensing, response=response, end=task["end"],
+        sumo_args=task["sumo_args"], intent=intent,
+    )  # fmt: skip
+    summary = {
+        "controller": {c: getattr(EXAMPLE_CONTROLLER, c) for c in CATALOGUE_COLUMNS},
+        "sensing": {"delay": sensing.delay, "anticipation": sensing.anticipation},
+        "response": {"mode": response.mode, "max_braking": response.max_braking},
+        "network_profile": {
+            "reference_length": profile.reference_length,
+            "min_accel": profile.min_accel,
+            "max_accel": profile.max_accel,
+        },
+        "seed": task["seed"],
+        "end_time": result.end_time - session_step_of(task["sumo_args"]),
+    }
+    return task, analyse_run(result.states, result.collisions, summary, settings=task["settings"])
+
+
+def session_step_of(sumo_args) -> float:
+    """The ``--step-length`` among SUMO options (s; SUMO's default 1 s)."""
+    args = list(sumo_args)
+    return float(args[args.index("--step-length") + 1]) if "--step-length" in args else 1.0
+
+
+def sweep_events(
+    config: str | Path,
+    *,
+    penetration=(0.3,),
+    delay=(0.3,),
+    anticipation=(0.0,),
+    seeds=(0,),
+    end: float | None = None,
+    sumo_args=("--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"),
+    settings: EventSettings | None = None,
+    jobs: int = 1,
+) -> EventAnalysis:
+    """Plug runs over penetration × delay × anticipation × seed (network profile, example controller), events pooled.
+
+    Each run is one ``run_plugged`` in its own worker process (``jobs`` at a time;
+    ``jobs=1`` runs them here, one after the other); its events get the columns
+    ``penetration``, ``delay``, ``anticipation``, ``seed`` and one pooled validation
+    is made (:func:`pool_analyses`). Not the batch runner yet: no resume, no Dask.
+
+    Raises
+    ------
+    ParameterError
+        An empty axis or ``jobs < 1``.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    from itertools import product
+    from multiprocessing import get_context
+
+    axes = {"penetration": penetration, "delay": delay, "anticipation": anticipation, "seed": seeds}
+    for name, values in axes.items():
+        if len(tuple(values)) == 0:
+            raise ParameterError(f"sweep axis {name} is empty")
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ParameterError(f"jobs must be an integer >= 1, got {jobs!r}")
+    settings = EventSettings() if settings is None else settings
+    tasks = [
+        {"config": str(config), "penetration": float(p), "delay": float(d), "anticipation": float(a),
+         "seed": int(s), "end": end, "sumo_args": list(sumo_args), "settings": settings}
+        for p, d, a, s in product(*(tuple(v) for v in axes.values()))
+    ]  # fmt: skip
+    if jobs == 1:
+        done = [_sweep_run(t) for t in tasks]
+    else:
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
+            done = list(pool.map(_sweep_run, tasks))
+    names = [
+        f"p={t['penetration']:g} θ={t['delay']:g} φ={t['anticipation']:g} seed={t['seed']}" for t, _ in done
+    ]
+    for task, analysis in done:
+        for key in axes:
+            analysis.events.insert(0, key, task["seed" if key == "seed" else key])
+    return pool_analyses([a for _, a in done], names)

@@ -9,7 +9,7 @@ from pathlib import Path
 from runner.commands.analytic import add_params_argument
 from runner.commands.common import UserError, add_dpi_argument, output_folder, print_json
 
-__all__ = ["add_parser", "run", "format_summary", "pool"]
+__all__ = ["add_parser", "run", "format_summary"]
 
 
 def add_parser(subparsers) -> None:
@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``events``."""
     from acc_controller.validation import ParameterError
     from runner.commands.analytic import catalogue_from_args
-    from runner.events import EventSettings, analyse_folder, write_analysis
+    from runner.events import EventSettings, analyse_folder, pool_analyses, write_analysis
 
     if len(args.folders) > 1 and not args.out:
         raise UserError("several folders are pooled: give --out FOLDER for the pooled results")
@@ -155,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     if len(analyses) == 1:
         analysis = analyses[0]
     else:
-        analysis = pool(analyses, [str(f) for f in args.folders])
+        analysis = pool_analyses(analyses, [str(f) for f in args.folders])
     write_analysis(analysis, out, dpi=args.dpi)
     if args.json:
         print_json(analysis.validation)
@@ -163,40 +163,3 @@ def run(args: argparse.Namespace) -> int:
         print(format_summary(analysis.validation))
         print(f"written to {out}", file=sys.stderr)
     return 0
-
-
-def pool(analyses, names: list[str]):
-    """Several runs' analyses as one: events stacked (with their ``run``), one validation."""
-    import numpy as np
-    import pandas as pd
-
-    from analysis.event_scores import validation_summary
-    from analysis.events import EventWindows
-    from runner.events import EventAnalysis
-
-    tables = []
-    for name, a in zip(names, analyses):
-        t = a.events.copy()
-        t.insert(0, "run", name)
-        tables.append(t)
-    events = pd.concat(tables, ignore_index=True)
-    events["event"] = np.arange(len(events))
-    wins = [a.windows for a in analyses if a.windows is not None]
-    windows = None
-    if wins and all(w.present.shape[1] == wins[0].present.shape[1] and w.step == wins[0].step for w in wins):
-        windows = EventWindows(
-            step=wins[0].step,
-            start_column=wins[0].start_column,
-            **{
-                f: np.concatenate([getattr(w, f) for w in wins])
-                for f in EventWindows.__dataclass_fields__
-                if f not in ("step", "start_column")
-            },
-        )
-        if windows.present.shape[0] != len(events):
-            windows = None
-    validation = validation_summary(events)
-    validation["runs"] = names
-    validation["settings"] = analyses[0].validation.get("settings", {})
-    validation["notes"] = sorted({n for a in analyses for n in a.validation.get("notes", [])})
-    return EventAnalysis(events, windows, validation)
