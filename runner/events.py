@@ -127,7 +127,7 @@ def follower_parameters(summary: dict, vehicles, config_dir: Path | None = None)
     >>> from runner.events import follower_parameters
     >>> p = follower_parameters({"controller": {"ks": 0.26, "kv": 0.71, "ka": -1.31, "time_gap": 1.18,
     ...                          "standstill": 7.64, "lag": 0.37}, "seed": 0}, ["a", "b"])
-    >>> p.loc["b", "time_gap"], list(p.index)
+    >>> float(p.loc["b", "time_gap"]), list(p.index)
     (1.18, ['a', 'b'])
     """
     from sumo_scenarios.files import load_catalogue

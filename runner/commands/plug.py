@@ -147,6 +147,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--gui", action="store_true", help="watch it in sumo-gui (through traci; needs a display)"
     )
+    parser.add_argument(
+        "--events",
+        action="store_true",
+        help="also extract the cut-in events, replay and predict them (as cutin-acc events DIR afterwards)",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.set_defaults(func=run, sumo_args=[])
 
@@ -356,6 +361,10 @@ def run(args: argparse.Namespace) -> int:
         "files": [str(out / n) for n in ("states.parquet", "collisions.csv", "overview.png", "summary.json")],
     }
     (out / "summary.json").write_text(json.dumps(json_ready(summary), indent=2) + "\n", encoding="utf-8")
+    if args.events:
+        from runner.events import analyse_folder, write_analysis
+
+        write_analysis(analyse_folder(out), out)
     if args.json:
         print_json(summary)
     else:

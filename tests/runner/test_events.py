@@ -103,6 +103,11 @@ def test_events_command_writes_its_files(tmp_path, capsys):
                  "--", "--step-length", "0.1"])  # fmt: skip
     capsys.readouterr()
     assert code == 0
+    assert not (out / "events.parquet").exists()
+    code = main(["plug", str(RAMP), "--penetration", "0.3", "--seed", "1", "--end", "120", "--out", str(out),
+                 "--events", "--", "--step-length", "0.1"])  # fmt: skip
+    capsys.readouterr()
+    assert code == 0 and (out / "events.parquet").is_file() and (out / "validation.json").is_file()
     code = main(["events", str(out), "--n-sets", "2", "--json"])
     stdout, _ = capsys.readouterr()
     assert code == 0
