@@ -298,27 +298,35 @@ def extract_events(
     none_code = 0  # "" is factorized first
     n_all = np.round(states["time"].to_numpy(dtype=float) / dt).astype(np.int64)
     order = np.lexsort((n_all, codes[: len(states)]))
-    s = states.iloc[order].reset_index(drop=True)
     vcode, tcode = codes[: len(states)][order], codes[len(states) : 2 * len(states)][order]
     n = n_all[order]
-    speed = s["speed_mps"].to_numpy(dtype=float)
-    accel = s["accel_mps2"].to_numpy(dtype=float)
-    spacing = s["spacing_m"].to_numpy(dtype=float)
-    tspeed = s["target_speed_mps"].to_numpy(dtype=float)
-    lanes_col = s["lane"].fillna("")
-    edge, index = _edge_and_index(lanes_col)
-    law_codes, law_names = pd.factorize(s["law"].fillna(""))
-    law = np.asarray(law_names, dtype=object)[law_codes] if len(law_names) else np.full(len(s), "", object)
-    road_codes, road_names = pd.factorize(s["road_set"].fillna(""))
+    n_rows = len(states)
+
+    def column(name: str) -> np.ndarray:
+        return states[name].to_numpy(dtype=float)[order]
+
+    speed, accel = column("speed_mps"), column("accel_mps2")
+    spacing, tspeed = column("spacing_m"), column("target_speed_mps")
+    set_speed = column("set_speed_mps") if "set_speed_mps" in states.columns else np.full(n_rows, np.inf)
+    lane_codes, lane_names = pd.factorize(states["lane"].fillna(""))
+    lane_codes = lane_codes[order]
+    lane_names = np.asarray(lane_names, dtype=object)
+    edge, index = _edge_and_index(lane_names)
+    edge, index = edge[lane_codes], index[lane_codes]
+    law_codes, law_names = pd.factorize(states["law"].fillna(""))
+    law_names = np.asarray(law_names, dtype=object)
+    law = law_names[law_codes[order]] if len(law_names) else np.full(n_rows, "", object)
+    road_codes, road_names = pd.factorize(states["road_set"].fillna(""))
     road = (
-        (np.asarray(road_names, dtype=object) != "")[road_codes]
+        (np.asarray(road_names, dtype=object) != "")[road_codes[order]]
         if len(road_names)
-        else np.zeros(len(s), bool)
+        else np.zeros(n_rows, bool)
     )
+    time_values = states["time"].to_numpy(dtype=float)
 
     # --- detection: consecutive rows of one vehicle, target changed to a closer vehicle, lane kept
-    prev = np.arange(len(s)) - 1
-    ok = np.zeros(len(s), dtype=bool)
+    prev = np.arange(n_rows) - 1
+    ok = np.zeros(n_rows, dtype=bool)
     ok[1:] = (vcode[1:] == vcode[:-1]) & (n[1:] == n[:-1] + 1)
     prev = np.maximum(prev, 0)
     has_target = tcode != none_code
@@ -371,8 +379,8 @@ def extract_events(
     in_c = after[None, :] & (np.arange(W.shape[1])[None, :] < ends[:, None])
 
     # --- flags
-    last_time = float(s["time"].max()) if end_time is None else float(end_time)
-    first_time = float(s["time"].min())
+    last_time = float(time_values.max()) if end_time is None else float(end_time)
+    first_time = float(time_values.min())
     t0 = n[rows] * dt
     truncated = (t0 + horizon > last_time + 1e-9) | (t0 - before < first_time - 1e-9)
     gone = ~present & after[None, :]
@@ -512,8 +520,8 @@ def extract_events(
         "previous_vehicle": names[p_code].astype(str),
         "time": np.round(t0, 9),
         "time_start": np.round(t0 - nb * dt, 9),
-        "lane": np.asarray(lanes_col.iloc[rows], dtype=object),
-        "previous_lane": np.where(present[:, 0], np.asarray(lanes_col.iloc[Wc[:, 0]], dtype=object), ""),
+        "lane": lane_names[lane_codes[rows]],
+        "previous_lane": np.where(present[:, 0], lane_names[lane_codes[Wc[:, 0]]], ""),
         **{c: par[c].to_numpy(float) for c in PARAM_COLUMNS},
         "follower_speed": v_f,
         "follower_accel": a_f,
@@ -551,9 +559,6 @@ def extract_events(
     hist_present = W_hist >= 0
     Whc = np.where(hist_present, W_hist, 0)
     hist_same = hist_present & (tcode[Whc] == tg[:, :1])
-    set_speed = (
-        s["set_speed_mps"].to_numpy(dtype=float) if "set_speed_mps" in s.columns else np.full(len(s), np.inf)
-    )
     own_c = np.zeros((E, col0 + 1))
     own_c[:] = np.nan
     own_c[recorded] = v_c_rec[recorded]
