@@ -24,6 +24,7 @@ from analysis.events import FLAGS
 
 __all__ = [
     "CONFLICT_TTC_S",
+    "REPLAY_MODELLED_FLAGS",
     "PUBLISHED_CUTINS",
     "error_summary",
     "confusion",
@@ -35,6 +36,9 @@ __all__ = [
     "validation_summary",
 ]
 
+#: Flags whose breach the replay models (demand bounds, the set-speed law): an event with no other
+#: flag is fully modelled by the replay (``replay.modelled`` in the validation).
+REPLAY_MODELLED_FLAGS = ("bound", "speed_control")
 #: An observed minimum TTC below this (s) counts as a conflict.
 CONFLICT_TTC_S = 1.5
 #: Published cut-in distributions to set the events beside. Alhuraish, Wang and Zhou (2026), "Cut-In Gap
@@ -221,8 +225,9 @@ def validation_summary(events: pd.DataFrame, *, threshold_probability: float = 0
     Returns
     -------
     dict
-        ``counts`` (events, clean, per flag), ``replay`` (on clean events, on all,
-        and on the events with each flag: error of the minimum gap and verdicts),
+        ``counts`` (events, clean, per flag), ``replay`` (on clean events, on the
+        events the replay models fully (no flag but :data:`REPLAY_MODELLED_FLAGS`),
+        on all, and on the events with each flag: error of the minimum gap and verdicts),
         ``predictive`` (against observed conflicts, :func:`observed_conflict`, and
         collisions: precision and recall of the follower's set's predicted
         collision (the study's verdict) and of P(collision) >= the threshold, ROC AUC
@@ -244,8 +249,12 @@ def validation_summary(events: pd.DataFrame, *, threshold_probability: float = 0
         }
     }
     if "replayed" in events:
+        unmodelled = np.column_stack([v for f, v in flags.items() if f not in REPLAY_MODELLED_FLAGS]).any(
+            axis=1
+        )
         out["replay"] = {
             "clean": _replay_block(events[clean]),
+            "modelled": _replay_block(events[~unmodelled]),
             "all": _replay_block(events),
             "by_flag": {f: _replay_block(events[v]) for f, v in flags.items()},
             "only_flag": {

@@ -77,11 +77,12 @@ def main() -> None:
                 print(json.dumps({k: v[k] for k in ("counts", "replay", "predictive", "distributions")},
                                  default=str, indent=1)[:20000], flush=True)  # fmt: skip
     print("| network | profile | events | clean | replay clean: n, median / 95 % / max (m), ≤ 0.3 m | "
-          "replay all: median / 95 % / max (m), ≤ 0.3 m | conflicts / collisions | own set: precision / recall | "
+          "replay modelled: n, max (m) | replay all: median / 95 % / max (m), ≤ 0.3 m | conflicts / collisions | own set: precision / recall | "
           "P ≥ 0.5: precision / recall | ROC AUC (P) | Spearman | accepted gap median (m) | same seed |")  # fmt: skip
-    print("|" + "---|" * 13)
+    print("|" + "---|" * 14)
     for label, pname, v, same, _, _ in rows:
         rc, ra = v["replay"]["clean"]["min_gap_error_m"], v["replay"]["all"]["min_gap_error_m"]
+        rm = v["replay"]["modelled"]["min_gap_error_m"]
         p = v["predictive"]["all"]
 
         def f(x, d=3):
@@ -90,6 +91,7 @@ def main() -> None:
         own, cat = p["own_set_collision_vs_conflict"], p.get("catalogue_vs_conflict", {})
         print(f"| {label} | {pname} | {v['counts']['events']} | {v['counts']['clean']} | "
               f"{rc['n']}, {f(rc['median'])} / {f(rc['p95'])} / {f(rc['max'])}, {f(rc['share_within_0.3_m'], 2)} | "
+              f"{rm['n']}, {f(rm['max'])} | "
               f"{f(ra['median'])} / {f(ra['p95'])} / {f(ra['max'])}, {f(ra['share_within_0.3_m'], 2)} | "
               f"{p['observed_conflicts']} / {p['observed_collisions']} | {f(own['precision'], 2)} / {f(own['recall'], 2)} | "
               f"{f(cat.get('precision'), 2)} / {f(cat.get('recall'), 2)} | {f(p.get('roc_auc_probability_vs_conflict'))} | "

@@ -76,7 +76,9 @@ def format_summary(validation: dict) -> str:
     lines = [f"events {c['events']}, clean {c['clean']}" + (f"; flagged: {flags}" if flags else "")]
     replay = validation.get("replay")
     if replay:
-        for name in ("clean", "all"):
+        for name in ("clean", "modelled", "all"):
+            if name not in replay:
+                continue
             e = replay[name]["min_gap_error_m"]
             if e["n"]:
                 lines.append(
