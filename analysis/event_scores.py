@@ -269,8 +269,35 @@ def validation_summary(events: pd.DataFrame, *, threshold_probability: float = 0
                 events[events["predicted"].to_numpy(bool) & clean], threshold_probability
             ),
         }
+    if "sumo_ssm_min_ttc" in events:
+        out["sumo_ssm"] = {
+            "all": _ssm_block(events),
+            "clean": _ssm_block(events[clean]),
+            "note": "SUMO's SSM device: instantaneous TTC from when the cut-in vehicle is in the lane, "
+            "logged only below its thresholds (TTC 3 s, DRAC 3 m/s² by default)",
+        }
     out["distributions"] = _distributions(events)
     return out
+
+
+def _ssm_block(ev: pd.DataFrame) -> dict:
+    conflict = observed_conflict(ev)
+    collided = ev["observed_collision"].to_numpy(bool)
+    ttc = ev["sumo_ssm_min_ttc"].to_numpy(float)
+    drac = ev["sumo_ssm_max_drac"].to_numpy(float)
+    with np.errstate(divide="ignore"):
+        inv = np.nan_to_num(1.0 / ttc, posinf=1e9)
+        inv_obs = np.nan_to_num(1.0 / ev["observed_min_ttc"].to_numpy(float), posinf=1e9)
+    return {
+        "events": int(len(ev)),
+        "logged": int(np.isfinite(ttc).sum()),
+        "ttc_below_threshold_vs_conflict": confusion(ttc < CONFLICT_TTC_S, conflict),
+        "ttc_below_threshold_vs_collision": confusion(ttc < CONFLICT_TTC_S, collided),
+        "roc_auc_inverse_ttc_vs_conflict": _finite(roc_auc(inv, conflict)),
+        "roc_auc_drac_vs_conflict": _finite(roc_auc(drac, conflict)),
+        "roc_auc_inverse_ttc_vs_collision": _finite(roc_auc(inv, collided)),
+        "spearman_inverse_ttc_vs_observed_inverse_min_ttc": _finite(spearman(inv, inv_obs)),
+    }
 
 
 def _predictive_block(ev: pd.DataFrame, threshold: float) -> dict:

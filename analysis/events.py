@@ -45,6 +45,8 @@ import pandas as pd
 from acc_controller.validation import ParameterError
 
 __all__ = [
+    "SSM_COLUMNS",
+    "sumo_ssm_columns",
     "EventWindows",
     "FLAGS",
     "EVENT_COLUMNS",
@@ -147,6 +149,64 @@ class EventWindows:
     is_cutin: np.ndarray
     cutin_own_speed: np.ndarray
     history: np.ndarray
+
+
+#: Columns :func:`sumo_ssm_columns` returns.
+SSM_COLUMNS = ("sumo_ssm_min_ttc", "sumo_ssm_max_drac")
+
+
+def sumo_ssm_columns(events: pd.DataFrame, conflicts: pd.DataFrame, horizon: float = 5.0) -> pd.DataFrame:
+    """SUMO's SSM device's minimum TTC and maximum DRAC for each event, over ``[t0, t0 + horizon]``.
+
+    Parameters
+    ----------
+    events : pandas.DataFrame
+        :func:`extract_events`' table (``follower``, ``cutin_vehicle``, ``time``).
+    conflicts : pandas.DataFrame
+        The device's conflicts (columns ``ego, foe, measure, value, time``; measures
+        ``minTTC`` and ``maxDRAC``), e.g. :func:`runner.events.read_ssm`.
+    horizon : float
+        The events' window after ``t0`` (s).
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``sumo_ssm_min_ttc`` (s; ``inf`` where the device logged no TTC for the pair in
+        the window: it logs only below its threshold, 3 s by default, and ignores the
+        cut-in vehicle until it is in the lane) and ``sumo_ssm_max_drac`` (m/s², 0 where
+        none was logged), indexed as ``events``.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from analysis.events import sumo_ssm_columns
+    >>> ev = pd.DataFrame({"follower": ["f"], "cutin_vehicle": ["c"], "time": [10.0]})
+    >>> log = pd.DataFrame({"ego": ["f", "f"], "foe": ["c", "c"], "measure": ["minTTC", "maxDRAC"],
+    ...                     "value": [1.2, 2.5], "time": [11.0, 10.5]})
+    >>> sumo_ssm_columns(ev, log).to_dict("records")
+    [{'sumo_ssm_min_ttc': 1.2, 'sumo_ssm_max_drac': 2.5}]
+    """
+    out = pd.DataFrame(index=events.index)
+    out["sumo_ssm_min_ttc"] = np.inf
+    out["sumo_ssm_max_drac"] = 0.0
+    if len(events) == 0 or len(conflicts) == 0:
+        return out
+    key = pd.DataFrame(
+        {"follower": events["follower"].astype(str).to_numpy(), "cutin_vehicle": events["cutin_vehicle"].astype(str).to_numpy(),
+         "t0": events["time"].to_numpy(float), "row": np.arange(len(events))}
+    )  # fmt: skip
+    log = conflicts.rename(columns={"ego": "follower", "foe": "cutin_vehicle"})
+    log = log.assign(follower=log["follower"].astype(str), cutin_vehicle=log["cutin_vehicle"].astype(str))
+    merged = key.merge(log, on=["follower", "cutin_vehicle"])
+    inside = (merged["time"] >= merged["t0"] - 1e-9) & (merged["time"] <= merged["t0"] + horizon + 1e-9)
+    merged = merged[inside & merged["value"].notna()]
+    ttc = merged[merged["measure"] == "minTTC"].groupby("row")["value"].min()
+    drac = merged[merged["measure"] == "maxDRAC"].groupby("row")["value"].max()
+    col_ttc = out.columns.get_loc("sumo_ssm_min_ttc")
+    col_drac = out.columns.get_loc("sumo_ssm_max_drac")
+    out.iloc[ttc.index.to_numpy(), col_ttc] = ttc.to_numpy()
+    out.iloc[drac.index.to_numpy(), col_drac] = drac.to_numpy()
+    return out
 
 
 def recording_step(states: pd.DataFrame) -> float:

@@ -31,7 +31,7 @@ from acc_controller.validation import ParameterError
 from analysis.event_predictions import predict_events, prediction_scenario
 from analysis.event_replay import replay_events
 from analysis.event_scores import validation_summary
-from analysis.events import EventWindows, extract_events
+from analysis.events import EventWindows, extract_events, sumo_ssm_columns
 from runner.fleet import FleetSelection
 
 __all__ = [
@@ -43,6 +43,7 @@ __all__ = [
     "analyse_run",
     "analyse_folder",
     "write_analysis",
+    "read_ssm",
     "pool_analyses",
     "sweep_events",
     "ASSUMPTIONS",
@@ -216,6 +217,33 @@ class NeighbourRecorder:
         return pd.DataFrame(self._rows, columns=list(NEIGHBOUR_COLUMNS))
 
 
+def read_ssm(path: str | Path) -> pd.DataFrame:
+    """SUMO's SSM-device output (``--device.ssm.file``) as rows ``ego, foe, begin, end, measure, value, time``.
+
+    One row per logged extreme (``minTTC``, ``maxDRAC``, ...) of each conflict; ``NA`` values are NaN.
+    """
+    import xml.etree.ElementTree as ET
+
+    rows = []
+    for _, element in ET.iterparse(str(path), events=("end",)):
+        if element.tag != "conflict":
+            continue
+        base = (
+            element.get("ego"),
+            element.get("foe"),
+            float(element.get("begin")),
+            float(element.get("end")),
+        )
+        for child in element:
+            value, t = child.get("value"), child.get("time")
+            rows.append(
+                (*base, child.tag, float(value) if value not in (None, "NA") else math.nan,
+                 float(t) if t not in (None, "NA") else math.nan)
+            )  # fmt: skip
+        element.clear()
+    return pd.DataFrame(rows, columns=["ego", "foe", "begin", "end", "measure", "value", "time"])
+
+
 def _sample(catalogue: ParameterCatalogue, n_sets: int, seed: int) -> ParameterCatalogue:
     if n_sets == 0 or n_sets >= len(catalogue):
         return catalogue
@@ -232,6 +260,7 @@ def analyse_run(
     catalogue: ParameterCatalogue | None = None,
     params: pd.DataFrame | None = None,
     neighbours: pd.DataFrame | None = None,
+    ssm: pd.DataFrame | None = None,
 ) -> EventAnalysis:
     """Events, replay, predictions and validation of one plug run.
 
@@ -249,6 +278,9 @@ def analyse_run(
         The followers' parameters (default :func:`follower_parameters` of ``summary``).
     neighbours : pandas.DataFrame, optional
         :meth:`NeighbourRecorder.table` of the run, if it was recorded.
+    ssm : pandas.DataFrame, optional
+        :func:`read_ssm` of the run's SUMO SSM-device output: adds its TTC and DRAC per
+        event (:func:`analysis.events.sumo_ssm_columns`) and their scores.
     """
     from sumo_scenarios.files import load_catalogue
 
@@ -304,6 +336,8 @@ def analyse_run(
     )
     predicted = predict_events(events, scenario, sample)
     table = events.join(replayed).join(predicted)
+    if ssm is not None:
+        table = table.join(sumo_ssm_columns(events, ssm, settings.horizon))
     if profile:
         notes.append(
             "network profile: the replay models the demand bounds and the set speed, not collision "
@@ -334,7 +368,12 @@ def analyse_run(
 def analyse_folder(
     folder: str | Path, *, settings: EventSettings | None = None, catalogue: ParameterCatalogue | None = None
 ) -> EventAnalysis:
-    """:func:`analyse_run` on a ``cutin-acc plug`` results folder (with ``neighbours.parquet`` if there).
+    """:func:`analyse_run` on a ``cutin-acc plug`` results folder.
+
+    Also read when there: ``neighbours.parquet`` (:class:`NeighbourRecorder`) and SUMO's
+    SSM-device output (``ssm.xml`` in the folder, or the ``--device.ssm.file`` of the
+    run's SUMO options, e.g. ``cutin-acc plug ... -- --device.ssm.probability 1
+    --device.ssm.measures "TTC DRAC" --device.ssm.file DIR/ssm.xml``).
 
     Raises
     ------
@@ -352,6 +391,8 @@ def analyse_folder(
     config = summary.get("config")
     path = folder / "neighbours.parquet"
     neighbours = pd.read_parquet(path) if path.is_file() else None
+    ssm_path = _ssm_file(folder, summary)
+    ssm = read_ssm(ssm_path) if ssm_path is not None else None
     return analyse_run(
         states,
         collisions,
@@ -364,7 +405,21 @@ def analyse_folder(
             Path(config).parent if config else None,
         ),
         neighbours=neighbours,
+        ssm=ssm,
     )
+
+
+def _ssm_file(folder: Path, summary: dict) -> Path | None:
+    """The run's SSM-device output: ``ssm.xml`` in the folder, or the ``--device.ssm.file`` given to SUMO."""
+    if (folder / "ssm.xml").is_file():
+        return folder / "ssm.xml"
+    args = list(summary.get("sumo_args") or [])
+    if "--device.ssm.file" in args[:-1]:
+        path = Path(args[args.index("--device.ssm.file") + 1])
+        for candidate in (path, folder / path):
+            if candidate.is_file():
+                return candidate
+    return None
 
 
 def write_analysis(analysis: EventAnalysis, out: str | Path, dpi: int = 120) -> list[Path]:

@@ -26,7 +26,7 @@ import sumo  # noqa: E402
 
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
-from runner.events import EventSettings, analyse_run  # noqa: E402
+from runner.events import EventSettings, analyse_run, read_ssm  # noqa: E402
 from runner.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
 
@@ -34,12 +34,20 @@ RAMP = Path(sumo.SUMO_HOME) / "tools" / "game" / "ramp.sumocfg"
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 
 
-def run(config, profile, end):
+def run(config, profile, end, ssm_file=None):
     sensing, response = SensingParams(delay=0.3), ResponseParams()
+    ssm = [
+        "--device.ssm.probability",
+        "1",
+        "--device.ssm.measures",
+        "TTC DRAC",
+        "--device.ssm.file",
+        str(ssm_file),
+    ]
     t = time.perf_counter()
     result = run_plugged(
         config, vclasses=("passenger",), penetration=0.3, seed=1, profile=profile, params=EXAMPLE_CONTROLLER,
-        sensing=sensing, response=response, end=end, sumo_args=STEP,
+        sensing=sensing, response=response, end=end, sumo_args=STEP + (ssm if ssm_file else []),
     )  # fmt: skip
     wall = time.perf_counter() - t
     summary = {
@@ -61,11 +69,13 @@ def main() -> None:
         configs = {"ramp.sumocfg": RAMP, "corridor": corridor_config(tmp, end=end)}
         for label, config in configs.items():
             for pname, profile in (("network", NetworkProfile()), ("study", None)):
-                result, summary, sim_wall = run(config, profile, end)
+                ssm_file = Path(tmp) / f"ssm-{label}-{pname}.xml"
+                result, summary, sim_wall = run(config, profile, end, ssm_file)
                 t = time.perf_counter()
-                a = analyse_run(result.states, result.collisions, summary, settings=EventSettings(n_sets=20))
+                a = analyse_run(result.states, result.collisions, summary, settings=EventSettings(n_sets=20),
+                                ssm=read_ssm(ssm_file))  # fmt: skip
                 ana_wall = time.perf_counter() - t
-                again, summary2, _ = run(config, profile, end)
+                again, summary2, _ = run(config, profile, end, Path(tmp) / "ssm-again.xml")
                 b = analyse_run(again.states, again.collisions, summary2, settings=EventSettings(n_sets=1))
                 same = a.events.drop(columns=[c for c in a.events if c.startswith("predicted")]).equals(
                     b.events.drop(columns=[c for c in b.events if c.startswith("predicted")])
@@ -74,12 +84,13 @@ def main() -> None:
                 rows.append((label, pname, v, same, sim_wall, ana_wall))
                 print(f"## {label}, {pname} profile: SUMO run {sim_wall:.1f} s, analysis {ana_wall:.1f} s, "
                       f"same seed identical events: {same}", flush=True)  # fmt: skip
-                print(json.dumps({k: v[k] for k in ("counts", "replay", "predictive", "distributions")},
+                print(json.dumps({k: v[k] for k in ("counts", "replay", "predictive", "sumo_ssm", "distributions")},
                                  default=str, indent=1)[:20000], flush=True)  # fmt: skip
     print("| network | profile | events | clean | replay clean: n, median / 95 % / max (m), ≤ 0.3 m | "
           "replay modelled: n, max (m) | replay all: median / 95 % / max (m), ≤ 0.3 m | conflicts / collisions | own set: precision / recall | "
-          "P ≥ 0.5: precision / recall | ROC AUC (P) | Spearman | accepted gap median (m) | same seed |")  # fmt: skip
-    print("|" + "---|" * 14)
+          "P ≥ 0.5: precision / recall | ROC AUC (P) | Spearman | SUMO SSM: logged, TTC<1.5 precision / recall | "
+          "accepted gap median (m) | same seed |")  # fmt: skip
+    print("|" + "---|" * 15)
     for label, pname, v, same, _, _ in rows:
         rc, ra = v["replay"]["clean"]["min_gap_error_m"], v["replay"]["all"]["min_gap_error_m"]
         rm = v["replay"]["modelled"]["min_gap_error_m"]
@@ -96,6 +107,8 @@ def main() -> None:
               f"{p['observed_conflicts']} / {p['observed_collisions']} | {f(own['precision'], 2)} / {f(own['recall'], 2)} | "
               f"{f(cat.get('precision'), 2)} / {f(cat.get('recall'), 2)} | {f(p.get('roc_auc_probability_vs_conflict'))} | "
               f"{f(p.get('spearman_mean_inverse_ttc_vs_observed_inverse_min_ttc'))} | "
+              f"{v['sumo_ssm']['all']['logged']}, {f(v['sumo_ssm']['all']['ttc_below_threshold_vs_conflict']['precision'], 2)} / "
+              f"{f(v['sumo_ssm']['all']['ttc_below_threshold_vs_conflict']['recall'], 2)} | "
               f"{f(v['distributions']['accepted_gap_m']['0.5'], 1)} | {same} |")  # fmt: skip
 
 

@@ -103,6 +103,14 @@ def format_summary(validation: dict) -> str:
                 f"Spearman E[1/t*] vs 1/min TTC "
                 f"{_num(pred['spearman_mean_inverse_ttc_vs_observed_inverse_min_ttc'])}"
             )
+    ssm = validation.get("sumo_ssm", {}).get("all")
+    if ssm:
+        below = ssm["ttc_below_threshold_vs_conflict"]
+        lines.append(
+            f"SUMO's SSM device: TTC logged for {ssm['logged']} of {ssm['events']} events; TTC < 1.5 s: "
+            f"precision {_pct(below['precision'])}, recall {_pct(below['recall'])}; ROC AUC 1/TTC "
+            f"{_num(ssm['roc_auc_inverse_ttc_vs_conflict'])}, DRAC {_num(ssm['roc_auc_drac_vs_conflict'])}"
+        )
     dist = validation.get("distributions", {})
     if dist.get("accepted_gap_m"):
         lines.append(

@@ -104,10 +104,15 @@ def test_events_command_writes_its_files(tmp_path, capsys):
     capsys.readouterr()
     assert code == 0
     assert not (out / "events.parquet").exists()
+    ssm = ["--device.ssm.probability", "1", "--device.ssm.measures", "TTC DRAC", "--device.ssm.file",
+           str(out / "ssm.xml")]  # fmt: skip
     code = main(["plug", str(RAMP), "--penetration", "0.3", "--seed", "1", "--end", "120", "--out", str(out),
-                 "--events", "--", "--step-length", "0.1"])  # fmt: skip
+                 "--events", "--", "--step-length", "0.1", *ssm])  # fmt: skip
     capsys.readouterr()
     assert code == 0 and (out / "events.parquet").is_file() and (out / "validation.json").is_file()
+    # SUMO's SSM device on the same run: its TTC and DRAC per event, and their scores
+    assert {"sumo_ssm_min_ttc", "sumo_ssm_max_drac"} <= set(pd.read_parquet(out / "events.parquet").columns)
+    assert "sumo_ssm" in json.loads((out / "validation.json").read_text())
     code = main(["events", str(out), "--n-sets", "2", "--json"])
     stdout, _ = capsys.readouterr()
     assert code == 0
