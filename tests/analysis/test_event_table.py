@@ -186,3 +186,21 @@ def test_recording_step_and_no_events():
     assert recording_step(simple_cutin()) == pytest.approx(0.1)
     ev, windows = extract_events(follower_states(np.round(np.arange(0, 3, H), 1)), params("f"), windows=True)
     assert len(ev) == 0 and windows is None
+
+
+def test_sumo_ssm_columns_take_the_pair_inside_the_window():
+    from analysis.events import sumo_ssm_columns
+
+    ev = pd.DataFrame({"follower": ["f", "g"], "cutin_vehicle": ["c", "d"], "time": [10.0, 20.0]})
+    log = pd.DataFrame(
+        {
+            "ego": ["f", "f", "f", "c", "g"],
+            "foe": ["c", "c", "c", "f", "d"],
+            "measure": ["minTTC", "minTTC", "maxDRAC", "minTTC", "minTTC"],
+            "value": [2.0, 0.5, 1.0, 0.1, np.nan],
+            "time": [12.0, 16.0, 11.0, 12.0, 21.0],  # 16 s is past f's window (10 + 5 s)
+        }
+    )
+    out = sumo_ssm_columns(ev, log, horizon=5.0)
+    assert out.sumo_ssm_min_ttc.tolist() == [2.0, np.inf]  # the reversed pair and NA are not f's / g's
+    assert out.sumo_ssm_max_drac.tolist() == [1.0, 0.0]
