@@ -77,9 +77,9 @@ def main() -> None:
                 ana_wall = time.perf_counter() - t
                 again, summary2, _ = run(config, profile, end, Path(tmp) / "ssm-again.xml")
                 b = analyse_run(again.states, again.collisions, summary2, settings=EventSettings(n_sets=1))
-                same = a.events.drop(columns=[c for c in a.events if c.startswith("predicted")]).equals(
-                    b.events.drop(columns=[c for c in b.events if c.startswith("predicted")])
-                )
+                # the events (extraction and replay) of both runs; the predictions depend on n_sets only
+                keep = [c for c in a.events.columns if not c.startswith(("predicted", "sumo_ssm"))]
+                same = a.events[keep].equals(b.events[keep])
                 v = a.validation
                 rows.append((label, pname, v, same, sim_wall, ana_wall))
                 print(f"## {label}, {pname} profile: SUMO run {sim_wall:.1f} s, analysis {ana_wall:.1f} s, "
