@@ -139,6 +139,10 @@ class PlugResult:
         ``road_steps`` and ``acc_law_share``.
     wall_time_s : float
         Wall time (s) of the simulation loop (SUMO's start and the tables excluded).
+    neighbours : pandas.DataFrame or None
+        With ``record_neighbours``: every recorded step's adjacent-lane leaders of
+        the controlled vehicles (:class:`runner.events.NeighbourRecorder`), the
+        state of a cut-in vehicle before the sensor reports it.
     """
 
     states: pd.DataFrame
@@ -149,6 +153,7 @@ class PlugResult:
     sumo_version: str = ""
     traffic: dict = field(default_factory=dict)
     wall_time_s: float = math.nan
+    neighbours: pd.DataFrame | None = None
 
 
 def run_plugged(
@@ -173,6 +178,7 @@ def run_plugged(
     seed: int = 0,
     profile: NetworkProfile | None = None,
     driver: str = "plugin",
+    record_neighbours: bool = False,
 ) -> PlugResult:
     """Run ``config`` with the ACC attached to ``vtypes`` and ``vehicles``.
 
@@ -212,6 +218,10 @@ def run_plugged(
         configuration as it is (SUMO alone); ``sumo-acc``: the same chosen vehicles driven by
         SUMO's own ACC model (:mod:`runner.native_acc`, ``tau`` = the controller's time gap).
         The figures are the same for all three.
+    record_neighbours : bool
+        Also record the controlled vehicles' adjacent-lane leaders
+        (:attr:`PlugResult.neighbours`; two ``getNeighbors`` calls per vehicle and
+        recorded step), for cut-in events (``cutin-acc events``).
 
     Raises
     ------
@@ -258,6 +268,11 @@ def run_plugged(
     stuck: set[str] = set()
     native = None
     scratch = None
+    recorder = None
+    if record_neighbours and control:
+        from runner.events import NeighbourRecorder
+
+        recorder = NeighbourRecorder(profile.reference_length if profile is not None else None)
     if driver == "sumo-acc":
         import tempfile
 
@@ -385,6 +400,8 @@ def run_plugged(
                 columns["set_speed_mps"].append(plugin.controller.desired_speed.copy())
                 columns["law"].append(_law_names(plugin.controller))
                 columns["road_set"].append(_road_names(plugin, n))
+                if recorder is not None:
+                    recorder.record(conn.vehicle, ids, state_time)
             if progress is not None and step % 100 == 0:
                 progress(float(sim.getTime()), len(ids))
         wall = time.perf_counter() - started
@@ -429,6 +446,7 @@ def run_plugged(
         sumo_version=version,
         traffic=traffic,
         wall_time_s=wall,
+        neighbours=recorder.table() if recorder is not None else None,
     )
 
 

@@ -142,6 +142,12 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--gui", action="store_true", help="watch it in sumo-gui (through traci; needs a display)"
     )
+    parser.add_argument(
+        "--events",
+        action="store_true",
+        help="also record the adjacent-lane leaders (neighbours.parquet) and extract the cut-in events, "
+        "replay and predict them (as cutin-acc events DIR afterwards)",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.set_defaults(func=run, sumo_args=[])
 
@@ -285,6 +291,7 @@ def run(args: argparse.Namespace) -> int:
             desired_speed=args.desired_speed,
             intent=intent,
             record_every=args.record_every,
+            record_neighbours=args.events,
             **fleet,
             **common,
         )
@@ -312,6 +319,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     result.states.to_parquet(out / "states.parquet", index=False)
     result.collisions.to_csv(out / "collisions.csv", index=False)
+    if result.neighbours is not None:
+        result.neighbours.to_parquet(out / "neighbours.parquet", index=False)
     fig = overview_figure(result.states, result.collisions, f"{Path(args.config).name}: ACC vehicles")
     fig.savefig(out / "overview.png", dpi=120)
     plt.close(fig)
@@ -346,6 +355,10 @@ def run(args: argparse.Namespace) -> int:
         "files": [str(out / n) for n in ("states.parquet", "collisions.csv", "overview.png", "summary.json")],
     }
     (out / "summary.json").write_text(json.dumps(json_ready(summary), indent=2) + "\n", encoding="utf-8")
+    if args.events:
+        from runner.events import analyse_folder, write_analysis
+
+        write_analysis(analyse_folder(out), out)
     if args.json:
         print_json(summary)
     else:
