@@ -28,6 +28,7 @@ Every value equals :func:`analysis.exact.evaluate_catalogue` at the same
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -83,6 +84,7 @@ class _Evaluator:
             # the switch's own jump d(t_s): forcing with the cut-in minus with the leader, right-hand values
             self.d = f.switch_jump(rows, t_switch)  # (K, 6)
             self.after = f.breakpoints[None, :] > t_switch[:, None] + SNAP  # (K, B)
+            self.first_after = np.searchsorted(f.breakpoints, t_switch + SNAP, side="right")  # (K,)
 
     def _linear_flat(self, times: np.ndarray, k: np.ndarray) -> np.ndarray:
         f = self.family
@@ -92,10 +94,20 @@ class _Evaluator:
         s = np.concatenate(
             [times[:, None] - f.breakpoints[None, :], (times - self.t_switch[k])[:, None]], axis=1
         )
-        kern = f.kernel.evaluate(s, np.broadcast_to(m[:, None], s.shape))  # (K, B + 1, 3, 6)
         coef = f.leader_solution.coefficients[m, 0] + f.delta_coefficients[m] * self.after[k][..., None]
         coef = np.concatenate([coef, self.d[k][:, None, :]], axis=1)  # (K, B + 1, 6)
-        return np.einsum("kbrc,kbc->kr", kern, coef)
+        # Ŷ(s)·coef as KernelTable.evaluate sums it, with the columns contracted before the series
+        table = f.kernel
+        a = np.clip(np.floor(s / table.step + 1e-9).astype(int), 0, table.coef.shape[1] - 1)
+        delta = np.where(s >= 0, s - a * table.step, 0.0)
+        c = table.coef[m[:, None], a]  # (K, B + 1, n+1, 3, 6)
+        series = (c.reshape(c.shape[:2] + (-1, 6)) @ coef[..., None]).reshape(
+            c.shape[:-1]
+        )  # (K, B + 1, n+1, 3)
+        out = series[:, :, -1]
+        for n in range(series.shape[2] - 2, -1, -1):
+            out = out * delta[..., None] + series[:, :, n]
+        return np.where((s >= 0)[..., None], out, 0.0).sum(axis=1)
 
     def _braking_flat(self, times: np.ndarray, k: np.ndarray) -> np.ndarray:
         f = self.family
@@ -129,20 +141,22 @@ class _Evaluator:
         """
         f = self.family
         times = f.scan_times
-        y = f.leader_scan[self.rows].copy()  # (K, n, 3)
-        y[..., 2] = np.nan
         if f.mode == "max-braking":
+            y = f.leader_scan[self.rows]  # (K, n, 3), a copy
+            y[..., 2] = np.nan
             after = times[None, :] > self.t_eff[:, None]  # (K, n)
-            k, j = np.nonzero(after)
-            if k.size:
-                t_stop = self.stop[k]
-                delta = np.minimum(times[j], t_stop) - self.t_eff[k]
-                p0, v0, a0 = self.y_sw[k].T
-                p, v, _ = _sup._braking_state(p0, v0, a0, f.catalogue.lag[self.rows[k]], f.max_braking, delta)
-                y[k, j, 0] = p
-                y[k, j, 1] = np.where(times[j] >= t_stop, 0.0, v)
+            if after.any():  # the braking law on the whole grid (K, n), kept after the switch
+                t_stop = self.stop[:, None]
+                delta = np.minimum(times[None, :], t_stop) - self.t_eff[:, None]
+                p0, v0, a0 = (self.y_sw[:, i, None] for i in range(3))
+                lag = f.catalogue.lag[self.rows][:, None]
+                p, v, _ = _sup._braking_state(p0, v0, a0, lag, f.max_braking, delta)
+                y[..., 0] = np.where(after, p, y[..., 0])
+                y[..., 1] = np.where(after, np.where(times[None, :] >= t_stop, 0.0, v), y[..., 1])
             return times, y[:, None]
-        y += np.einsum("kb,kbnr->knr", self.after.astype(float), f.shifted_deltas[self.rows])
+        # the fixed breakpoints after the switch are a suffix of them: one gather of the partial sums
+        y = f.scan_after_breakpoint[self.rows, self.first_after]
+        y[..., 2] = np.nan
         y[..., :2] += f.switch_term_on_scan(self.rows, self.t_switch, self.d)
         return times, y[:, None]
 
@@ -194,18 +208,16 @@ class AnticipationFamily:
         self.breakpoints = self.leader_solution.breakpoints
         cutin_solution = _sup.solve_group(catalogue, self.kernel, self.cutin_group)
         self.delta_coefficients = (cutin_solution.coefficients - self.leader_solution.coefficients)[:, 0]
-        self.scan_times, leader_scan = self.leader_solution.scan()
-        self.leader_scan = leader_scan[:, 0]  # (M, n, 3)
-        if self.mode != "max-braking":
-            shifted = [
-                self._shifted_on_scan(b, self.delta_coefficients[:, i])
-                for i, b in enumerate(self.breakpoints)
-            ]
-            self.shifted_deltas = np.stack(shifted, axis=1)  # (M, B, n, 3)
-            # position and speed rows of the R_2, R_1, R_0 columns: what the switch's jump weights
-            self.switch_coef = np.ascontiguousarray(
-                self.kernel.coef[:, :, :, :2, 3:].transpose(0, 1, 3, 4, 2)
-            )  # (M, A, 2, 3, n+1)
+        # the scan grid of analysis.superposition.GroupSolution.scan: the anchors from t_start, and t_end
+        h = self.kernel.step
+        times = self.t_start + h * np.arange(int(np.floor((self.t_end - self.t_start) / h + 1e-9)) + 1)
+        self.scan_times = times if times[-1] >= self.t_end - 1e-12 else np.append(times, self.t_end)
+        # Ŷ(t - β)·c on it per fixed breakpoint, for the leader's coefficients and the cut-in's change
+        both = np.stack([self.leader_solution.coefficients[:, 0], self.delta_coefficients], axis=-1)
+        shifted = [self._shifted_on_scan(b, both[:, i]) for i, b in enumerate(self.breakpoints)]
+        self.leader_scan = sum(part[..., 0] for part in shifted)  # (M, n, 3): the leader throughout
+        self._delta_on_scan = [part[..., 1] for part in shifted]  # B × (M, n, 3)
+        self._linear_parts: dict = {}  # shared with with_response's copies
         self.cutin_bank = TrackBank.from_tracks(group.cutin)
         self.spacing = (
             group.cutin_spacing_deviation[0]
@@ -214,6 +226,45 @@ class AnticipationFamily:
         )
         self.length = group.length
         self.group = group
+
+    def _linear(self) -> tuple[np.ndarray, np.ndarray]:
+        """The linear law's tables, built on first use: ``(scan_after_breakpoint, switch_coef)``.
+
+        ``scan_after_breakpoint[m, i]`` is the follower on the scan grid with the
+        leader's coefficients at every breakpoint and the cut-in's from breakpoint
+        ``i`` on, ``(M, B + 1, n, 3)``; ``switch_coef`` holds the position and speed
+        rows of the ``R_2, R_1, R_0`` columns (what the switch's jump weights),
+        ``(M, A, 2, 3, n + 1)``.
+        """
+        if not self._linear_parts:
+            shifted = self._delta_on_scan
+            suffix = np.zeros((len(self.catalogue), len(shifted) + 1) + self.leader_scan.shape[1:])
+            suffix[:, -1] = self.leader_scan
+            for i in range(len(shifted) - 1, -1, -1):
+                suffix[:, i] = suffix[:, i + 1] + shifted[i]
+            switch_coef = np.ascontiguousarray(self.kernel.coef[:, :, :, :2, 3:].transpose(0, 1, 3, 4, 2))
+            self._linear_parts.update(tables=(suffix, switch_coef))
+        return self._linear_parts["tables"]
+
+    @property
+    def scan_after_breakpoint(self) -> np.ndarray:
+        return self._linear()[0]
+
+    @property
+    def switch_coef(self) -> np.ndarray:
+        return self._linear()[1]
+
+    def with_response(self, base: Scenario) -> AnticipationFamily:
+        """The same family under ``base``'s response (same cut-in, delay and catalogue), sharing every table.
+
+        The tables follow the original leader and the cut-in vehicle under the
+        linear law whatever the response, so only the response changes.
+        """
+        other = copy.copy(self)
+        other.base = base
+        other.mode = base.response.mode
+        other.max_braking = base.response.max_braking
+        return other
 
     @property
     def largest_acting_anticipation(self) -> float:
@@ -233,9 +284,13 @@ class AnticipationFamily:
         return out
 
     def _shifted_on_scan(self, beta: float, coefficients: np.ndarray) -> np.ndarray:
-        """``Ŷ(t - β)·c`` of every set on the scan grid for one breakpoint ``β``: ``(M, n, 3)``."""
+        """``Ŷ(t - β)·c`` of every set on the scan grid for one breakpoint ``β`` and ``q`` vectors ``c``.
+
+        ``coefficients`` has shape ``(M, 6, q)``; returns ``(M, n, 3, q)``.
+        """
         h = self.kernel.step
         times = self.scan_times
+        n_sets, q = coefficients.shape[0], coefficients.shape[-1]
         n_grid = int(np.floor((self.t_end - self.t_start) / h + 1e-9)) + 1
         u = (self.t_start - beta) / h
         base = int(np.floor(u + 1e-7))
@@ -244,12 +299,14 @@ class AnticipationFamily:
         table = self.kernel.at_offset(frac)  # (M, A, 3, 6)
         anchors = np.arange(n_grid) + base
         valid = (anchors >= 0) & (anchors < table.shape[1])
-        out = np.zeros((len(self.catalogue), times.size, 3))
-        out[:, :n_grid][:, valid] = np.einsum("mnrc,mc->mnr", table[:, anchors[valid]], coefficients)
+        out = np.zeros((n_sets, times.size, 3, q))
+        part = table[:, anchors[valid]]  # (M, n', 3, 6)
+        out[:, :n_grid][:, valid] = (part.reshape(n_sets, -1, 6) @ coefficients).reshape(
+            part.shape[:3] + (q,)
+        )
         if times.size > n_grid:
-            out[:, n_grid:] = np.einsum(
-                "mnrc,mc->mnr", self.kernel.evaluate_shared(times[n_grid:] - beta), coefficients
-            )
+            end = self.kernel.evaluate_shared(times[n_grid:] - beta)  # (M, n'', 3, 6)
+            out[:, n_grid:] = (end.reshape(n_sets, -1, 6) @ coefficients).reshape(end.shape[:3] + (q,))
         return out
 
     def switch_term_on_scan(self, rows: np.ndarray, t_switch: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -269,17 +326,29 @@ class AnticipationFamily:
         powers = (frac * h)[:, None] ** np.arange(self.switch_coef.shape[-1])[None, :]  # (K, n+1)
         weights = d[:, 3:, None] * powers[:, None, :]  # (K, 3, n+1): d_c·δ^n
         n_anchor = self.switch_coef.shape[1]
-        table = np.empty((rows.size, n_anchor, 2))
-        for m in np.unique(rows):  # one matrix product per set: Σ_{c,n} coef[a, r, c, n]·d_c·δ^n
-            sel = np.flatnonzero(rows == m)
-            product = self.switch_coef[m].reshape(n_anchor * 2, -1) @ weights[sel].reshape(sel.size, -1).T
-            table[sel] = product.reshape(n_anchor, 2, sel.size).transpose(2, 0, 1)
-        anchors = base[:, None] + np.arange(n_grid)[None, :]  # (K, n_grid)
-        valid = (anchors >= 0) & (anchors < n_anchor)
-        gathered = np.take_along_axis(table, np.clip(anchors, 0, n_anchor - 1)[..., None], axis=1)
-        gathered[~valid] = 0.0
+        # the anchors' values between n_grid zeros on either side (Ŷ = 0 before 0, and past the table)
+        table = np.zeros((rows.size, n_grid + n_anchor + n_grid, 2))
+        sets, counts = np.unique(rows, return_counts=True)
+        if counts.min() == counts.max():  # every set with as many pairs: one batched product
+            order = np.argsort(rows, kind="stable")
+            per_set = counts[0]
+            coef = self.switch_coef if sets.size == self.switch_coef.shape[0] else self.switch_coef[sets]
+            w = weights[order].reshape(sets.size, per_set, -1).transpose(0, 2, 1)  # (U, 3·(n+1), c)
+            product = coef.reshape(sets.size, n_anchor * 2, -1) @ w  # (U, A·2, c)
+            values = product.reshape(sets.size, n_anchor, 2, per_set).transpose(0, 3, 1, 2)
+            table[order, n_grid : n_grid + n_anchor] = values.reshape(rows.size, n_anchor, 2)
+        else:
+            for m in sets:  # one matrix product per set: Σ_{c,n} coef[a, r, c, n]·d_c·δ^n
+                sel = np.flatnonzero(rows == m)
+                product = self.switch_coef[m].reshape(n_anchor * 2, -1) @ weights[sel].reshape(sel.size, -1).T
+                table[sel, n_grid : n_grid + n_anchor] = product.reshape(n_anchor, 2, sel.size).transpose(
+                    2, 0, 1
+                )
+        # pair k reads anchors base_k, ..., base_k + n_grid - 1: one window of the padded table each
+        windows = np.lib.stride_tricks.sliding_window_view(table, n_grid, axis=1)  # (K, ·, 2, n_grid)
+        start = n_grid + np.clip(base, -n_grid, n_anchor)
         out = np.zeros((rows.size, times.size, 2))
-        out[:, :n_grid] = gathered
+        out[:, :n_grid] = windows[np.arange(rows.size), start].transpose(0, 2, 1)
         if times.size > n_grid:  # the horizon's end, off the anchor grid
             s = times[None, n_grid:] - t_switch[:, None]
             kern = self.kernel.evaluate(s, np.broadcast_to(rows[:, None], s.shape))[..., :2, :]
@@ -304,8 +373,16 @@ class AnticipationFamily:
         """
         return self.outcomes_unlimited(anticipation, rows)
 
-    def outcomes_unlimited(self, anticipation: np.ndarray, rows: np.ndarray | None = None) -> FamilyOutcomes:
-        """:meth:`outcomes` without limiting BLAS to one thread (for callers that already do)."""
+    def outcomes_unlimited(
+        self, anticipation: np.ndarray, rows: np.ndarray | None = None, *, ttc: bool = True
+    ) -> FamilyOutcomes:
+        """:meth:`outcomes` without limiting BLAS to one thread (for callers that already do).
+
+        With ``ttc=False`` (the minimum gap alone, for root finding) the TTC is
+        not located (NaN), the collision is read off the minimum gap (≤ 0, the
+        same verdict) and the minimum's search starts from the closing speeds
+        on the scan (values equal to round-off).
+        """
         rows = np.arange(len(self.catalogue)) if rows is None else np.asarray(rows, dtype=int)
         anticipation = np.broadcast_to(np.asarray(anticipation, dtype=float), rows.shape)
         if not np.all(anticipation >= 0):
@@ -313,7 +390,7 @@ class AnticipationFamily:
         t_switch = np.maximum(self.delay - anticipation, self.t_start)
         evaluator = _Evaluator(self, rows, t_switch)
         c, t, m, tm, reverses = _exact._gap_measures(
-            evaluator, self.cutin_bank, self.spacing[rows][:, None], self.length
+            evaluator, self.cutin_bank, self.spacing[rows][:, None], self.length, ttc=ttc, scan_ends=not ttc
         )
         collision, ttc, min_gap, t_min = c[:, 0], t[:, 0], m[:, 0], tm[:, 0]
         for k in np.flatnonzero(reverses[:, 0]):

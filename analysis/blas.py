@@ -9,18 +9,32 @@ load, 0.3 ms with one). Parallelism comes from batches of processes instead.
 from __future__ import annotations
 
 import functools
+import threading
 
 from threadpoolctl import threadpool_limits
 
 __all__ = ["single_blas_thread"]
 
 
+_depth = threading.local()
+
+
 def single_blas_thread(func):
-    """Decorator: call ``func`` with BLAS limited to one thread."""
+    """Decorator: call ``func`` with BLAS limited to one thread.
+
+    Inside another such call the limit already holds and is not set again
+    (setting it looks the BLAS libraries up, about 2 ms a call).
+    """
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
-        with threadpool_limits(limits=1, user_api="blas"):
+        if getattr(_depth, "value", 0):
             return func(*args, **kwargs)
+        _depth.value = 1
+        try:
+            with threadpool_limits(limits=1, user_api="blas"):
+                return func(*args, **kwargs)
+        finally:
+            _depth.value = 0
 
     return wrapper

@@ -41,7 +41,7 @@ import contourpy
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
-from acc_controller.parameters import SensingParams
+from acc_controller.parameters import ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
 from analysis.anticipation_family import AnticipationFamily
 from analysis.blas import single_blas_thread
@@ -308,9 +308,12 @@ def critical_anticipation(
         Sets solved together (bounds memory, as :data:`analysis.exact.SETS_PER_CHUNK`).
     kernel_cache : dict, optional
         A dict owned by the caller, filled with the tabulated fundamental
-        solutions (:func:`analysis.kernel.build_kernel`) per chunk and delay and
-        reused by later calls with the same catalogue, chunk size and horizon
-        (e.g. the other response).
+        solutions (:func:`analysis.kernel.build_kernel`) per chunk and delay, and
+        with the per-set evaluator's tables (:class:`analysis.anticipation_family.AnticipationFamily`,
+        which do not depend on the response), reused by later calls with the
+        same catalogue, chunk size and horizon (e.g. the other response). It
+        holds about 30 MB per 64 sets and delay: a caller sweeping delays can
+        start a new one per delay.
 
     Returns
     -------
@@ -342,15 +345,22 @@ def critical_anticipation(
             if key not in kernel_cache:
                 kernel_cache[key] = build_kernel(chunk, delay, base.time.end - base.time.start)
             kernel = kernel_cache[key]
-        family = AnticipationFamily(plain, chunk, kernel)
+        if kernel_cache is not None:
+            # the family's tables do not depend on the response: shared with the other response's call
+            family_key = ("family", key, replace(plain, response=ResponseParams()))
+            if family_key not in kernel_cache:
+                kernel_cache[family_key] = AnticipationFamily(plain, chunk, kernel)
+            family = kernel_cache[family_key].with_response(plain)
+        else:
+            family = AnticipationFamily(plain, chunk, kernel)
+
+        def min_gap(x, rows, family=family):
+            return family.outcomes_unlimited(x, rows, ttc=False).min_gap
+
         # the whole scan in one call: every set at every grid point
         rows = np.repeat(np.arange(len(chunk)), grid.size)
-        scan = family.outcomes_unlimited(np.tile(grid, len(chunk)), rows).min_gap.reshape(
-            len(chunk), grid.size
-        )
-        found = _crossings(
-            grid, scan, lambda x, rows, family=family: family.outcomes_unlimited(x, rows).min_gap, xtol
-        )
+        scan = min_gap(np.tile(grid, len(chunk)), rows).reshape(len(chunk), grid.size)
+        found = _crossings(grid, scan, min_gap, xtol)
         values.append(scan)
         parts.append(replace(found, owner=found.owner + start))
     scan = np.concatenate(values, axis=0)

@@ -334,12 +334,22 @@ class _IntervalState:
         return y
 
 
-def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, length: float):
+def _gap_measures(
+    evaluator,
+    cutin_bank: TrackBank,
+    cutin_spacing: np.ndarray,
+    length: float,
+    ttc: bool = True,
+    scan_ends: bool = False,
+):
     """Min gap, its time, collision and TTC over ``0 < t <= t_end``; arrays ``(M, G)``.
 
     The follower is sampled on the scan grid; the minimum (a zero of the closing
     speed) and the first zero of the gap are then located by bracketed Newton
-    iterations inside one scan interval, on the exact solution. Also returns
+    iterations inside one scan interval, on the exact solution (``ttc=False``:
+    the minimum only, TTC NaN, collision = minimum gap <= 0; ``scan_ends``: the
+    closing speed at the minimum's scan interval ends is taken from the scan
+    instead of evaluated again). Also returns
     whether the follower would reverse where the superposition applies (such
     elements are re-solved with events). ``cutin_spacing`` is the cut-in
     vehicle's initial front-to-front spacing, ``(M, G)``.
@@ -393,7 +403,10 @@ def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, l
     state = local(q)
     gap_and_slope, slope_and_curvature = gap_functions(state)
     width = np.where(interior, times[q + 1] - times[q], 0.0)
-    delta = bracketed_newton(slope_and_curvature, np.zeros(k.size), width)
+    ends = {}
+    if scan_ends:
+        ends = {"f_lo": rel_speed[rows, q], "f_hi": rel_speed[rows, np.minimum(q + 1, n - 1)]}
+    delta = bracketed_newton(slope_and_curvature, np.zeros(k.size), width, **ends)
     t_min = np.where(interior, times[q] + delta, times[k])
     g_min = gap[rows, k].copy()
     if interior.any():
@@ -402,6 +415,9 @@ def _gap_measures(evaluator, cutin_bank: TrackBank, cutin_spacing: np.ndarray, l
         better = g_ref < g_min[sel]
         g_min[sel] = np.where(better, g_ref, g_min[sel])
         t_min[sel] = np.where(better, t_min[sel], times[k[sel]])
+    if not ttc:  # the minimum gap alone: a sampled gap <= 0 is also a minimum <= 0
+        out = (g_min <= 0, np.full(k.size, np.nan), g_min, t_min, reverses)
+        return tuple(a.reshape(shape) for a in out)
     # Collision: the first zero of the gap.
     below = gap <= 0
     crossed = below.any(axis=-1)

@@ -183,7 +183,8 @@ def _follower_taylor(
     """
     n_sets, n_anchor = values.shape[:2]
     coef = np.empty((n_sets, n_anchor, TAYLOR_ORDER + 1, 3, 6))
-    current = values[:, :, :3, :].copy()  # (M, A, 3, 6): y rows, derivative order 0
+    # the y rows p, v, a as contiguous (M, A, 6) arrays, derivative order 0
+    rows = [np.ascontiguousarray(values[:, :, i, :]) for i in range(3)]
     s = h * np.arange(n_anchor)
     # q2 row and its derivatives at the anchors, per column: (A, 6) per order
     q2 = np.zeros((TAYLOR_ORDER + 1, n_anchor, 6))
@@ -191,19 +192,21 @@ def _follower_taylor(
     q2[1, :, 3], q2[1, :, 4] = s, 1.0
     q2[2, :, 3] = 1.0
     inv_lag = (1.0 / lag)[:, None, None]
-    coef[:, :, 0] = current
+    k0, k1, k2 = (k_f[:, i, None, None] for i in range(3))
+    coef[:, :, 0] = values[:, :, :3, :]
+    delayed = np.zeros((n_sets, n_anchor, 6))  # k_f·y(s - θ), zero before θ
     for n in range(1, TAYLOR_ORDER + 1):
-        prev = current
-        delayed = np.zeros_like(prev[:, :, 0])
-        if shift:
-            delayed[:, shift:] = np.einsum("mi,maic->mac", k_f, prev[:, :-shift])
-        else:
-            delayed = np.einsum("mi,maic->mac", k_f, prev)
-        current = np.empty_like(prev)
-        current[:, :, 0] = prev[:, :, 1]
-        current[:, :, 1] = prev[:, :, 2]
-        current[:, :, 2] = (q2[n - 1][None] - prev[:, :, 2] + delayed) * inv_lag
-        coef[:, :, n] = current / factorial(n)
+        p, v, a = rows
+        target = delayed[:, shift:] if shift else delayed
+        np.multiply(k0, p[:, : n_anchor - shift], out=target)
+        target += k1 * v[:, : n_anchor - shift]
+        target += k2 * a[:, : n_anchor - shift]
+        jerk = q2[n - 1][None] - a
+        jerk += delayed
+        jerk *= inv_lag
+        rows = [v, a, jerk]
+        for i in range(3):
+            np.divide(rows[i], factorial(n), out=coef[:, :, n, i])
     return coef
 
 
@@ -286,20 +289,24 @@ def _anchor_values(
                 conv[:, (j - 1) * d : j * d, i * d : (i + 1) * d] = powers[j - 1 - i]
         phi_lower = phi[:, 1:].transpose(0, 2, 1, 3).reshape(n_sets, d, d * (n_blocks - 1))
         n_levels = int(np.ceil((n_anchor - 1) / n_sub))
+        # the levels z_l(i h), i < n_sub, as (row, i, col) blocks in reverse order of l, so that
+        # levels k-1, k-2, ..., k-depth are one contiguous slice: reversed[:, n_levels - l] = z_l
+        reversed_levels = np.empty((n_sets, n_levels + 1, d, n_sub, d))
         for k in range(n_levels):
             first = k * n_sub
             depth = min(k, n_blocks - 1)
             forcing = np.zeros((n_sets, n_sub, d, d))
             if depth:
-                # lower[:, m-1, i] = z_{k-m}(i h), m = 1..depth
-                idx = (first - n_sub * np.arange(1, depth + 1))[:, None] + np.arange(n_sub)[None, :]
-                lower = values[:, idx]  # (M, depth, n_sub, d, d)
-                stacked = lower.transpose(0, 1, 3, 2, 4).reshape(n_sets, depth * d, n_sub * d)
+                # stacked[:, (m-1, row), (i, col)] = z_{k-m}(i h), m = 1..depth
+                lower = reversed_levels[:, n_levels - k + 1 : n_levels - k + 1 + depth]
+                stacked = lower.reshape(n_sets, depth * d, n_sub * d)
                 forcing = (phi_lower[:, :, : depth * d] @ stacked).reshape(n_sets, d, n_sub, d)
                 forcing = forcing.transpose(0, 2, 1, 3)
             level = p_stack @ values[:, first] + conv @ forcing.reshape(n_sets, n_sub * d, d)
             last = min(first + n_sub, n_anchor - 1)
             values[:, first + 1 : last + 1] = level.reshape(n_sets, n_sub, d, d)[:, : last - first]
+            if last == first + n_sub:  # level k complete
+                reversed_levels[:, n_levels - k] = values[:, first:last].transpose(0, 2, 1, 3)
     else:
         step = expm((m_hat + n_hat) * h)
         for a in range(1, n_anchor):

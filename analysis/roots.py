@@ -24,6 +24,8 @@ def bracketed_newton(
     *,
     xtol: float = ROOT_XTOL,
     max_iter: int = 200,
+    f_lo: np.ndarray | None = None,
+    f_hi: np.ndarray | None = None,
 ) -> np.ndarray:
     """Roots of ``func`` in ``[lo, hi]`` where ``func(lo)`` and ``func(hi)`` differ in sign.
 
@@ -35,6 +37,9 @@ def bracketed_newton(
         only elements still iterating are evaluated.
     lo, hi : numpy.ndarray
         Brackets, shape ``(K,)``; elements with ``lo == hi`` are returned as they are.
+    f_lo, f_hi : numpy.ndarray, optional
+        ``func``'s values at ``lo`` and ``hi`` when the caller knows them, shape ``(K,)``
+        (saves the first two evaluations).
 
     Returns
     -------
@@ -47,8 +52,8 @@ def bracketed_newton(
     active = np.flatnonzero(hi - lo > xtol)
     if active.size == 0:
         return x
-    f_lo, _ = func(lo[active], active)
-    f_hi, _ = func(hi[active], active)
+    f_lo = func(lo[active], active)[0] if f_lo is None else np.asarray(f_lo, dtype=float).ravel()[active]
+    f_hi = func(hi[active], active)[0] if f_hi is None else np.asarray(f_hi, dtype=float).ravel()[active]
     a_lo, a_hi = lo[active], hi[active]
     sign_lo = np.sign(f_lo)
     denom = np.where(f_hi != f_lo, f_hi - f_lo, 1.0)

@@ -53,11 +53,11 @@ def main() -> None:
     rng = np.random.default_rng(0)
     horizon = base.time.end - base.time.start
 
-    # ours, in full
-    cache: dict = {}
+    # ours, in full (one cache per delay: its kernel tables and family tables serve both responses)
     results = {}
     t0 = time.perf_counter()
     for theta in DELAYS:
+        cache: dict = {}
         for r in RESPONSES:
             s = replace(base, sensing=SensingParams(delay=theta), response=r)
             results[theta, r.mode] = critical_anticipation(s, catalogue, kernel_cache=cache)
