@@ -3,7 +3,7 @@
 :func:`analysis.exact.evaluate_catalogue` solves a catalogue for one sensing
 configuration: every set switches to the cut-in vehicle at the same time
 ``t_s = θ - φ``. Root finding on the anticipation needs each set at its own
-``φ_m``. By linearity (DESIGN.md §2, :mod:`analysis.superposition`) the
+``φ_m``. By linearity (docs/design.md §2, :mod:`analysis.superposition`) the
 follower's solution with the switch at ``t_s`` is
 
     y(t; t_s) = Y_l(t) + Σ_{β > t_s} Ŷ(t - β)·(c_c(β) - c_l(β)) + Ŷ(t - t_s)·d(t_s),
