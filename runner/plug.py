@@ -352,7 +352,7 @@ def run_plugged(
                     )
                     collisions.setdefault(
                         (c.collider, c.victim),
-                        (now - session_step(sim), c.collider, c.victim, c.colliderType, c.victimType, c.type,
+                        (now - float(sim.getDeltaT()), c.collider, c.victim, c.colliderType, c.victimType, c.type,
                          c.lane, c.pos, role, acc, "", math.nan, math.nan),
                     )  # fmt: skip
                 continue
@@ -459,21 +459,12 @@ STUCK_AFTER_S = 60.0
 _WAIT_SAMPLE_STEPS = 50
 
 
-def session_step(sim) -> float:
-    """SUMO's step length (s): the state of a collision is the one before the step that reported it."""
-    return float(sim.getDeltaT())
-
-
 def _law_names(controller) -> np.ndarray:
     """Per row, which of :data:`LAWS` set the last demand (``gap`` for the study's unbounded law)."""
-    n = controller.n_vehicles
-    names = np.full(n, "gap", dtype=object)
-    if controller.cruising.shape == (n,):
-        names[controller.cruising] = "cruise"
-    if controller.avoiding.shape == (n,):
-        names[controller.avoiding] = "avoid"
-    if controller.limited.shape == (n,):
-        names[controller.limited] = "bound"
+    names = np.full(controller.n_vehicles, "gap", dtype=object)
+    names[controller.cruising] = "cruise"
+    names[controller.avoiding] = "avoid"
+    names[controller.limited] = "bound"
     return names
 
 

@@ -301,6 +301,8 @@ class AccPlugin:
         #: the SUMO time (s) of the state they were taken from (``simulation.getTime()`` minus one step).
         self.readings: SensorReadings | None = None
         self.readings_time: float | None = None
+        #: Network profile: the measured bumper-to-bumper gaps (m) of the last readings, ``(n,)``.
+        self.gap = np.zeros(0)
         self.vtypes = tuple(vtypes)
         known_types = set(conn.vehicletype.getIDList())
         for vtype in self.vtypes:
