@@ -23,6 +23,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from analysis.tracks import Track
+from tests.analysis.dde_reference import DelayCuts
 
 
 def solve_bounded_reference(
@@ -82,21 +83,8 @@ def solve_bounded_reference(
             return min(max(max_braking, lo), hi)
         return min(max(min(raw_laws(t, y_now)), lo), hi)
 
-    cuts: set[float] = set()
-
-    def add_cuts(t0: float) -> None:
-        k = 0
-        while True:
-            t = t0 + k * theta
-            if t >= t_end or (theta == 0 and k > 0):
-                break
-            if t > t_start:
-                cuts.add(round(t, 12))
-            k += 1
-
-    for b0 in [t_start, switch_time, *leader.breakpoints, *cutin.breakpoints]:
-        add_cuts(b0)
-    cuts.add(t_end)
+    cuts = DelayCuts(t_start, t_end, theta, [t_start, switch_time, *leader.breakpoints, *cutin.breakpoints])
+    add_cuts = cuts.add
 
     def stop_event(t, y):
         return y[1]
@@ -128,7 +116,7 @@ def solve_bounded_reference(
     y = np.asarray(follower_history(t_start), dtype=float)
     a = t_start
     while a < t_end - 1e-12:
-        b = min(c for c in cuts if c > a + 1e-12)
+        b = cuts.after(a)
         mid_a, mid_b = a, b
         braking = mode == "max-braking" and a >= switch_time - 1e-12
 

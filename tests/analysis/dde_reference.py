@@ -19,6 +19,36 @@ from scipy.optimize import brentq
 from analysis.tracks import Track, scenario_tracks, timing_of
 
 
+class DelayCuts:
+    """The times a method-of-steps integration must stop at: each break and its θ-multiples.
+
+    The delayed input is not smooth at ``b + k·θ`` for every break ``b`` (start, switch,
+    scripted accelerations, a stop or restart added later): the integration is cut there.
+    Shared by the solve_ivp references (they import nothing from the engine).
+    """
+
+    def __init__(self, t_start: float, t_end: float, theta: float, breaks) -> None:
+        self.t_start, self.t_end, self.theta = t_start, t_end, theta
+        self.times: set[float] = {t_end}
+        for b in breaks:
+            self.add(b)
+
+    def add(self, t0: float) -> None:
+        """Cut at ``t0 + k·θ`` (``k >= 0``) inside ``(t_start, t_end)``."""
+        k = 0
+        while True:
+            t = t0 + k * self.theta
+            if t >= self.t_end or (self.theta == 0 and k > 0):
+                break
+            if t > self.t_start:
+                self.times.add(round(t, 12))
+            k += 1
+
+    def after(self, a: float) -> float:
+        """The first cut after ``a``."""
+        return min(c for c in self.times if c > a + 1e-12)
+
+
 def solve_reference(
     params,
     follower_speed: float,
@@ -57,21 +87,8 @@ def solve_reference(
         p, v, _ = track.state(np.array([r]))
         return ks * (p[0] - y[0] - tau * y[1] - l0) + kv * (v[0] - y[1]) + ka * y[2]
 
-    cuts: set[float] = set()
-
-    def add_cuts(t0: float) -> None:
-        k = 0
-        while True:
-            t = t0 + k * theta
-            if t >= t_end or (theta == 0 and k > 0):
-                break
-            if t > t_start:
-                cuts.add(round(t, 12))
-            k += 1
-
-    for b0 in [t_start, switch_time, *leader.breakpoints, *cutin.breakpoints]:
-        add_cuts(b0)
-    cuts.add(t_end)
+    cuts = DelayCuts(t_start, t_end, theta, [t_start, switch_time, *leader.breakpoints, *cutin.breakpoints])
+    add_cuts = cuts.add
 
     def stop_event(t, y):
         return y[1]
@@ -82,7 +99,7 @@ def solve_reference(
     y = np.array([0.0, follower_speed, 0.0])
     a = t_start
     while a < t_end - 1e-12:
-        b = min(c for c in cuts if c > a + 1e-12)
+        b = cuts.after(a)
         mid_a, mid_b = a, b
 
         def rhs(t, yy, lo=mid_a, hi=mid_b):
