@@ -33,7 +33,6 @@ from dataclasses import dataclass
 from math import factorial
 
 import numpy as np
-from scipy.linalg import expm
 
 from acc_controller.catalogue import ParameterCatalogue
 from analysis.blas import single_blas_thread
@@ -46,6 +45,7 @@ __all__ = [
     "MAX_SUBSTEP",
     "TAYLOR_ORDER",
     "CHAIN_BLOCKS",
+    "toeplitz_exponential",
 ]
 
 #: Largest anchor spacing h (s).
@@ -271,12 +271,7 @@ def _anchor_values(
     values[:, 0] = eye
     if delay > 0:
         n_blocks = min(_blocks_needed(n_hat, h), n_anchor // n_sub + 2)
-        big = np.zeros((n_sets, d * n_blocks, d * n_blocks))
-        for k in range(n_blocks):
-            big[:, d * k : d * k + d, d * k : d * k + d] = m_hat
-            if k:
-                big[:, d * k : d * k + d, d * k - d : d * k] = n_hat
-        phi = expm(big * h)[:, :, :d].reshape(n_sets, n_blocks, d, d)  # Φ_m(h)
+        phi = toeplitz_exponential(m_hat * h, n_hat * h, n_blocks)  # Φ_m(h), (M, blocks, d, d)
         # Level by level: with F_k(i) = Σ_{m>=1} Φ_m(h) z_{k-m}(i h) known from lower levels,
         # z_k(j h) = P_j z_k(0) + Σ_{i<j} P_{j-1-i} F_k(i), P_j = Φ_0(h)^j: two products per level.
         powers = [eye]
@@ -308,10 +303,73 @@ def _anchor_values(
             if last == first + n_sub:  # level k complete
                 reversed_levels[:, n_levels - k] = values[:, first:last].transpose(0, 2, 1, 3)
     else:
-        step = expm((m_hat + n_hat) * h)
+        step = toeplitz_exponential((m_hat + n_hat) * h, np.zeros_like(n_hat), 1)[:, 0]
         for a in range(1, n_anchor):
             values[:, a] = step @ values[:, a - 1]
     return values, h, n_sub
+
+
+def toeplitz_exponential(diagonal: np.ndarray, lower: np.ndarray, n_blocks: int) -> np.ndarray:
+    """First block column of ``expm`` of the block lower-bidiagonal Toeplitz matrix of ``diagonal``, ``lower``.
+
+    The matrix has ``diagonal`` (``A``) on its block diagonal and ``lower``
+    (``B``) below it, ``n_blocks`` blocks a side; its exponential is block
+    lower-triangular Toeplitz, so its first block column ``E_0 .. E_{n-1}``
+    holds all of it, and the truncation to ``n_blocks`` leaves those blocks
+    exact. Taylor series on the column (``(T C)_k = A C_k + B C_{k-1}``) after
+    scaling to a norm ``<= 1/2`` (30 terms: remainder ``< 2^-31/31!``, far below
+    round-off; stopped once a term is below 1e-17), then squaring as a block convolution ``(E²)_k = Σ_j E_{k-j} E_j``.
+    Costs ``O(n_blocks²)`` small products where a dense ``expm`` costs
+    ``O(n_blocks³)``.
+
+    Parameters
+    ----------
+    diagonal, lower : numpy.ndarray
+        ``A`` and ``B``, shape ``(M, d, d)``.
+    n_blocks : int
+        Blocks of the column, ``>= 1``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``E_k``, shape ``(M, n_blocks, d, d)``.
+
+    Examples
+    --------
+    >>> from scipy.linalg import expm
+    >>> rng = np.random.default_rng(1)
+    >>> a, b = rng.normal(size=(2, 3, 2, 2))
+    >>> big = np.block([[a[0], np.zeros((2, 2)), np.zeros((2, 2))],
+    ...                 [b[0], a[0], np.zeros((2, 2))], [np.zeros((2, 2)), b[0], a[0]]])
+    >>> first_column = expm(big)[:, :2].reshape(3, 2, 2)
+    >>> bool(np.allclose(toeplitz_exponential(a[:1], b[:1], 3)[0], first_column, rtol=1e-12, atol=1e-14))
+    True
+    """
+    n_sets, d = diagonal.shape[0], diagonal.shape[-1]
+    norm = float(np.abs(diagonal).sum(axis=-2).max() + np.abs(lower).sum(axis=-2).max()) if n_sets else 0.0
+    squarings = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    a, b = diagonal / 2.0**squarings, lower / 2.0**squarings
+    column = np.zeros((n_sets, n_blocks, d, d))
+    column[:, 0] = np.eye(d)
+    term = column.copy()
+    for n in range(1, 31):
+        new = a[:, None] @ term
+        new[:, 1:] += b[:, None] @ term[:, :-1]
+        term = new / n
+        column += term
+        if not np.abs(term).max(initial=0.0) > 1e-17:  # the rest is below round-off of E_0 ~ I
+            break
+    if squarings and n_blocks > 1:
+        rows, cols = np.tril_indices(n_blocks)  # block (k, j) of the Toeplitz matrix is E_{k-j}
+    for _ in range(squarings):
+        if n_blocks == 1:
+            column = column @ column
+            continue
+        toeplitz = np.zeros((n_sets, n_blocks, n_blocks, d, d))
+        toeplitz[:, rows, cols] = column[:, rows - cols]
+        full = toeplitz.transpose(0, 1, 3, 2, 4).reshape(n_sets, n_blocks * d, n_blocks * d)
+        column = (full @ column.reshape(n_sets, n_blocks * d, d)).reshape(n_sets, n_blocks, d, d)
+    return column
 
 
 def _blocks_needed(n_hat: np.ndarray, h: float) -> int:
