@@ -32,6 +32,7 @@ be 1 (the batch resolves missed predictions before a run).
 
 from __future__ import annotations
 
+import functools
 import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -46,8 +47,9 @@ from analysis.outcome import CutInOutcome
 from runner.manoeuvres import ScriptedManoeuvres
 from runner.outcome_rules import pair_collision_times, sumo_outcome
 from runner.plugin import AccPlugin
-from runner.session import Session, sumo_exceptions
-from runner.simulation import SumoCollision, delay_line_history, left_the_road
+from runner.session import Session, fast_call, sumo_exceptions
+from runner.simulation import delay_line_history, left_the_road
+from runner.stepping import drive_steps
 from sumo_scenarios.network import build_cached_network
 from sumo_scenarios.scenario import Scenario
 from sumo_scenarios.sumo_inputs import ScenarioLayout, scenario_layout, write_sumo_inputs
@@ -231,22 +233,19 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
     n = first.n_steps + 1
     follower_pos = np.empty((n, n_pairs))
     cutin_pos = np.empty((n, n_pairs))
-    collisions: list[SumoCollision] = []
-    get_pos = vehicle.getLanePosition
-    for k in range(n):
+    get_pos = fast_call(conn, "vehicle", "getLanePosition")
+
+    def record(k: int) -> None:
         for i, (follower, _, cutin) in enumerate(ids):
             follower_pos[k, i] = get_pos(follower)
             cutin_pos[k, i] = get_pos(cutin)
-        for c in conn.simulation.getCollisions():
-            collisions.append(SumoCollision(float(times[k]), c.collider, c.victim, c.type))
-        if k == n - 1:
-            break
+
+    def act(k: int) -> None:
         plugin.step()
         for manoeuvres in scripted:
             manoeuvres.command(k)
-        conn.simulationStep()
-        if conn.simulation.getArrivedNumber():
-            raise left_the_road(first, times[k + 1])
+
+    collisions = drive_steps(conn, times.tolist(), record, act, functools.partial(left_the_road, first))
     version = session.version().replace("SUMO ", "").strip()
     runs = []
     for i, (follower, _, cutin) in enumerate(ids):

@@ -54,7 +54,8 @@ from analysis.outcome import CutInOutcome
 from runner.manoeuvres import ScriptedManoeuvres
 from runner.outcome_rules import pair_collision_times, sumo_outcome
 from runner.plugin import AccPlugin
-from runner.session import Session, SumoError, fast_call, raw_libsumo, sumo_exceptions
+from runner.session import Session, SumoError, fast_call, sumo_exceptions
+from runner.stepping import SumoCollision, drive_steps
 from sumo_scenarios.scenario import Scenario
 from sumo_scenarios.sumo_inputs import ROLES, ScenarioLayout, scenario_layout, write_sumo_inputs
 
@@ -75,26 +76,6 @@ logger = logging.getLogger(__name__)
 TRAJECTORY_COLUMNS = ("time", "vehicle", "position", "speed", "acceleration", "lane", "lateral_position")
 #: Anticipation predictors :func:`run_cutin` accepts.
 PREDICTORS = ("scheduled", "intent")
-
-
-@dataclass(frozen=True)
-class SumoCollision:
-    """A collision SUMO reported.
-
-    Attributes
-    ----------
-    time : float
-        Paper time (s) of the step in which SUMO detected it.
-    collider, victim : str
-        SUMO ids (the collider is the vehicle behind).
-    kind : str
-        SUMO's collision type (``collision``, ``frontal``, ``side``, ...).
-    """
-
-    time: float
-    collider: str
-    victim: str
-    kind: str
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,24 +228,6 @@ def _getters(conn) -> tuple:
     """Per-vehicle getters of the recorded state (the SWIG functions under libsumo)."""
     names = ("getLanePosition", "getSpeed", "getLaneIndex", "getLateralLanePosition")
     return tuple(fast_call(conn, "vehicle", name) for name in names)
-
-
-def _collisions(conn):
-    """``simulation.getCollisions`` (the SWIG function under libsumo: same objects, no wrapper)."""
-    return fast_call(conn, "simulation", "getCollisions")
-
-
-def _arrived(conn):
-    """``simulation.getArrivedNumber`` (the SWIG function under libsumo)."""
-    return fast_call(conn, "simulation", "getArrivedNumber")
-
-
-def _stepper(conn):
-    """``simulationStep`` without libsumo's step-listener bookkeeping (run_cutin registers none)."""
-    raw = raw_libsumo(conn)
-    if raw is not None:
-        return lambda: raw.simulation_step(0.0)
-    return conn.simulationStep
 
 
 def run_cutin(
@@ -465,30 +428,23 @@ def _drive(
 
     n = layout.n_steps + 1
     state: list[float] = []  # per step and role: position, speed, lane, lateral offset
-    collisions: list[SumoCollision] = []
     # The recorded state of a step: each getter for each role, in this order.
     reads = [(g, v) for v in ROLES for g in _getters(conn)]
-    step, get_collisions, get_arrived = (
-        _stepper(conn),
-        _collisions(conn),
-        _arrived(conn),
-    )
     lane_width = layout.road.lane_width
     times = layout.times.tolist()
     sensed_cutin_at = None
-    for k in range(n):
+
+    def record(k: int) -> None:
         state.extend([g(v) for g, v in reads])
-        for c in get_collisions():
-            collisions.append(SumoCollision(times[k], c.collider, c.victim, c.type))
-        if k == n - 1:
-            break
+
+    def act(k: int) -> None:
+        nonlocal sensed_cutin_at
         plugin.step()
         if intent is not None and sensed_cutin_at is None and plugin.sensed()["follower"] == "cutin":
             sensed_cutin_at = times[k]
         manoeuvres.command(k)
-        step()
-        if get_arrived():
-            raise left_the_road(layout, times[k + 1])
+
+    collisions = drive_steps(conn, times, record, act, functools.partial(left_the_road, layout))
     recorded = np.array(state).reshape(n, 3, 4)
     position, speed = recorded[:, :, 0], recorded[:, :, 1]
     lane, lateral = recorded[:, :, 2].astype(np.int64), recorded[:, :, 3]
