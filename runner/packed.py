@@ -48,7 +48,7 @@ from runner.manoeuvres import ScriptedManoeuvres
 from runner.outcome_rules import pair_collision_times, sumo_outcome
 from runner.plugin import AccPlugin
 from runner.session import Session, fast_call, sumo_exceptions
-from runner.simulation import delay_line_history, left_the_road
+from runner.simulation import delay_line_history, left_the_road, switch_in_history
 from runner.stepping import drive_steps
 from sumo_scenarios.network import build_cached_network
 from sumo_scenarios.scenario import Scenario
@@ -222,11 +222,11 @@ def _drive(session: Session, scenarios: list[Scenario], layouts: list[ScenarioLa
     for follower, _, cutin in ids:
         entry = plugin.schedule_cutin(follower, cutin, cutin_sumo_time)
         switch_time = entry.switch_time + first.start
-        if switch_time <= first.start + 1e-9:
+        if switch_in_history(switch_time, first):
             entry.started = True
         switch_times.append(switch_time)
     for i, ((follower, leader, cutin), layout) in enumerate(zip(ids, layouts)):
-        initial = cutin if switch_times[i] <= first.start + 1e-9 else leader
+        initial = cutin if switch_in_history(switch_times[i], first) else leader
         history = delay_line_history(plugin, layout, switch_times[i], leader=leader, cutin=cutin)
         plugin.attach([follower], history=history, initial_target=initial)
 

@@ -65,6 +65,7 @@ __all__ = [
     "run_cutin",
     "scenario_layout_checked",
     "delay_line_history",
+    "switch_in_history",
     "left_the_road",
     "TRAJECTORY_COLUMNS",
     "PREDICTORS",
@@ -195,6 +196,19 @@ def delay_line_history(
     codes = np.where(on_cutin, plugin.target_code(cutin), plugin.target_code(leader))
     held = np.stack([codes, on_cutin.astype(np.int64)], axis=-1)[:, None, :]
     return continuous, held
+
+
+def switch_in_history(switch_time: float, layout: ScenarioLayout) -> bool:
+    """Whether the sensor's switch to the cut-in vehicle lies in the delay line's history.
+
+    Strictly before the start (an anticipation beyond ``-time.start``), the
+    history holds the switch (:func:`delay_line_history`) and the follower
+    starts sensing the cut-in vehicle, the switch already counted. A switch
+    *at* the start is the first sample's: the plugin's schedule counts it
+    there, like any later switch (a history without it and a switch counted
+    nowhere would leave a max-braking follower on its linear law).
+    """
+    return switch_time < layout.start - 1e-9
 
 
 def _parse_ssm(path: Path, start: float) -> pd.DataFrame:
@@ -417,11 +431,11 @@ def _drive(
         entry = plugin.schedule_cutin("follower", "cutin", cutin_sumo_time)
         switch_time = entry.switch_time + layout.start
         anticipated = entry.predicted and phi > 0
-        if switch_time <= layout.start + 1e-9:
+        if switch_in_history(switch_time, layout):
             entry.started = True
     else:
         switch_time, anticipated = 0.0, False
-    initial = "cutin" if switch_time <= layout.start + 1e-9 else "leader"
+    initial = "cutin" if switch_in_history(switch_time, layout) else "leader"
     plugin.attach(
         ["follower"], history=delay_line_history(plugin, layout, switch_time), initial_target=initial
     )

@@ -62,6 +62,24 @@ def test_max_braking_with_anticipation_agrees_at_both_steps(step, bound):
     assert c.figures.verdicts_agree
 
 
+@pytest.mark.parametrize("anticipation", [1.0, 1.1])
+def test_a_switch_on_the_start_sample_acts_there(anticipation):
+    """φ = 1 s = -time.start puts the sensor's switch on the first sample (θ = 0.3 s, max-braking).
+
+    Reference: the exact analytic engine, whose minimum gap is smooth across φ = 1 s. The
+    switch must be counted on the start sample like any later one: before the fix the
+    follower never left its linear law there (max spacing difference 27.7 m; 0.032 m after,
+    0.031 m at φ = 1.1 s, a switch inside the history). Bound: issue 13's 0.3 m at step 0.1 s.
+    """
+    overrides = {
+        "cutin.spacing_deviation": -10.0,
+        "response.mode": "max-braking",
+        "sensing.anticipation": anticipation,
+    }
+    c = compare_scenario(load_scenario("aggressive", overrides))
+    assert c.figures.max_spacing_difference <= 0.3
+
+
 def test_small_ensemble_verdicts_agree_outside_the_band():
     base = load_scenario("aggressive", {"response.mode": "max-braking", "response.max_braking": -3.5})
     catalogue = load_catalogue().subset(slice(0, 3))
