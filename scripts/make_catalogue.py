@@ -23,6 +23,22 @@ This script draws a stand-in from a documented, seeded joint distribution:
 
 Run ``python scripts/make_catalogue.py`` to regenerate; the output is
 deterministic for the seed below.
+
+**The fitted catalogue** (``acc_controller/data/fitted_catalogue.csv``,
+``python scripts/make_catalogue.py --fitted``) is the same generator, seed and
+centres with one number changed: the spread of the three gains ks, kv, ka
+(their σ and their truncation range, measured in σ from the centre) is
+multiplied by a factor fitted so that the share of sets stable at
+θ = 0.3 s is the study's, 208 of 334 (:func:`fit_gain_spread`, by the exact
+delay margin of :func:`analysis.stability.delay_margin`). It fits one
+published property of the study's population, never an output of the
+experiments (no collision probability enters the fit). The gains are the
+parameters whose spread is least known (ka's is assumed; ks and kv are
+centred far from the OpenACC fits); τ, l0 and T_L keep their published or
+physical ranges. The factor the fit finds (:data:`FITTED_GAIN_SPREAD`) is large:
+the study's population is much closer to instability at θ = 0.3 s than a
+population centred on its example set (delay margin 0.877 s) with moderate
+spreads can be.
 """
 
 from __future__ import annotations
@@ -40,6 +56,7 @@ from acc_controller.catalogue import (  # noqa: E402
     ParameterCatalogue,
     stable_without_delay,
 )
+from analysis.stability import delay_margin  # noqa: E402
 
 SEED = 20261213
 N_SETS = 334
@@ -55,6 +72,36 @@ DISTRIBUTION = {
 }
 
 
+#: The columns whose spread the fitted catalogue widens (the controller gains).
+GAINS = ("ks", "kv", "ka")
+
+#: The study's share of sets stable at its headline delay: 208 of 334 at θ = 0.3 s.
+STUDY_STABLE = (208, 334, 0.3)
+
+#: The gain-spread factor :func:`fit_gain_spread` finds for the seed above (the fitted catalogue).
+FITTED_GAIN_SPREAD = 4.56
+
+#: The factors the fit scans (step 0.01).
+FIT_GRID = tuple(round(1.0 + 0.01 * k, 2) for k in range(701))
+
+
+def distribution(gain_spread: float = 1.0) -> dict[str, tuple]:
+    """:data:`DISTRIBUTION` with the gains' σ and truncation range (in σ from the centre) times ``gain_spread``."""
+    if not gain_spread >= 1.0:
+        raise ValueError(f"gain_spread must be >= 1, got {gain_spread!r}")
+    if gain_spread == 1.0:
+        return dict(DISTRIBUTION)
+    out = dict(DISTRIBUTION)
+    for column in GAINS:
+        kind, centre, spread, low, high = DISTRIBUTION[column]
+        if kind == "log":
+            low, high = centre * (low / centre) ** gain_spread, centre * (high / centre) ** gain_spread
+        else:
+            low, high = centre + (low - centre) * gain_spread, centre + (high - centre) * gain_spread
+        out[column] = (kind, centre, spread * gain_spread, low, high)
+    return out
+
+
 def _draw(rng: np.random.Generator, spec: tuple, size: int) -> np.ndarray:
     kind, centre, spread, low, high = spec
     out = np.empty(0)
@@ -65,13 +112,14 @@ def _draw(rng: np.random.Generator, spec: tuple, size: int) -> np.ndarray:
     return out[:size]
 
 
-def make_catalogue(n_sets: int = N_SETS, seed: int = SEED) -> ParameterCatalogue:
-    """Draw ``n_sets`` stable-without-delay sets; deterministic for ``seed``."""
+def make_catalogue(n_sets: int = N_SETS, seed: int = SEED, gain_spread: float = 1.0) -> ParameterCatalogue:
+    """Draw ``n_sets`` stable-without-delay sets; deterministic for ``seed`` and ``gain_spread``."""
     rng = np.random.default_rng(seed)
+    spec = distribution(gain_spread)
     kept: dict[str, list[np.ndarray]] = {c: [] for c in CATALOGUE_COLUMNS}
     count = 0
     while count < n_sets:
-        batch = {c: _draw(rng, DISTRIBUTION[c], n_sets) for c in CATALOGUE_COLUMNS}
+        batch = {c: _draw(rng, spec[c], n_sets) for c in CATALOGUE_COLUMNS}
         stable = stable_without_delay(ParameterCatalogue(**batch))
         for c in CATALOGUE_COLUMNS:
             kept[c].append(batch[c][stable])
@@ -79,20 +127,65 @@ def make_catalogue(n_sets: int = N_SETS, seed: int = SEED) -> ParameterCatalogue
     return ParameterCatalogue(**{c: np.concatenate(kept[c])[:n_sets] for c in CATALOGUE_COLUMNS})
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    default = Path(__file__).resolve().parents[1] / "acc_controller" / "data" / "default_catalogue.csv"
-    parser.add_argument("--out", type=Path, default=default)
-    parser.add_argument("--n-sets", type=int, default=N_SETS)
-    parser.add_argument("--seed", type=int, default=SEED)
-    args = parser.parse_args()
-    catalogue = make_catalogue(args.n_sets, args.seed)
+def stable_count(catalogue: ParameterCatalogue, delay: float) -> int:
+    """Sets whose delay margin exceeds ``delay`` (stable for every delay up to it)."""
+    return int(np.sum(delay_margin(catalogue).margin > delay))
+
+
+def fit_gain_spread(
+    n_sets: int = N_SETS, seed: int = SEED, target: tuple[int, int, float] = STUDY_STABLE
+) -> tuple[float, int]:
+    """The smallest factor of :data:`FIT_GRID` whose catalogue is nearest the target's stable share.
+
+    ``target`` is (stable, of, delay θ in s); the count is rescaled to ``n_sets``.
+    Returns the factor and the number of stable sets it gives.
+    """
+    stable, of, delay = target
+    want = stable * n_sets / of
+    best = (np.inf, 1.0, 0)
+    for factor in FIT_GRID:
+        count = stable_count(make_catalogue(n_sets, seed, factor), delay)
+        if abs(count - want) < best[0]:
+            best = (abs(count - want), factor, count)
+        if best[0] < 0.5:
+            break
+    return best[1], best[2]
+
+
+def catalogue_csv(catalogue: ParameterCatalogue) -> str:
+    """The CSV text of ``catalogue`` (6 significant digits, header :data:`CATALOGUE_COLUMNS`)."""
     columns = catalogue.as_columns()
     lines = [",".join(CATALOGUE_COLUMNS)]
     for i in range(len(catalogue)):
         lines.append(",".join(f"{columns[c][i]:.6g}" for c in CATALOGUE_COLUMNS))
-    args.out.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"wrote {len(catalogue)} sets to {args.out}")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    data = Path(__file__).resolve().parents[1] / "acc_controller" / "data"
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--n-sets", type=int, default=N_SETS)
+    parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument(
+        "--fitted",
+        action="store_true",
+        help="the fitted catalogue: gains' spread fitted to the study's 208/334 stable at θ = 0.3 s",
+    )
+    parser.add_argument(
+        "--refit", action="store_true", help="with --fitted: rerun the fit (prints the factor)"
+    )
+    args = parser.parse_args()
+    factor = 1.0
+    if args.fitted:
+        factor = FITTED_GAIN_SPREAD
+        if args.refit:
+            factor, count = fit_gain_spread(args.n_sets, args.seed)
+            print(f"fitted gain spread factor {factor:g}: {count} of {args.n_sets} stable at θ = 0.3 s")
+    out = args.out or data / ("fitted_catalogue.csv" if args.fitted else "default_catalogue.csv")
+    catalogue = make_catalogue(args.n_sets, args.seed, factor)
+    out.write_text(catalogue_csv(catalogue), encoding="utf-8")
+    print(f"wrote {len(catalogue)} sets to {out} (gain spread factor {factor:g})")
 
 
 if __name__ == "__main__":

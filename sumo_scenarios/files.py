@@ -46,6 +46,8 @@ __all__ = [
     "load_catalogue",
     "parse_catalogue_csv",
     "default_catalogue_path",
+    "SHIPPED_CATALOGUES",
+    "shipped_catalogue_path",
 ]
 
 
@@ -246,6 +248,18 @@ def apply_overrides(data: dict[str, Any], overrides: dict[str, Any]) -> dict[str
 def default_catalogue_path() -> Path:
     """The shipped default catalogue (see ``scripts/make_catalogue.py``)."""
     return Path(str(resources.files("acc_controller") / "data" / "default_catalogue.csv"))
+
+
+#: The shipped catalogues by name: ``default`` (the documented distribution) and ``fitted`` (its
+#: gains' spread fitted to the study's 208/334 sets stable at θ = 0.3 s; ``scripts/make_catalogue.py``).
+SHIPPED_CATALOGUES = {"default": "default_catalogue.csv", "fitted": "fitted_catalogue.csv"}
+
+
+def shipped_catalogue_path(name: str) -> Path:
+    """The shipped catalogue ``name`` (a key of :data:`SHIPPED_CATALOGUES`)."""
+    if name not in SHIPPED_CATALOGUES:
+        raise ScenarioError(f"no shipped catalogue {name!r}; expected one of {', '.join(SHIPPED_CATALOGUES)}")
+    return Path(str(resources.files("acc_controller") / "data" / SHIPPED_CATALOGUES[name]))
 
 
 def load_catalogue(path: str | Path | None = None) -> ParameterCatalogue:
