@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from analysis.reproduction import RESPONSES, STUDY_CLAIMS  # noqa: E402
+from analysis.reproduction import STUDY_CLAIMS  # noqa: E402
 
 __all__ = [
     "delay_figure",
@@ -44,8 +44,10 @@ def _study_points(delay: float | None = None, anticipation: float | None = None)
 
 def delay_figure(curves: pd.DataFrame, anticipations: tuple[float, ...], title: str) -> Figure:
     """Collision probability against the sensing delay θ, a panel per response, a line per φ."""
-    fig, axes = plt.subplots(1, len(RESPONSES), figsize=(4.2 * len(RESPONSES), 3.8), sharey=True)
-    for ax, (label, _) in zip(axes, RESPONSES):
+    labels = list(dict.fromkeys(curves.response))
+    fig, axes = plt.subplots(1, len(labels), figsize=(4.2 * len(labels), 3.8), sharey=True, squeeze=False)
+    axes = axes[0]
+    for ax, label in zip(axes, labels):
         mine = curves[curves.response == label]
         for k, phi in enumerate(anticipations):
             line = mine[np.isclose(mine.anticipation_s, phi)].sort_values("delay_s")
@@ -68,7 +70,7 @@ def delay_figure(curves: pd.DataFrame, anticipations: tuple[float, ...], title: 
 def anticipation_figure(curves: pd.DataFrame, delay: float, title: str) -> Figure:
     """Collision probability against the anticipation φ at delay θ, a line per response."""
     fig, ax = plt.subplots(figsize=(6.0, 4.2))
-    for k, (label, _) in enumerate(RESPONSES):
+    for k, label in enumerate(dict.fromkeys(curves.response)):
         mine = curves[(curves.response == label) & np.isclose(curves.delay_s, delay)].sort_values(
             "anticipation_s"
         )
@@ -98,16 +100,17 @@ def anticipation_figure(curves: pd.DataFrame, delay: float, title: str) -> Figur
 def severity_figure(severity: pd.DataFrame, title: str) -> Figure:
     """Heatmaps of the collision probability over Δs_c × Δv_c: rows responses, columns φ."""
     anticipations = sorted(severity.anticipation_s.unique())
+    labels = list(dict.fromkeys(severity.response))
     fig, axes = plt.subplots(
-        len(RESPONSES),
+        len(labels),
         len(anticipations),
-        figsize=(3.6 * len(anticipations) + 1.0, 3.0 * len(RESPONSES)),
+        figsize=(3.6 * len(anticipations) + 1.0, 3.0 * len(labels)),
         squeeze=False,
         sharex=True,
         sharey=True,
     )
     image = None
-    for i, (label, _) in enumerate(RESPONSES):
+    for i, label in enumerate(labels):
         for j, phi in enumerate(anticipations):
             cell = severity[(severity.response == label) & np.isclose(severity.anticipation_s, phi)]
             table = cell.pivot(
@@ -121,7 +124,7 @@ def severity_figure(severity: pd.DataFrame, title: str) -> Figure:
                 ds, dv, table.to_numpy(), shading="nearest", vmin=0.0, vmax=1.0, cmap="magma_r"
             )
             ax.set_title(f"{label}, φ = {phi:g} s", fontsize=9)
-            if i == len(RESPONSES) - 1:
+            if i == len(labels) - 1:
                 ax.set_xlabel("cut-in Δs_c (m)")
             if j == 0:
                 ax.set_ylabel("cut-in Δv_c (m/s)")

@@ -185,8 +185,11 @@ def collision_curves(
     catalogue: ParameterCatalogue,
     plan: ReproductionPlan,
     progress: Callable[[str], None] | None = None,
+    responses: Sequence[tuple[str, ResponseParams]] = RESPONSES,
 ) -> pd.DataFrame:
     """Collision probability and ``E[1/t*]`` for every response × (θ, φ) of the plan's curves.
+
+    ``responses``: (label, parameters) pairs, default :data:`RESPONSES`.
 
     Returns
     -------
@@ -199,7 +202,7 @@ def collision_curves(
     """
     pairs = plan.curve_configurations()
     rows = []
-    for label, response in RESPONSES:
+    for label, response in responses:
         if progress is not None:
             progress(f"curves: {label}, {len(pairs)} (θ, φ) × {len(catalogue)} sets")
         outcomes = _evaluate(base, catalogue, response, pairs, None)
@@ -233,7 +236,7 @@ def headline_table(curves: pd.DataFrame) -> pd.DataFrame:
         ``study_collision_probability`` (NaN where the study gives no value).
     """
     rows = []
-    for label, _ in RESPONSES:
+    for label in dict.fromkeys(curves.response):
         mine = curves[curves.response == label]
         for delay, anticipation in HEADLINE_CASES:
             value = _lookup(mine, delay, anticipation)
@@ -273,8 +276,10 @@ def severity_map(
     catalogue: ParameterCatalogue,
     plan: ReproductionPlan,
     progress: Callable[[str], None] | None = None,
+    responses: Sequence[tuple[str, ResponseParams]] = RESPONSES,
 ) -> pd.DataFrame:
-    """Collision probability over the cut-in's Δs_c × Δv_c at the headline delay.
+    """Collision probability over the cut-in's Δs_c × Δv_c at the headline delay (``responses`` as in
+    :func:`collision_curves`).
 
     Returns
     -------
@@ -288,7 +293,7 @@ def severity_map(
     pairs = [(plan.headline_delay, a) for a in plan.severity_anticipations]
     p = base.sensing.prediction_accuracy
     rows = []
-    for label, response in RESPONSES:
+    for label, response in responses:
         if progress is not None:
             progress(f"severity map: {label}, {len(conditions)} cut-ins × {len(catalogue)} sets")
         outcomes = _evaluate(base, catalogue, response, pairs, conditions)

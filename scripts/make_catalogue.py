@@ -29,7 +29,8 @@ deterministic for the seed below.
 centres with one number changed: the spread of the three gains ks, kv, ka
 (their σ and their truncation range, measured in σ from the centre) is
 multiplied by a factor fitted so that the share of sets stable at
-θ = 0.3 s is the study's, 208 of 334 (:func:`fit_gain_spread`, by the exact
+θ = 0.3 s is the study's, 208 of 334 (ks and kv kept below twice the default's
+upper bounds, :data:`GAIN_CEILING`) (:func:`fit_gain_spread`, by the exact
 delay margin of :func:`analysis.stability.delay_margin`). It fits one
 published property of the study's population, never an output of the
 experiments (no collision probability enters the fit). The gains are the
@@ -75,18 +76,27 @@ DISTRIBUTION = {
 #: The columns whose spread the fitted catalogue widens (the controller gains).
 GAINS = ("ks", "kv", "ka")
 
+#: With a gain spread above 1, ks and kv stay below this multiple of the default's upper bounds
+#: (1.2 s⁻², 3.0 s⁻¹): beyond it the linear law demands more than the braking bound for a metre or
+#: a metre per second of error, and such sets blow up before the cut-in (measured: with the
+#: ceiling off, the fit reaches kv = 19 s⁻¹ and the exact engine needs its event solver for them).
+GAIN_CEILING = 2.0
+
 #: The study's share of sets stable at its headline delay: 208 of 334 at θ = 0.3 s.
 STUDY_STABLE = (208, 334, 0.3)
 
 #: The gain-spread factor :func:`fit_gain_spread` finds for the seed above (the fitted catalogue).
-FITTED_GAIN_SPREAD = 4.56
+FITTED_GAIN_SPREAD = 8.16
 
 #: The factors the fit scans (step 0.01).
-FIT_GRID = tuple(round(1.0 + 0.01 * k, 2) for k in range(701))
+FIT_GRID = tuple(round(1.0 + 0.01 * k, 2) for k in range(1501))
 
 
 def distribution(gain_spread: float = 1.0) -> dict[str, tuple]:
-    """:data:`DISTRIBUTION` with the gains' σ and truncation range (in σ from the centre) times ``gain_spread``."""
+    """:data:`DISTRIBUTION` with the gains' σ and truncation range (in σ from the centre) times ``gain_spread``.
+
+    The upper bounds of ks and kv are then at most :data:`GAIN_CEILING` times the default's.
+    """
     if not gain_spread >= 1.0:
         raise ValueError(f"gain_spread must be >= 1, got {gain_spread!r}")
     if gain_spread == 1.0:
@@ -95,7 +105,9 @@ def distribution(gain_spread: float = 1.0) -> dict[str, tuple]:
     for column in GAINS:
         kind, centre, spread, low, high = DISTRIBUTION[column]
         if kind == "log":
+            ceiling = GAIN_CEILING * high
             low, high = centre * (low / centre) ** gain_spread, centre * (high / centre) ** gain_spread
+            high = min(high, ceiling)
         else:
             low, high = centre + (low - centre) * gain_spread, centre + (high - centre) * gain_spread
         out[column] = (kind, centre, spread * gain_spread, low, high)

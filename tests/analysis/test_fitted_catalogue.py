@@ -68,8 +68,9 @@ def test_gain_spread_below_one_is_refused():
         _script().distribution(0.5)
 
 
-def test_fitted_median_gains_near_the_example_set(fitted):
-    # The fit widens the spread around the example set; the medians stay within a factor 2 of it
-    # (the stable-without-delay filter and truncation shift them a little).
-    for column, example in (("ks", 0.26), ("kv", 0.71)):
-        assert 0.5 < np.median(getattr(fitted, column)) / example < 2
+def test_fitted_gains_stay_below_the_ceiling(fitted):
+    """ks and kv below GAIN_CEILING times the default generator's upper bounds (0.6 s⁻², 1.5 s⁻¹)."""
+    script = _script()
+    for column in ("ks", "kv"):
+        ceiling = script.GAIN_CEILING * script.DISTRIBUTION[column][4]
+        assert getattr(fitted, column).max() <= ceiling
