@@ -138,7 +138,7 @@ FULL_PLAN = ReproductionPlan(
     severity_anticipations=(0.0, 0.6),
 )
 
-#: A few seconds: 40 sets and coarse grids (for a first look and for tests).
+#: A few seconds: 20 sets and coarse grids (for a first look and for tests).
 QUICK_PLAN = ReproductionPlan(
     delays=(0.0, 0.1, 0.2, 0.3),
     delay_curve_anticipations=(0.0, 0.6),
@@ -146,7 +146,7 @@ QUICK_PLAN = ReproductionPlan(
     anticipations=(0.0, 0.6, 1.2, 2.0),
     severity_values=(-5.0, -2.5, 0.0),
     severity_anticipations=(0.0, 0.6),
-    n_sets=40,
+    n_sets=20,
 )
 
 

@@ -461,13 +461,13 @@ FULL_STUDY_PLAN = StudyPlan(
     surface_anticipations=_grid(2.0, 0.1),
 )
 
-#: Coarser grids and 40 sets: the same code paths in seconds.
+#: Coarser grids and 20 sets: the same code paths in seconds.
 QUICK_STUDY_PLAN = StudyPlan(
     grid_values=(0.0, 1.0, 3.0, 5.0),
     surface_delays=_grid(0.3, 0.1),
-    surface_anticipations=(0.0, 0.3, 0.6, 1.0, 2.0),
+    surface_anticipations=(0.0, 0.6, 2.0),
     needed_scan_step=0.1,
-    n_sets=40,
+    n_sets=20,
 )
 
 #: γ (1/s) of the 1/TTC distributions.

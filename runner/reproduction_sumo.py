@@ -94,7 +94,10 @@ def agreement_table(results: pd.DataFrame) -> pd.DataFrame:
     keys = [k for k in CELL_KEYS if k in results.columns]
     ok = results[results.status == "ok"]
     wide = ok.pivot_table(
-        index=["case_key", "param_set", *keys], columns="engine", values=["collision", "min_gap"], aggfunc="first"
+        index=["case_key", "param_set", *keys],
+        columns="engine",
+        values=["collision", "min_gap"],
+        aggfunc="first",
     )
     wide.columns = [f"{a}_{b}" for a, b in wide.columns]
     wide = wide.reset_index()
