@@ -45,7 +45,8 @@ class Claim:
     reason : str
         Why we may differ, in one line (shown when not every variant agrees).
     unit : str
-        ``p`` (probability), ``%`` (relative change), ``m``, ``s``, ``n`` (count).
+        ``p`` (probability), ``%`` (relative change), ``m``, ``s``, ``n`` (count),
+        ``per 334`` (a count rescaled to the study's 334 sets).
     responses : tuple of str or None
         The response labels the claim is read for (None: every response of the catalogue's grids).
     per_catalogue : bool
@@ -65,7 +66,7 @@ class Claim:
     def meets(self, value: float | None) -> bool | None:
         """Whether ``value`` meets :attr:`rule` (None for ``none`` or a missing value)."""
         kind, *args = self.rule.split(":")
-        if kind == "none" or value is None or not np.isfinite(value):
+        if kind == "none" or value is None or np.isnan(value):
             return None
         if kind == "near":
             tol, target = map(float, args)
@@ -80,12 +81,16 @@ class Claim:
 
 
 def _fmt(value: float | None, unit: str) -> str:
-    if value is None or not np.isfinite(value):
+    if value is None or np.isnan(value):
         return "n/a"
+    if np.isinf(value):
+        return "none"
     if unit == "%":
         return f"{100 * value:+.0f} %"
     if unit == "n":
         return f"{value:.0f}"
+    if unit == "per 334":
+        return f"{value:.0f} of 334"
     if unit in ("m", "s"):
         return f"{value:.2f} {unit}"
     return f"{value:.3f}"
@@ -154,7 +159,7 @@ def _high_risk(anticipation, what) -> Reader:
     def read(s, h, label):
         o = s["high_risk"][label][anticipation].outcome
         if what == "ttc":
-            return None if o.ttc is None else float(o.ttc)
+            return np.inf if o.ttc is None else float(o.ttc)
         return float(o.min_gap)
 
     return read
@@ -171,9 +176,12 @@ def _headline(delay, anticipation, column) -> Reader:
 
 
 def _census(which) -> Reader:
+    """Stable sets at θ = 0.3 s by method ``which``, as a count per 334 sets (the study's size)."""
+
     def read(s, h, label):
         c = s["census"]
-        return float({"spectral": c.stable_spectral, "lambertw": c.stable_lambertw}[which].sum())
+        stable = {"spectral": c.stable_spectral, "lambertw": c.stable_lambertw}[which]
+        return float(stable.sum() * 334 / stable.size)
 
     return read
 
@@ -522,7 +530,7 @@ def claims_table(studies: dict[str, dict], headlines: dict[str, pd.DataFrame]) -
             for label in labels:
                 value = claim.read(study, headline, label)
                 values.append((name, label, value))
-                met.append((f"{name} {_short(label)}", claim.meets(value)))
+                met.append((name if label == "all" else f"{name} {_short(label)}", claim.meets(value)))
                 cells.append(
                     _fmt(value, claim.unit)
                     if label == "all"

@@ -134,6 +134,13 @@ def _slug(label: str) -> str:
     return label.replace("max-braking u_b=", "ub").replace(" ", "")
 
 
+_LINEAR_LEFT_OUT = (
+    "Under the linear law 77 of the fitted catalogue's 334 sets brake to a standstill in the aggressive "
+    "cut-in at θ = 0.3 s, and the exact engine's event solver then took 107 s for that one cell "
+    "(0.4 s with max-braking): the whole study would take hours."
+)
+
+
 def _responses_for(name: str):
     """The responses run under catalogue ``name``.
 
@@ -338,9 +345,7 @@ def run(args: argparse.Namespace) -> int:
             "source": source,
             "n_sets": len(catalogue),
             "responses": [label for label, _ in responses],
-            "note": f"Left out: {', '.join(left_out)} ({_responses_for.__doc__.split(chr(10))[2].strip()} ...)."
-            if left_out
-            else "",
+            "note": f"Left out: {', '.join(left_out)}. {_LINEAR_LEFT_OUT}" if left_out else "",
         }
         since = time.monotonic()
         curves = collision_curves(base, catalogue, plan, progress, responses)
