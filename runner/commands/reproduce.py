@@ -280,22 +280,113 @@ def _write_study(folder, name, study, catalogue, dpi, plan) -> list[tuple[str, s
     return figures
 
 
+def _progress(started: float, message: str) -> None:
+    print(f"[{time.time() - started:6.1f} s] {message}", file=sys.stderr, flush=True)
+
+
+def _default_jobs() -> int:
+    from runner.batch import default_jobs
+
+    return default_jobs()
+
+
+def _analytic_part(task) -> dict:
+    """One catalogue's headline and study experiments, tables and figures written (a worker's job)."""
+    import functools
+
+    from analysis.figures_reproduction import anticipation_figure, delay_figure, severity_figure
+    from analysis.reproduction import RESPONSES, collision_curves, headline_table, severity_map
+    from analysis.study_experiments import run_study
+
+    name, full_catalogue, source, base, default_case, plan, study_plan, out, dpi, started = task
+    progress = functools.partial(_progress, started)
+    timings: dict[str, float] = {}
+
+    def timed(part: str, since: float) -> None:
+        timings[part] = time.monotonic() - since
+        progress(f"{part}: {timings[part]:.1f} s")
+
+    info, headlines, studies, figures = {}, {}, {}, {}
+    args_dpi = dpi
+    folder = out / name
+    folder.mkdir(exist_ok=True)
+    catalogue = full_catalogue
+    if plan.n_sets is not None and plan.n_sets < len(catalogue):
+        catalogue = catalogue.subset(slice(0, plan.n_sets))
+        source += f", first {plan.n_sets}"
+    responses = _responses_for(name)
+    left_out = [label for label, _ in RESPONSES if label not in dict(responses)]
+    info[name] = {
+        "source": source,
+        "n_sets": len(catalogue),
+        "responses": [label for label, _ in responses],
+        "note": f"Left out: {', '.join(left_out)}. {_LINEAR_LEFT_OUT}" if left_out else "",
+    }
+    since = time.monotonic()
+    curves = collision_curves(base, catalogue, plan, progress, responses)
+    headline = headline_table(curves)
+    severity = severity_map(base, catalogue, plan, progress, responses)
+    curves.to_csv(folder / "curves.csv", index=False)
+    headline.to_csv(folder / "headline.csv", index=False)
+    severity.to_csv(folder / "severity_map.csv", index=False)
+    what = f"{base.name} cut-in, {len(catalogue)} sets ({name})"
+    _save(
+        delay_figure(curves, plan.delay_curve_anticipations, what),
+        folder / "collision_vs_delay.png",
+        args_dpi,
+    )
+    _save(anticipation_figure(curves, plan.headline_delay, f"{what}, θ = {plan.headline_delay:g} s"),
+          folder / "collision_vs_anticipation.png", args_dpi)  # fmt: skip
+    _save(
+        severity_figure(severity, f"{what}, θ = {plan.headline_delay:g} s"),
+        folder / "severity_map.png",
+        args_dpi,
+    )
+    headlines[name] = headline
+    timed(f"{name}: headline (Figs. 6, 8, 11 views)", since)
+
+    part_times: dict[str, float] = {}
+    since = time.monotonic()
+    studies[name] = run_study(
+        base,
+        default_case,
+        catalogue,
+        study_plan,
+        responses,
+        RESPONSES[1],
+        progress,
+        part_times,
+        time.monotonic,
+    )
+    for part, seconds in part_times.items():
+        timings[f"{name}: {part}"] = seconds
+    figures[name] = [
+        ("headline: collision probability against θ", f"{name}/collision_vs_delay.png"),
+        ("headline: against φ at θ = 0.3 s", f"{name}/collision_vs_anticipation.png"),
+        *_write_study(folder, name, studies[name], catalogue, args_dpi, study_plan),
+    ]
+    timed(f"{name}: study experiments §3.1-§3.4 (with figures)", since)
+
+    return {
+        "info": info[name],
+        "headline": headlines[name],
+        "study": studies[name],
+        "figures": figures[name],
+        "timings": timings,
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``reproduce``."""
     # Imported here, not with the module, so that the command line starts fast.
     import pandas as pd
 
-    from analysis.figures_reproduction import anticipation_figure, delay_figure, severity_figure
     from analysis.reproduction import (
         FULL_PLAN,
         QUICK_PLAN,
-        RESPONSES,
-        collision_curves,
-        headline_table,
-        severity_map,
     )
     from analysis.study_claims import claims_table
-    from analysis.study_experiments import FULL_STUDY_PLAN, QUICK_STUDY_PLAN, run_study
+    from analysis.study_experiments import FULL_STUDY_PLAN, QUICK_STUDY_PLAN
     from runner.commands.common import UserError
     from runner.reproduction_report import report_markdown
     from runner.versions import software_versions
@@ -321,77 +412,47 @@ def run(args: argparse.Namespace) -> int:
         args.dpi = min(args.dpi, QUICK_DPI)
     out.mkdir(parents=True, exist_ok=True)
 
-    started = time.monotonic()
+    started = time.time()
+    clock_started = time.monotonic()
     timings: dict[str, float] = {}
 
     def progress(message: str) -> None:
-        print(f"[{time.monotonic() - started:6.1f} s] {message}", file=sys.stderr, flush=True)
+        _progress(started, message)
 
     def timed(part: str, since: float) -> None:
         timings[part] = time.monotonic() - since
         progress(f"{part}: {timings[part]:.1f} s")
 
     studies, headlines, sumo_tables, figures, info = {}, {}, {}, {}, {}
-    for name, (full_catalogue, source) in catalogues.items():
+    jobs = args.jobs or _default_jobs()
+    tasks = [
+        (name, catalogue, source, base, default_case, plan, study_plan, out, args.dpi, started)
+        for name, (catalogue, source) in catalogues.items()
+    ]
+    since = time.monotonic()
+    if jobs > 1 and len(tasks) > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        progress(f"analytic parts: {len(tasks)} catalogues in parallel ({min(jobs, len(tasks))} processes)")
+        with ProcessPoolExecutor(
+            min(jobs, len(tasks)), mp_context=multiprocessing.get_context("spawn")
+        ) as pool:
+            parts = list(pool.map(_analytic_part, tasks))
+    else:
+        parts = [_analytic_part(task) for task in tasks]
+    timed(
+        "analytic parts (wall, catalogues in parallel)" if jobs > 1 and len(tasks) > 1 else "analytic parts",
+        since,
+    )
+    for name, part in zip(catalogues, parts):
+        info[name], headlines[name], studies[name], figures[name] = (
+            part["info"], part["headline"], part["study"], part["figures"]
+        )  # fmt: skip
+        timings.update(part["timings"])
+    for name, (full_catalogue, _) in catalogues.items():
         folder = out / name
-        folder.mkdir(exist_ok=True)
-        catalogue = full_catalogue
-        if plan.n_sets is not None and plan.n_sets < len(catalogue):
-            catalogue = catalogue.subset(slice(0, plan.n_sets))
-            source += f", first {plan.n_sets}"
-        responses = _responses_for(name)
-        left_out = [label for label, _ in RESPONSES if label not in dict(responses)]
-        info[name] = {
-            "source": source,
-            "n_sets": len(catalogue),
-            "responses": [label for label, _ in responses],
-            "note": f"Left out: {', '.join(left_out)}. {_LINEAR_LEFT_OUT}" if left_out else "",
-        }
-        since = time.monotonic()
-        curves = collision_curves(base, catalogue, plan, progress, responses)
-        headline = headline_table(curves)
-        severity = severity_map(base, catalogue, plan, progress, responses)
-        curves.to_csv(folder / "curves.csv", index=False)
-        headline.to_csv(folder / "headline.csv", index=False)
-        severity.to_csv(folder / "severity_map.csv", index=False)
-        what = f"{base.name} cut-in, {len(catalogue)} sets ({name})"
-        _save(
-            delay_figure(curves, plan.delay_curve_anticipations, what),
-            folder / "collision_vs_delay.png",
-            args.dpi,
-        )
-        _save(anticipation_figure(curves, plan.headline_delay, f"{what}, θ = {plan.headline_delay:g} s"),
-              folder / "collision_vs_anticipation.png", args.dpi)  # fmt: skip
-        _save(
-            severity_figure(severity, f"{what}, θ = {plan.headline_delay:g} s"),
-            folder / "severity_map.png",
-            args.dpi,
-        )
-        headlines[name] = headline
-        timed(f"{name}: headline (Figs. 6, 8, 11 views)", since)
-
-        part_times: dict[str, float] = {}
-        since = time.monotonic()
-        studies[name] = run_study(
-            base,
-            default_case,
-            catalogue,
-            study_plan,
-            responses,
-            RESPONSES[1],
-            progress,
-            part_times,
-            time.monotonic,
-        )
-        for part, seconds in part_times.items():
-            timings[f"{name}: {part}"] = seconds
-        figures[name] = [
-            ("headline: collision probability against θ", f"{name}/collision_vs_delay.png"),
-            ("headline: against φ at θ = 0.3 s", f"{name}/collision_vs_anticipation.png"),
-            *_write_study(folder, name, studies[name], catalogue, args.dpi, study_plan),
-        ]
-        timed(f"{name}: study experiments §3.1-§3.4 (with figures)", since)
-
+        catalogue = full_catalogue if plan.n_sets is None else full_catalogue.subset(slice(0, plan.n_sets))
         sumo_tables[name] = pd.DataFrame()
         if not args.no_sumo:
             from runner.reproduction_sumo import agreement_table, run_sumo_cells
@@ -408,7 +469,7 @@ def run(args: argparse.Namespace) -> int:
     claims = claims_table(studies, headlines)
     claims.drop(columns="values").to_csv(out / "claims.csv", index=False)
     command = "cutin-acc reproduce --out DIR" + (" --quick" if args.quick else "")
-    total = time.monotonic() - started
+    total = time.monotonic() - clock_started
     timings["total"] = total
     (out / "REPORT.md").write_text(
         report_markdown(command, info, claims, sumo_tables, figures, timings, bool(args.quick)),

@@ -75,13 +75,15 @@ def test_every_file_is_written_and_the_summary_is_the_printed_one(reproduced):
 
 
 def test_timings_cover_every_part_and_add_up(reproduced):
-    """Each catalogue's parts are timed; the parts are disjoint, so their sum is at most the total."""
+    """Each catalogue's parts are timed; the catalogues' analytic parts run in parallel processes, so each
+    part (not their sum) is at most the total, and the SUMO parts and the parallel wall add up to at most it."""
     _, summary, _ = reproduced
     timings = summary["timings_s"]
     for catalogue in CATALOGUES:
         for part in ("headline", "study experiments", "SUMO cells"):
             assert any(k.startswith(f"{catalogue}: {part}") and v > 0 for k, v in timings.items()), part
-    outer = [v for k, v in timings.items() if re.match(r"\w+: (headline|study experiments|SUMO cells)", k)]
+    assert all(v <= timings["total"] + 1e-6 for v in timings.values())
+    outer = [v for k, v in timings.items() if k.startswith("analytic parts") or "SUMO cells" in k]
     assert sum(outer) <= timings["total"] + 1e-6
 
 
