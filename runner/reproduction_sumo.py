@@ -89,7 +89,8 @@ def agreement_table(results: pd.DataFrame) -> pd.DataFrame:
     pandas.DataFrame
         One row per cell (the swept inputs present): ``n_sets``, ``p_sumo``, ``p_analytic``,
         ``p_difference``, ``verdict_agreement`` (share of sets whose collision verdict is the
-        same in both engines), ``max_min_gap_difference_m``, ``n_failed``.
+        same in both engines, over the sets that ran in both), ``max_min_gap_difference_m``,
+        ``n_failed`` (runs of the cell that failed, either engine).
     """
     keys = [k for k in CELL_KEYS if k in results.columns]
     ok = results[results.status == "ok"]
@@ -101,6 +102,7 @@ def agreement_table(results: pd.DataFrame) -> pd.DataFrame:
     )
     wide.columns = [f"{a}_{b}" for a, b in wide.columns]
     wide = wide.reset_index()
+    failed = results[results.status != "ok"].groupby(keys).size()
     rows = []
     for cell, part in wide.groupby(keys, sort=True):
         cell = cell if isinstance(cell, tuple) else (cell,)
@@ -114,9 +116,7 @@ def agreement_table(results: pd.DataFrame) -> pd.DataFrame:
                 "p_difference": float(sumo.mean() - exact.mean()),
                 "verdict_agreement": float(np.mean(sumo.to_numpy() == exact.to_numpy())),
                 "max_min_gap_difference_m": float(np.max(np.abs(part.min_gap_sumo - part.min_gap_analytic))),
+                "n_failed": int(failed.get(cell if len(keys) > 1 else cell[0], 0)),
             }
         )
-    table = pd.DataFrame(rows)
-    failed = results[results.status != "ok"]
-    table["n_failed"] = len(failed)
-    return table
+    return pd.DataFrame(rows)
