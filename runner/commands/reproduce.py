@@ -495,6 +495,17 @@ def run(args: argparse.Namespace) -> int:
         return 0
     for name, headline in headlines.items():
         print(format_headline(headline, info[name]["n_sets"], info[name]["source"], base.name))
+        saturated = headline[headline.effective_anticipation_s < headline.anticipation_s - 1e-12]
+        for delay, phi, acting in (
+            saturated[["delay_s", "anticipation_s", "effective_anticipation_s"]]
+            .drop_duplicates()
+            .itertuples(index=False)
+        ):
+            print(
+                f"note: θ={delay:g} φ={phi:g} acts as φ={acting:g} s: the run starts at t={base.time.start:g} s "
+                "and a switch before the start acts at the start (to anticipate earlier, start earlier: "
+                "--set time.start=...; the initial deviations are those at the start)"
+            )
         print()
     print("timings:")
     for part, seconds in timings.items():
