@@ -188,7 +188,11 @@ def grid_figure(frame: pd.DataFrame, grid: str, response: str, title: str) -> Fi
     mine = frame[(frame.grid == grid) & (frame.response == response)]
     configurations = list(dict.fromkeys(zip(mine.delay_s, mine.anticipation_s)))
     fig, axes = plt.subplots(
-        2, len(configurations), figsize=(3.4 * len(configurations) + 1.2, 6.2), squeeze=False
+        2,
+        len(configurations),
+        figsize=(3.4 * len(configurations) + 1.2, 7.0),
+        squeeze=False,
+        layout="constrained",
     )
     who = "c" if grid == "cutin" else "l"
     images = [None, None]
@@ -198,6 +202,9 @@ def grid_figure(frame: pd.DataFrame, grid: str, response: str, title: str) -> Fi
             (("collision_probability", 0.0, "magma_r"), ("reduction_vs_no_anticipation", -1.0, "viridis"))
         ):
             ax = axes[i, j]
+            if i == 1 and a == 0:
+                ax.axis("off")  # no change to show: φ = 0 is the reference
+                continue
             table = cells.pivot(
                 index="speed_difference_mps", columns="spacing_deviation_m", values=column
             ).sort_index()
