@@ -90,10 +90,8 @@ def report_markdown(
         "The §3.3 grids' corners and one §3.4 slice (Δs_c = -10 m with the dip, θ = 0.3 s), max-braking "
         "u_b = -5 m/s², prediction accuracy 1, through the batch runner with both engines "
         "(`sumo/corners`, `sumo/slice`: batch results folders, `cutin-acc report` reads them). "
-        "Known defect: at φ = 1 s = -t_start (anticipation from the run's first step) SUMO's runs leave "
-        "the exact solution by metres (`cutin-acc compare aggressive --set sensing.anticipation=1.0`: "
-        "max spacing difference 27.7 m, against 0.30 m at φ = 0.9 s and 0.03 m at 1.1 s); the exact "
-        "engine is smooth there, so the φ = 1 s cell's SUMO number is not to be trusted.",
+        "Per cell: the two collision probabilities, the share of sets whose verdict agrees, the "
+        "largest minimum-gap difference and the failed SUMO runs.",
         "",
     ]
     for name, table in sumo.items():

@@ -138,13 +138,12 @@ def test_sumo_agreement_recomputed_from_the_batch_results(reproduced, catalogue)
         runs = cell[cell.engine == engine]
         assert len(runs) == 20
         assert row[f"p_{engine}"].item() == pytest.approx(runs.collision.mean())
-    # A verdict flips only within a step's error of 0, except at φ = -t_start = 1 s: there SUMO's
-    # anticipation acts from the run's very first step and its runs leave the exact solution by
-    # metres (also in a single `cutin-acc compare` run, reported in docs/reproduction.md as a SUMO-side
-    # defect for runner/simulation.py); that cell is checked to be reported, not to agree.
+    # A verdict flips only within a step's error of 0, also at φ = -t_start = 1 s, where the
+    # sensor's switch falls on the start sample (a SUMO-side defect there, 27.7 m from the exact
+    # solution, was fixed: tests/runner/test_compare.py::test_a_switch_on_the_start_sample_acts_there).
     onset = agreement["sensing.anticipation"] == 1.0
-    assert agreement[~onset].verdict_agreement.min() >= 0.8
     assert onset.any()
+    assert agreement.verdict_agreement.min() >= 0.8
     assert len(summary["sumo"][catalogue]) == len(agreement)
 
 
