@@ -33,6 +33,7 @@ from scipy.sparse.linalg import expm_multiply
 
 from acc_controller.catalogue import ParameterCatalogue
 from analysis.blas import single_blas_thread
+from analysis.chain_taylor import MAX_DELAY_S, TaylorUnfit, solve_taylor
 from analysis.model import feedback_rows, follower_matrices
 from analysis.tracks import Track
 
@@ -123,8 +124,15 @@ class ChainSolution:
         """``[p_f, v_f, a_f]`` at each of ``times``, shape ``(n, 3)``."""
         times = np.asarray(times, dtype=float)
         out = np.empty((times.size, 3))
-        for i, t in enumerate(times):
-            out[i] = self.follower(t)
+        if not all(hasattr(seg, "follower_at") for seg in self.segments):
+            for i, t in enumerate(times):
+                out[i] = self.follower(t)
+            return out
+        starts = np.array([seg.t_a for seg in self.segments[1:]])
+        which = np.searchsorted(starts, times, side="right")  # 0: the first segment
+        for i in np.unique(which):
+            sel = which == i
+            out[sel] = self.segments[i].follower_at(times[sel])
         return out
 
 
@@ -290,6 +298,20 @@ def solve_chain(
     if len(catalogue) != 1:
         raise ValueError(f"solve_chain takes one parameter set, got {len(catalogue)}")
     steps = MethodOfSteps(catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode)
+    if 0.0 < steps.theta <= MAX_DELAY_S:
+        try:
+            segments = solve_taylor(
+                steps,
+                t_end=t_end,
+                max_braking=max_braking,
+                snap=SNAP,
+                scan_step=EVENT_SCAN_STEP,
+                refine=_refine,
+                reverse_tol=REVERSE_TOLERANCE,
+            )
+            return ChainSolution(tuple(segments), t_start, t_end)
+        except TaylorUnfit:
+            steps = MethodOfSteps(catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode)
     b, k_f, w_row, theta = steps.b, steps.k_f, steps.w_row, steps.theta
 
     def demand(t: float) -> float:

@@ -291,21 +291,30 @@ def _scan_times(t_from: float, t_to: float) -> np.ndarray:
 
 
 class _ChainEvaluator:
-    """A :class:`ChainSolution` behind the evaluation interface of a group (M = G = 1)."""
+    """:class:`ChainSolution` objects behind the evaluation interface of a group (M = 1, G = their number).
 
-    def __init__(self, solution: ChainSolution):
-        self.solution = solution
-        self.superposition_end = solution.t_end
+    All share the horizon; element ``g`` is ``solutions[g]``.
+    """
+
+    def __init__(self, *solutions: ChainSolution):
+        self.solutions = solutions
+        self.solution = solutions[0]
+        self.superposition_end = self.solution.t_end
 
     def scan(self) -> tuple[np.ndarray, np.ndarray]:
         times = _scan_times(self.solution.t_start, self.solution.t_end)
-        return times, self.solution.follower_on(times)[None, None]
+        return times, self.follower_shared(times)
 
     def follower_shared(self, times: np.ndarray) -> np.ndarray:
-        return self.solution.follower_on(times)[None, None]
+        return np.stack([s.follower_on(times) for s in self.solutions])[None]
 
     def follower_flat(self, times: np.ndarray, m: np.ndarray, g: np.ndarray) -> np.ndarray:
-        return self.solution.follower_on(times)
+        times = np.asarray(times, dtype=float)
+        out = np.empty((times.size, 3))
+        for k in np.unique(g):
+            sel = g == k
+            out[sel] = self.solutions[k].follower_on(times[sel])
+        return out
 
 
 class _IntervalState:
@@ -540,14 +549,14 @@ def evaluate_catalogue(
             + catalogue.standstill[:, None]
         )
         c, t, m, tm, events = _gap_measures(solution, bank, spacing, group.length)
-        for mi, gi in zip(*np.nonzero(events)):
-            params = catalogue.subset(np.array([mi]))
-            chain = _solve_event_case(params, base, group, gi)
-            sub_bank = TrackBank.from_tracks([group.cutin[gi]])
-            out = _gap_measures(
-                _ChainEvaluator(chain), sub_bank, spacing[mi : mi + 1, gi : gi + 1], group.length
-            )
-            c[mi, gi], t[mi, gi], m[mi, gi], tm[mi, gi] = (o[0, 0] for o in out[:4])
+        mi, gi = np.nonzero(events)
+        if mi.size:  # the event cases, measured together
+            chains = [
+                _solve_event_case(catalogue.subset(np.array([a])), base, group, b) for a, b in zip(mi, gi)
+            ]
+            sub_bank = TrackBank.from_tracks([group.cutin[b] for b in gi])
+            out = _gap_measures(_ChainEvaluator(*chains), sub_bank, spacing[mi, gi][None], group.length)
+            c[mi, gi], t[mi, gi], m[mi, gi], tm[mi, gi] = (o[0] for o in out[:4])
         collision[:, idx], ttc[:, idx], min_gap[:, idx], t_min_gap[:, idx] = c, t, m, tm
         used_events[:, idx] = events
     return CatalogueOutcomes(collision, ttc, min_gap, t_min_gap, used_events)
