@@ -23,25 +23,37 @@ is the replay engine's own continuous gap (the follower's exact position
 against the cut-in vehicle's exact kinematics): its difference from the
 former is the position scheme's O(h) error, not the model's.
 
-What the replay does not model is flagged on the event (collision avoidance,
-jerk limits, SUMO's safe speed in hand-over zones, a second cut-in...): the
-error is reported on clean events and per flag kind.
+The network profile's collision avoidance is modelled when its stopping
+spacing is given (``avoidance_spacing``): the replay computes it as the
+plugin does (:func:`analysis.replay.replay`). What the replay does not model
+is flagged on the event (the jerk limit, SUMO's safe speed in hand-over
+zones, a second cut-in...): ``replay_modelled`` is true where the event has no
+flag but the laws the replay modelled (:data:`MODELLED_LAW_FLAGS`, plus
+``avoidance`` when it was given); the error is reported on clean events, on
+modelled ones and per flag kind.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import numpy as np
 import pandas as pd
 
 from acc_controller.catalogue import CATALOGUE_COLUMNS, ParameterCatalogue
+from acc_controller.controller import AccController
 from acc_controller.delay_line import delay_in_steps
 from acc_controller.validation import ParameterError
-from analysis.events import EventWindows
+from analysis.events import FLAGS, EventWindows
 from analysis.replay import replay
 
-__all__ = ["REPLAY_COLUMNS", "replay_events"]
+__all__ = ["REPLAY_COLUMNS", "MODELLED_LAW_FLAGS", "replay_events"]
+
+#: The controller's avoidance onset (m/s²): a needed deceleration weaker than this leaves the law alone.
+AVOIDANCE_ONSET = float(inspect.signature(AccController).parameters["avoidance_onset"].default)
+#: Flags of laws the replay always models (the demand bounds, the set-speed law).
+MODELLED_LAW_FLAGS = ("bound", "speed_control")
 
 #: Columns :func:`replay_events` returns.
 REPLAY_COLUMNS = (
@@ -50,6 +62,7 @@ REPLAY_COLUMNS = (
     "replay_t_min_gap",
     "replay_collision",
     "replay_min_gap_exact",
+    "replay_modelled",
 )
 
 _START = ("follower_speed", "follower_accel", "leader_spacing", "leader_speed_difference", "cutin_spacing")
@@ -64,6 +77,7 @@ def replay_events(
     max_braking: float | None = None,
     length: float = 3.0,
     substeps: int = 10,
+    avoidance_spacing: float | None = None,
 ) -> pd.DataFrame:
     """Replay every event that has a complete state at ``t^l``; :data:`REPLAY_COLUMNS` per event.
 
@@ -81,14 +95,19 @@ def replay_events(
         l' (m): gap = spacing - l', as in the events.
     substeps : int
         Sub-steps per step of :func:`analysis.replay.replay`.
+    avoidance_spacing : float, optional
+        The network profile's :attr:`~acc_controller.network_profile.NetworkProfile.avoidance_spacing`
+        (m): the replay models its collision avoidance (with the controller's onset,
+        :data:`AVOIDANCE_ONSET`); ``None``: not modelled (the study's law has none).
 
     Returns
     -------
     pandas.DataFrame
         ``replayed`` (False where the state at ``t^l`` is incomplete: no leader
         sensed, records missing), the replayed minimum gap over the samples where
-        the cut-in vehicle was sensed (m), its time after ``t0`` (s), and whether
-        the replayed gap closed there.
+        the cut-in vehicle was sensed (m), its time after ``t0`` (s), whether
+        the replayed gap closed there, and ``replay_modelled`` (replayed, and no
+        flag but those of the laws the replay modelled).
 
     Raises
     ------
@@ -123,6 +142,7 @@ def replay_events(
     out["replay_t_min_gap"] = np.nan
     out["replay_collision"] = False
     out["replay_min_gap_exact"] = np.nan
+    out["replay_modelled"] = False
     if len(events) == 0 or windows is None:
         return out
     h = windows.step
@@ -196,6 +216,9 @@ def replay_events(
         max_braking=max_braking,
         gap_from_step=np.full(rows.size, col0, dtype=np.int64),
         substeps=substeps,
+        avoidance_spacing=avoidance_spacing,
+        avoidance_onset=AVOIDANCE_ONSET,
+        avoidance_accel_reset=windows.roster_changed[rows, :n],
     )
     # SUMO's positions (Euler: x_k = x_{k-1} + v_k·h) of the replayed follower against the cut-in
     # vehicle where it was observed: the observed gap plus the integrated speed difference.
@@ -212,4 +235,7 @@ def replay_events(
     out.loc[idx, "replay_t_min_gap"] = (k - col0) * h
     out.loc[idx, "replay_collision"] = min_gap <= 0
     out.loc[idx, "replay_min_gap_exact"] = exact
+    modelled = MODELLED_LAW_FLAGS + (("avoidance",) if avoidance_spacing is not None else ())
+    others = [f"flag_{f}" for f in FLAGS if f not in modelled and f"flag_{f}" in ev]
+    out.loc[idx, "replay_modelled"] = ~ev[others].to_numpy(bool).any(axis=1) if others else True
     return out

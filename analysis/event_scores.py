@@ -242,6 +242,11 @@ def validation_summary(events: pd.DataFrame, *, threshold_probability: float = 0
         "counts": {
             "events": int(len(events)),
             "clean": int(clean.sum()),
+            **(
+                {"replay_modelled": int(events["replay_modelled"].sum())}
+                if "replay_modelled" in events
+                else {}
+            ),
             "flags": {f: int(v.sum()) for f, v in flags.items()},
             "cutin_state_source": events["cutin_state_source"].value_counts().to_dict()
             if len(events)
@@ -249,9 +254,12 @@ def validation_summary(events: pd.DataFrame, *, threshold_probability: float = 0
         }
     }
     if "replayed" in events:
-        unmodelled = np.column_stack([v for f, v in flags.items() if f not in REPLAY_MODELLED_FLAGS]).any(
-            axis=1
-        )
+        if "replay_modelled" in events:  # what the replay modelled for each event
+            unmodelled = ~events["replay_modelled"].to_numpy(bool)
+        else:
+            unmodelled = np.column_stack([v for f, v in flags.items() if f not in REPLAY_MODELLED_FLAGS]).any(
+                axis=1
+            )
         out["replay"] = {
             "clean": _replay_block(events[clean]),
             "modelled": _replay_block(events[~unmodelled]),

@@ -58,6 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
+from acc_controller.controller import avoidance_demand
 from acc_controller.delay_line import delay_in_steps
 from acc_controller.validation import ParameterError
 
@@ -165,6 +166,9 @@ def replay(
     max_braking: float | np.ndarray | None = None,
     gap_from_step: np.ndarray | None = None,
     substeps: int = 10,
+    avoidance_spacing: float | np.ndarray | None = None,
+    avoidance_onset: float = 0.2,
+    avoidance_accel_reset: np.ndarray | None = None,
 ) -> ReplayResult:
     """Replay E cut-in events of equal window length on a common step grid.
 
@@ -216,7 +220,21 @@ def replay(
         The minimum gap and the collision are sought over ``t >=
         gap_from_step·h`` (default ``switch_step``; e.g. the lane change).
     substeps : int
-        Sub-steps per step (``>= 2``); see the module notes.
+        Sub-steps per step (``>= 2``; even with ``avoidance_spacing``); see the module notes.
+    avoidance_spacing : float or ndarray, shape (E,), optional
+        The network profile's collision avoidance
+        (:func:`acc_controller.controller.avoidance_demand` of ``spacing -
+        avoidance_spacing``, m) as :class:`acc_controller.controller.AccController`
+        computes it: once per step from the delayed readings at the step's
+        midpoint (interpolated between samples), the target's acceleration
+        from two consecutive such readings of the same target, held over the
+        step; the demand is the smaller of it and the law, then bounded.
+        ``None`` (default): none.
+    avoidance_onset : float
+        A needed deceleration weaker than this (m/s², ``>= 0``) leaves the law alone.
+    avoidance_accel_reset : ndarray of bool, shape (E, n), optional
+        Steps on which the controller had no previous reading (its set of
+        vehicles changed): the target's acceleration estimate is 0 there.
 
     Returns
     -------
@@ -297,12 +315,23 @@ def replay(
         if not np.all(np.isfinite(arr)):
             raise ParameterError(f"{name} must be finite")
 
+    avoiding = avoidance_spacing is not None
+    if avoiding:
+        s_avoid = _per_event("avoidance_spacing", avoidance_spacing, n_e)
+        if substeps % 2:
+            raise ParameterError(f"substeps must be even with collision avoidance, got {substeps!r}")
+        reset = np.zeros((n_e, n), dtype=bool) if avoidance_accel_reset is None else avoidance_accel_reset
+        reset = np.asarray(reset, dtype=bool)
+        if reset.shape != (n_e, n):
+            raise ParameterError(f"avoidance_accel_reset must have shape ({n_e}, {n}), got {reset.shape}")
+
     # ---------------------------------------------------------------- grids
     q = int(substeps)
     delta = h / q
     big_j = steps_of_delay * q  # delay in sub-steps, (E,)
     n_sub = n * q
-    lead = int(big_j.max()) + 2  # sub-grid points before the window start held in the buffers
+    # sub-grid points before the window start held in the buffers (the avoidance reads one step more)
+    lead = int(big_j.max()) + 2 + (q if avoiding else 0)
     rows = np.arange(n_e)
     p_a, v_a = _kinematics(s_a0, v_a0, leader_accel, h, q)
     p_b, v_b = _kinematics(s_b0, v_b0, cutin_accel, h, q)
@@ -375,8 +404,21 @@ def replay(
     still_store = np.zeros((n_e, n_sub), dtype=bool)  # the follower stood still on the interval
     c_own = np.stack([-ks, w_speed, ka], axis=-1)  # the law's weights on [p_f, v_f, a_f]
     inv_lag = 1.0 / lag
+    avoid = None
+    if (
+        avoiding
+    ):  # the spacings the plugin reads: SUMO's Euler positions (x_k = x_{k-1} + v_k·h) on the samples
+        euler_a, euler_b = sa.copy(), sb.copy()
     for i in range(n_sub):
         on_b = i >= controller_switch  # (E,)
+        if avoiding and i % q == 0:
+            if i:
+                for euler, v in ((euler_a, va), (euler_b, vb)):
+                    euler[:, lead + i] = euler[:, lead + i - q] + h * (v[:, lead + i] - vf[:, lead + i])
+            avoid = _avoidance(
+                i // q, steps_of_delay, switch, lead, q, h, (euler_a, va, euler_b, vb, vf), s_avoid, lag,
+                avoidance_onset, reset[:, i // q],
+            )  # fmt: skip
         r = i - big_j  # the interval read θ earlier
         d_target, d_cruise = _delayed_laws(
             r, rows, lead, pf, vf, af, demand_store, still_store, inv_lag, c_own, kv, ks, l0, v_set_finite,
@@ -391,7 +433,7 @@ def replay(
             d_cruise = np.where(early[:, None], (cruise @ _CUBIC.T) * scale, d_cruise)
         if not any_cruise:
             d_cruise = zero_d
-        laws_d = (d_target, d_cruise)
+        laws_d = (d_target, d_cruise, avoid)
         mode_start = _mode(laws_d, 0.0, cruising, lo, hi, braking, on_b)
         mode_end = _mode(laws_d, delta, cruising, lo, hi, braking, on_b)
         d = _coefficients(mode_start, laws_d, lo, hi, u_b)
@@ -400,7 +442,7 @@ def replay(
         if change.any():  # the active law changes inside the interval: split it at the change
             e = np.flatnonzero(change)
             y_next[e] = _split_interval(
-                y[e], [dd[e] for dd in laws_d], mode_start[e], mode_end[e], cruising[e], lo[e], hi[e], u_b[e],
+                y[e], [None if dd is None else dd[e] for dd in laws_d], mode_start[e], mode_end[e], cruising[e], lo[e], hi[e], u_b[e],
                 lag[e], delta,
             )  # fmt: skip
         if stopped.any():  # a stopped follower restarts on an interval whose demand is positive at its start
@@ -468,8 +510,8 @@ def replay(
     )
 
 
-# Active laws of an interval.
-_TARGET, _CRUISE_LAW, _LOW, _HIGH, _BRAKE = range(5)
+# Active laws of an interval: the candidates of the minimum, then the constants (from _AVOID on).
+_TARGET, _CRUISE_LAW, _AVOID, _LOW, _HIGH, _BRAKE = range(6)
 
 
 def _poly(d: np.ndarray, s) -> np.ndarray:
@@ -477,12 +519,18 @@ def _poly(d: np.ndarray, s) -> np.ndarray:
     return d[:, 0] + s * (d[:, 1] + s * (d[:, 2] / 2.0 + s * d[:, 3] / 6.0))
 
 
+def _candidates(laws_d, s, cruising) -> np.ndarray:
+    """The candidate laws at offset ``s``: target, cruise (``inf`` without), avoidance (``inf`` without), ``(3, k)``."""
+    target, cruise = (_poly(d, s) for d in laws_d[:2])
+    avoid = np.full(target.shape, np.inf) if laws_d[2] is None else laws_d[2]
+    return np.stack([target, np.where(cruising, cruise, np.inf), avoid])
+
+
 def _mode(laws_d, s, cruising, lo, hi, braking: bool, on_b) -> np.ndarray:
     """The active law at offset ``s`` of the interval, per row: the clipped minimum of the candidates."""
-    target, cruise = (_poly(d, s) for d in laws_d)
-    use_cruise = cruising & (cruise < target)
-    raw = np.where(use_cruise, cruise, target)
-    mode = np.where(use_cruise, _CRUISE_LAW, _TARGET)
+    values = _candidates(laws_d, s, cruising)
+    mode = np.argmin(values, axis=0)  # a tie: the target law, then the cruise law
+    raw = values[mode, np.arange(mode.size)]
     mode = np.where(raw > hi, _HIGH, np.where(raw < lo, _LOW, mode))
     if braking:
         mode = np.where(on_b, _BRAKE, mode)
@@ -493,7 +541,9 @@ def _coefficients(mode, laws_d, lo, hi, u_b) -> np.ndarray:
     """The demand's ``[u, u', u'', u''']`` at the interval start under ``mode``, ``(k, 4)``."""
     d = np.where((mode == _CRUISE_LAW)[:, None], laws_d[1], laws_d[0])
     const = np.where(mode == _LOW, lo, np.where(mode == _HIGH, hi, u_b))
-    fixed = mode >= _LOW
+    if laws_d[2] is not None:
+        const = np.where(mode == _AVOID, laws_d[2], const)
+    fixed = mode >= _AVOID
     if fixed.any():
         d = d.copy()
         d[fixed] = 0.0
@@ -548,14 +598,17 @@ def _propagate_cubic(y: np.ndarray, d: np.ndarray, lag: np.ndarray, s: np.ndarra
 def _split_interval(y, laws_d, mode_start, mode_end, cruising, lo, hi, u_b, lag, delta) -> np.ndarray:
     """Rows whose active law changes inside the interval: the change located by bisection on the
     switching function (as in :mod:`analysis.bounded`), each part integrated exactly."""
-    target, cruise = laws_d
     bounds = {_LOW: lo, _HIGH: hi}
     start_bound = np.isin(mode_start, list(bounds))
+    rows = np.arange(y.shape[0])
+    # one candidate against the other (the target law against the cruise law where a bound is involved)
+    first_law = np.where(mode_start <= _AVOID, mode_start, _TARGET)
+    second_law = np.where(mode_end <= _AVOID, mode_end, _CRUISE_LAW)
 
     def switching(s: np.ndarray) -> np.ndarray:
-        pt, pc = _poly(target, s), _poly(cruise, s)
-        raw = np.where(cruising, np.minimum(pt, pc), pt)
-        out = pt - pc  # target law against cruise law
+        values = _candidates(laws_d, s, cruising)
+        raw = values.min(axis=0)
+        out = values[first_law, rows] - values[second_law, rows]
         for mode, bound in bounds.items():
             at_bound = (mode_start == mode) | ((mode_end == mode) & ~start_bound)
             out = np.where(at_bound, raw - bound, out)
@@ -618,6 +671,38 @@ def _delayed_laws(
     target = own + np.stack([ks * p + kv * v - ks * l0, ks * v + kv * a, ks * a, np.zeros_like(a)], axis=-1)
     cruise = -kv[:, None] * np.stack([y0[:, 1] - v_set, y1[:, 1], y2[:, 1], y3[:, 1]], axis=-1)
     return target, cruise
+
+
+def _avoidance(k, j, switch, lead, q, h, buffers, s_avoid, lag, onset, reset) -> np.ndarray:
+    """The collision-avoidance demand held over step ``k`` (m/s², ``inf`` where it does not act), ``(E,)``.
+
+    As :meth:`acc_controller.controller.AccController.step` computes it: the
+    delayed readings at ``t_k + h/2 - θ``, between the samples ``k - j`` (whose
+    target the controller acts on) and ``k - j + 1`` (the older sample alone
+    where the newer one already senses another vehicle); the target's
+    acceleration from this and the previous step's reading of the same target.
+    The spacings in ``buffers`` are the ones the plugin reads (SUMO's Euler
+    positions) on the samples: the demand is sensitive to them near its onset.
+    """
+    sa, va, sb, vb, vf = buffers
+    rows = np.arange(j.size)
+
+    def reading(step):
+        m = step - j  # the held sample
+        on_b = m >= switch
+        split = (m + 1 >= switch) & ~on_b  # the newer sample is of the cut-in vehicle already
+        older, newer = lead + m * q, lead + (m + 1) * q
+        newer = np.where(split, older, newer)
+        spacing, speed = (np.where(on_b, b[rows, older] + b[rows, newer], a[rows, older] + a[rows, newer]) / 2.0
+                          for a, b in ((sa, sb), (va, vb)))  # fmt: skip
+        return spacing, speed, (vf[rows, older] + vf[rows, newer]) / 2.0, on_b
+
+    spacing, target_speed, speed, on_b = reading(k)
+    _, last_speed, _, last_on_b = reading(k - 1)
+    accel = np.where((on_b == last_on_b) & ~reset, (target_speed - last_speed) / h, 0.0)
+    need = avoidance_demand(spacing - s_avoid, speed, target_speed, accel, lag)
+    acts = ((speed > target_speed) | (accel < 0)) & (need <= -onset)
+    return np.where(acts, need, np.inf)
 
 
 def _lagrange_cubic(times: np.ndarray, samples: np.ndarray, at: np.ndarray) -> np.ndarray:

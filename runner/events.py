@@ -290,6 +290,8 @@ def analyse_run(
     profile = summary.get("network_profile")
     length = float(profile["reference_length"]) if profile else 3.0
     bounds = (float(profile["min_accel"]), float(profile["max_accel"])) if profile else (-math.inf, math.inf)
+    # the profile's collision avoidance, modelled by the replay (its stopping spacing stop_gap + l')
+    avoidance = float(profile["stop_gap"]) + length if profile and "stop_gap" in profile else None
     if params is None:
         params = follower_parameters(summary, pd.unique(states["vehicle"]) if len(states) else [])
     events, windows = extract_events(
@@ -316,6 +318,7 @@ def analyse_run(
             demand_bounds=bounds,
             max_braking=replay_braking,
             length=length,
+            avoidance_spacing=avoidance,
         )
     except ParameterError as exc:  # θ = 0 or off the grid: the replay needs a whole number of steps
         notes.append(f"no replay: {exc}")
@@ -340,8 +343,10 @@ def analyse_run(
         table = table.join(sumo_ssm_columns(events, ssm, settings.horizon))
     if profile:
         notes.append(
-            "network profile: the replay models the demand bounds and the set speed, not collision "
-            "avoidance, the jerk limit nor SUMO's safe speed in hand-over zones (flags avoidance, road)"
+            "network profile: the replay models the demand bounds, the set speed"
+            + (" and the collision avoidance" if avoidance is not None else ", not the collision avoidance")
+            + ", not the jerk limit nor SUMO's safe speed in hand-over zones; replay.modelled holds the "
+            "events whose only flags are laws the replay models"
         )
     else:
         notes.append(
@@ -511,6 +516,8 @@ def _sweep_run(task: dict) -> tuple[dict, EventAnalysis]:
             "reference_length": profile.reference_length,
             "min_accel": profile.min_accel,
             "max_accel": profile.max_accel,
+            "stop_gap": profile.stop_gap,
+            "jerk_limit": profile.jerk_limit,
         },
         "seed": task["seed"],
         "end_time": result.end_time - session_step_of(task["sumo_args"]),
