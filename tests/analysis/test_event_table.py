@@ -126,6 +126,7 @@ def test_a_farther_new_vehicle_is_no_cutin():
         (lambda s: s[s.time >= 1.5], "truncated"),  # the delay line's 1 s history before t^l is missing
         (lambda s: s.assign(lane=np.where(s.time >= 5.0, "e_1", "e_0")), "follower_left"),
         (lambda s: s.assign(target=np.where(s.time >= 5.0, "", s.target)), "cutin_left"),
+        (lambda s: s.assign(law=np.where(s.time.between(3.5, 3.6), "takeover", "gap")), "other_law"),
     ],
 )
 def test_flags_name_what_breaks_the_studys_assumptions(change, flag):
@@ -135,6 +136,15 @@ def test_flags_name_what_breaks_the_studys_assumptions(change, flag):
     raised = [f for f in FLAGS if ev[f"flag_{f}"][0]]
     assert raised == [flag]
     assert not ev.clean[0]
+
+
+def test_roster_changes_mark_the_steps_a_vehicle_enters_or_leaves():
+    """A second controlled vehicle recorded over [4.0, 6.0] s: the steps at 4.0 s and 6.1 s change the roster."""
+    t = np.round(np.arange(4.0, 6.0 + 1e-9, H), 1)
+    other = follower_states(t, vehicle="g", lane="e_2", target="x")
+    _, win = extract_events(pd.concat([simple_cutin(), other]), params("f", "g"), windows=True)
+    window_times = np.round(2.0 + H * np.arange(win.roster_changed.shape[1]), 1)
+    assert window_times[win.roster_changed[0]].tolist() == [4.0, 6.1]
 
 
 def test_a_second_cutin_ends_the_first_and_flags_it():

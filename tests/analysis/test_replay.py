@@ -198,3 +198,65 @@ def test_no_cutin_switch_leaves_the_original_target_in_control():
     assert np.abs(out.follower[0, :, 2]).max() < 1e-9
     assert out.min_gap[0] == pytest.approx(s_eq + 50.0 - LENGTH, abs=1e-9)
     assert not out.collision[0] and math.isnan(out.ttc[0])
+
+
+def _plugin_closed_loop(n_steps: int, h: float, avoidance: bool):
+    """The plugin's controller (:class:`AccController`, network-profile bounds) behind a braking vehicle.
+
+    Euler positions as SUMO's (``x_k = x_{k-1} + v_k·h``); the target drives at 14 m/s, 45 m
+    ahead of a follower at 22 m/s, and brakes at -3 m/s² from 1 s to 3.5 s.
+    """
+    from acc_controller.controller import AccController, SensorReadings
+    from acc_controller.parameters import EXAMPLE_CONTROLLER, SensingParams
+
+    ctl = AccController(
+        h, SensingParams(delay=0.3), demand_bounds=(-3.5, 2.0), avoidance_spacing=5.0 if avoidance else None
+    )
+    ctl.add(np.array([22.0]), EXAMPLE_CONTROLLER)
+    accel = np.where(
+        (np.arange(n_steps) * h >= 1.0 - 1e-9) & (np.arange(n_steps) * h < 3.5 - 1e-9), -3.0, 0.0
+    )
+    x_t, v_t, x_f, v_f = 45.0, 14.0, 0.0, 22.0
+    speeds, spacings, avoided = [v_f], [x_t - x_f], False
+    for k in range(n_steps):
+        readings = SensorReadings(
+            np.array([x_t - x_f]),
+            np.array([v_t]),
+            np.array([0], dtype=np.int64),
+            np.array([0], dtype=np.int64),
+        )
+        v_f = float(ctl.step(readings)[0])
+        avoided |= bool(ctl.avoiding[0])
+        v_t = max(v_t + accel[k] * h, 0.0)
+        x_t, x_f = x_t + v_t * h, x_f + v_f * h
+        speeds.append(v_f)
+        spacings.append(x_t - x_f)
+    return np.array(speeds), np.array(spacings), accel, avoided
+
+
+@pytest.mark.parametrize("avoidance", [True, False])
+def test_replay_with_collision_avoidance_reproduces_the_plugins_controller(avoidance):
+    """Reference: the plugin's own controller (discrete, midpoint hold, its avoidance term) stepped
+    in a closed loop with SUMO's Euler positions. The replay, given the same law, gives its follower
+    speeds to 0.05 m/s and its minimum gap (Euler positions, as event_replay compares) to 0.1 m (what
+    is left: the gap law's continuous spacing against the controller's Euler one, O(h)); without the
+    avoidance term it misses by metres."""
+    from acc_controller.parameters import EXAMPLE_CONTROLLER
+
+    h, n = 0.1, 60
+    speeds, spacings, accel, avoided = _plugin_closed_loop(n, h, avoidance)
+    assert avoided == avoidance
+    sets = ParameterCatalogue.from_params(EXAMPLE_CONTROLLER)
+    history = np.tile([45.0, 14.0, 22.0, 0.0], (1, 12, 1))  # the controller's primed (constant) readings
+    common = dict(cutin_length=3.0, history=history, demand_bounds=(-3.5, 2.0))
+    kinematic_accel = np.diff(np.concatenate([[14.0], np.maximum(14.0 + np.cumsum(accel * h), 0.0)])) / h
+    args = (sets, 0.3, h, [22.0], 0.0, 45.0, 14.0, kinematic_accel[None], 45.0, 14.0, kinematic_accel[None])
+    modelled = replay(*args, np.array([0]), **common, avoidance_spacing=5.0 if avoidance else None)
+    np.testing.assert_allclose(modelled.follower[0, :, 1], speeds, rtol=0, atol=0.05)
+    euler_gap = (
+        spacings - 3.0 + h * np.cumsum(np.concatenate([[0.0], speeds[1:] - modelled.follower[0, 1:, 1]]))
+    )
+    assert abs(euler_gap.min() - (spacings - 3.0).min()) < 0.1
+    if avoidance:
+        unmodelled = replay(*args, np.array([0]), **common)
+        assert abs(unmodelled.min_gap[0] - (spacings - 3.0).min()) > 1.0
