@@ -51,6 +51,7 @@ from typing import Any, Protocol
 import pandas as pd
 
 from analysis.outcome import finite_or_none
+from runner.batch_plug import PLUG_ENGINE, plug_chunk
 from runner.batch_store import ResultsFolder, results_schema
 from runner.batch_tasks import (
     RunRequest,
@@ -86,6 +87,7 @@ logger = logging.getLogger(__name__)
 DEFAULT_TASKS: dict[str, Callable[[list[RunRequest]], list[dict]]] = {
     "analytic": analytic_chunk,
     "sumo": sumo_packed_chunk,
+    PLUG_ENGINE: plug_chunk,
 }
 #: The SUMO task with ``packing=False``: one simulation per run.
 UNPACKED_SUMO_TASK = sumo_chunk
@@ -94,7 +96,7 @@ UNPACKED_SUMO_TASK = sumo_chunk
 #: the load. One packed simulation could hold 256 cut-ins, but 100 per
 #: simulation was measured faster per run (2.25 against 2.37 ms with 200;
 #: ``python benchmarks/batch.py --modes packed [--pack-size 200]``).
-DEFAULT_CHUNK_SIZES = {"analytic": 2000, "sumo": 100}
+DEFAULT_CHUNK_SIZES = {"analytic": 2000, "sumo": 100, PLUG_ENGINE: 1}
 #: Largest SUMO chunk without packing (little is lost when a worker dies).
 UNPACKED_SUMO_CHUNK = 25
 #: A run that took its worker process down this many times, running alone, is recorded as failed.
@@ -429,6 +431,19 @@ class _Writer:
 # --------------------------------------------------------------------------- driver
 
 
+def _runs_of(spec) -> Iterator[RunSpec]:
+    """The runs of a sweep file's spec, or of a spec that expands itself (:class:`runner.batch_plug.PlugSweep`)."""
+    return spec.runs() if hasattr(spec, "runs") else iter_runs(spec)
+
+
+def _fingerprint_of(spec) -> str:
+    return spec.fingerprint() if hasattr(spec, "fingerprint") else spec_fingerprint(spec)
+
+
+def _input_columns_of(spec) -> list[tuple[str, str]]:
+    return spec.input_columns() if hasattr(spec, "input_columns") else input_columns(spec)
+
+
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
@@ -441,7 +456,9 @@ def _prepare_manifest(folder: ResultsFolder, spec: SweepSpec, fingerprint: str, 
                 "or choose another --out"
             )
         manifest = folder.read_manifest()
-        if manifest.get("fingerprint") == spec_fingerprint(spec, normalise_numbers=False):
+        if not hasattr(spec, "fingerprint") and manifest.get("fingerprint") == spec_fingerprint(
+            spec, normalise_numbers=False
+        ):
             manifest["fingerprint"] = fingerprint  # a folder of cutin-acc <= 0.2.0: same sweep, older key
         if manifest.get("fingerprint") != fingerprint:
             raise BatchError(
@@ -453,7 +470,7 @@ def _prepare_manifest(folder: ResultsFolder, spec: SweepSpec, fingerprint: str, 
         return manifest
     if folder.root.exists() and any(folder.root.iterdir()):
         raise BatchError(f"{folder.root} is not empty and holds no batch results; choose another --out")
-    columns = input_columns(spec)
+    columns = _input_columns_of(spec)
     return {
         "format": _MANIFEST_FORMAT,
         "fingerprint": fingerprint,
@@ -573,9 +590,9 @@ def run_batch(
     tasks = {**defaults, **(tasks or {})}
     limits.update(chunk_sizes or {})
     started = time.monotonic()
-    runs = iter_runs(spec)  # validates every combination before the folder is touched
+    runs = _runs_of(spec)  # validates every combination before the folder is touched
     folder = ResultsFolder(out_dir)
-    fingerprint = spec_fingerprint(spec)
+    fingerprint = _fingerprint_of(spec)
     manifest = _prepare_manifest(folder, spec, fingerprint, resume)
     done = folder.finished_keys() if folder.exists() else set()
     n_todo = spec.n_runs - len(done)
@@ -602,7 +619,7 @@ def run_batch(
     folder.write_manifest(manifest)
     writer = _Writer(
         folder,
-        results_schema(input_columns(spec)),
+        results_schema(_input_columns_of(spec)),
         len(manifest["sessions"]) - 1,
         flush_interval_s,
         max_part_rows,

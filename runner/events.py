@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -542,44 +542,40 @@ def sweep_events(
     sumo_args=("--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"),
     settings: EventSettings | None = None,
     jobs: int = 1,
+    out: str | Path | None = None,
+    scheduler=None,
+    resume: bool = False,
 ) -> EventAnalysis:
     """Plug runs over penetration × delay × anticipation × seed (network profile, example controller), events pooled.
 
-    Each run is one ``run_plugged`` in its own worker process (``jobs`` at a time;
-    ``jobs=1`` runs them here, one after the other); its events get the columns
-    ``penetration``, ``delay``, ``anticipation``, ``seed`` and one pooled validation
-    is made (:func:`pool_analyses`). Not the batch runner yet: no resume, no Dask.
+    The runs go through the batch runner (:func:`runner.batch.run_batch` with a
+    :class:`runner.batch_plug.PlugSweep`): ``jobs`` local worker processes, or a
+    Dask ``scheduler`` (an address or a ``distributed.Client``); into the results
+    folder ``out`` (a temporary one when ``None``), which ``resume=True``
+    continues. The events get the columns ``penetration``, ``delay``,
+    ``anticipation``, ``seed`` (and the run's ``key``); one pooled validation
+    (:func:`runner.batch_plug.pooled_events`).
 
     Raises
     ------
     ParameterError
         An empty axis or ``jobs < 1``.
+    runner.batch.BatchError
+        ``out`` holds other results, the scheduler is unreachable, ...
     """
-    from concurrent.futures import ProcessPoolExecutor
-    from itertools import product
-    from multiprocessing import get_context
+    import tempfile
+    from contextlib import nullcontext
 
-    axes = {"penetration": penetration, "delay": delay, "anticipation": anticipation, "seed": seeds}
-    for name, values in axes.items():
-        if len(tuple(values)) == 0:
-            raise ParameterError(f"sweep axis {name} is empty")
+    from runner.batch import run_batch
+    from runner.batch_plug import PlugSweep, pooled_events
+
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ParameterError(f"jobs must be an integer >= 1, got {jobs!r}")
     settings = EventSettings() if settings is None else settings
-    tasks = [
-        {"config": str(config), "penetration": float(p), "delay": float(d), "anticipation": float(a),
-         "seed": int(s), "end": end, "sumo_args": list(sumo_args), "settings": settings}
-        for p, d, a, s in product(*(tuple(v) for v in axes.values()))
-    ]  # fmt: skip
-    if jobs == 1:
-        done = [_sweep_run(t) for t in tasks]
-    else:
-        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), max_tasks_per_child=1) as pool:
-            done = list(pool.map(_sweep_run, tasks))
-    names = [
-        f"p={t['penetration']:g} θ={t['delay']:g} φ={t['anticipation']:g} seed={t['seed']}" for t, _ in done
-    ]
-    for task, analysis in done:
-        for key in axes:
-            analysis.events.insert(0, key, task["seed" if key == "seed" else key])
-    return pool_analyses([a for _, a in done], names)
+    spec = PlugSweep(config, tuple(penetration), tuple(delay), tuple(anticipation), tuple(seeds), end,
+                     tuple(sumo_args), asdict(settings))  # fmt: skip
+    with tempfile.TemporaryDirectory() if out is None else nullcontext(out) as folder:
+        run_batch(
+            spec, folder, jobs=None if scheduler is not None else jobs, scheduler=scheduler, resume=resume
+        )
+        return pooled_events(folder)

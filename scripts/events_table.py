@@ -5,7 +5,7 @@ SUMO's shipped ``tools/game/ramp.sumocfg`` and the generated corridor
 ACC (the example controller), θ = 0.3 s, 600 simulated seconds, step 0.1 s, physical-overlap
 collisions; the network profile (``cutin-acc plug``'s default) and the study's law
 (``--profile study``). Per run: events, clean events, flags, the replay's minimum-gap
-error (clean and all), the predictive scores, the accepted gap; whether a second run
+error (clean, modelled: no flag but the laws the replay models, and all), the predictive scores, the accepted gap; whether a second run
 with the same seed gives identical events; the time each part takes.
 
     python scripts/events_table.py [--quick]
@@ -87,7 +87,7 @@ def main() -> None:
                 print(json.dumps({k: v[k] for k in ("counts", "replay", "predictive", "sumo_ssm", "distributions")},
                                  default=str, indent=1)[:20000], flush=True)  # fmt: skip
     print("| network | profile | events | clean | replay clean: n, median / 95 % / max (m), ≤ 0.3 m | "
-          "replay modelled: n, max (m) | replay all: median / 95 % / max (m), ≤ 0.3 m | conflicts / collisions | own set: precision / recall | "
+          "replay modelled: n, median / 95 % / max (m), ≤ 0.3 m | replay all: median / 95 % / max (m), ≤ 0.3 m | conflicts / collisions | own set: precision / recall | "
           "P ≥ 0.5: precision / recall | ROC AUC (P) | Spearman | SUMO SSM: logged, TTC<1.5 precision / recall | "
           "accepted gap median (m) | same seed |")  # fmt: skip
     print("|" + "---|" * 15)
@@ -102,7 +102,7 @@ def main() -> None:
         own, cat = p["own_set_collision_vs_conflict"], p.get("catalogue_vs_conflict", {})
         print(f"| {label} | {pname} | {v['counts']['events']} | {v['counts']['clean']} | "
               f"{rc['n']}, {f(rc['median'])} / {f(rc['p95'])} / {f(rc['max'])}, {f(rc['share_within_0.3_m'], 2)} | "
-              f"{rm['n']}, {f(rm['max'])} | "
+              f"{rm['n']}, {f(rm['median'])} / {f(rm['p95'])} / {f(rm['max'])}, {f(rm['share_within_0.3_m'], 2)} | "
               f"{f(ra['median'])} / {f(ra['p95'])} / {f(ra['max'])}, {f(ra['share_within_0.3_m'], 2)} | "
               f"{p['observed_conflicts']} / {p['observed_collisions']} | {f(own['precision'], 2)} / {f(own['recall'], 2)} | "
               f"{f(cat.get('precision'), 2)} / {f(cat.get('recall'), 2)} | {f(p.get('roc_auc_probability_vs_conflict'))} | "

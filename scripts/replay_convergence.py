@@ -3,8 +3,9 @@
 SUMO's shipped ``ramp.sumocfg``, 30 % of the passenger cars on the ACC (example controller,
 seed 1), θ = 0.3 s, 400 simulated seconds, at steps 0.1, 0.05 and 0.02 s, with the study's law
 (``--profile study``, whose events the replay models) and with the network profile. Per step:
-events, the events the replay models (flags it models only: bound, speed control), and the
-minimum-gap error |replay − observed| of those (median, max); the observed order between
+events, the events the replay models (``replay_modelled``: no flag but the laws the replay
+models: bound, speed control, and with the network profile its collision avoidance), and the
+minimum-gap error |replay − observed| of those (median, 95 %, max, share within 0.3 m); the observed order between
 consecutive steps from the medians, log(e₁/e₂)/log(h₁/h₂). The traffic differs from step to
 step (SUMO's own models change with it), so each step has its own events.
 
@@ -37,7 +38,8 @@ def main() -> None:
     args = parser.parse_args()
     sensing, response = SensingParams(delay=0.3), ResponseParams()
     print(
-        "| profile | step (s) | events | modelled | replay error median / max (m) | observed order (medians) |"
+        "| profile | step (s) | events | modelled | replay error median / 95 % / max (m), ≤ 0.3 m "
+        "| observed order (medians) |"
     )
     print("|---|---|---|---|---|---|")
     for pname, profile in (("study", None), ("network", NetworkProfile())):
@@ -72,8 +74,12 @@ def main() -> None:
             order = "-"
             if previous is not None and median and previous[1]:
                 order = f"{math.log(previous[1] / median) / math.log(previous[0] / step):.2f}"
-            cells = (pname, step, v["counts"]["events"], modelled["n"],
-                     "-" if median is None else f"{median:.4f} / {worst:.4f}", order)  # fmt: skip
+            spread = (
+                "-"
+                if median is None
+                else f"{median:.4f} / {modelled['p95']:.4f} / {worst:.4f}, {modelled['share_within_0.3_m']:.2f}"
+            )
+            cells = (pname, step, v["counts"]["events"], modelled["n"], spread, order)
             print("| " + " | ".join(str(c) for c in cells) + " |", flush=True)
             previous = (step, median)
 

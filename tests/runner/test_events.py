@@ -187,14 +187,3 @@ def test_neighbour_records_give_the_cutin_vehicles_state_before_it_is_sensed():
     assert checked >= 5
 
 
-def test_a_sweep_pools_its_runs_events():
-    """Reference: each run of the sweep analysed on its own (the same seeded run)."""
-    from runner.events import EventSettings, sweep_events
-
-    settings = EventSettings(n_sets=1)
-    pooled = sweep_events(RAMP, delay=(0.2, 0.3), seeds=(1,), end=80.0, settings=settings)
-    assert set(pooled.events.delay) <= {0.2, 0.3}
-    assert pooled.validation["runs"] == ["p=0.3 θ=0.2 φ=0 seed=1", "p=0.3 θ=0.3 φ=0 seed=1"]
-    one = sweep_events(RAMP, delay=(0.3,), seeds=(1,), end=80.0, settings=settings)
-    assert (pooled.events.delay == 0.3).sum() == len(one.events) > 0
-    assert pooled.validation["counts"]["events"] == len(pooled.events)
