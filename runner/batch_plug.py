@@ -220,3 +220,84 @@ def pooled_events(out_dir: str | Path):
     ]
     validation["failed_runs"] = int((results["status"] == "failed").sum())
     return EventAnalysis(events.reset_index(drop=True), None, validation)
+
+
+#: Keys of a plug sweep file's ``[plug]`` table, of its ``[plug.axes]`` and ``[plug.events]``.
+PLUG_KEYS = ("config", "end", "sumo_args", "axes", "events")
+PLUG_AXES_KEYS = ("penetration", "delay", "anticipation", "seeds")
+
+
+def load_plug_sweep(path: str | Path) -> PlugSweep | None:
+    """A plug sweep file (a TOML file with a ``[plug]`` table), or ``None`` for another sweep file.
+
+    ::
+
+        name = "ramp"
+        [plug]
+        config = "ramp.sumocfg"            # relative to this file's folder first
+        end = 600                           # simulated seconds (default: the configuration's)
+        sumo_args = ["--step-length", "0.1"]
+        [plug.axes]
+        penetration = [0.1, 0.3]
+        delay = [0.3]
+        anticipation = [0.0]
+        seeds = [1, 2]
+        [plug.events]                       # runner.events.EventSettings
+        n_sets = 20
+
+    Raises
+    ------
+    acc_controller.validation.ParameterError
+        One line naming the file and the key.
+    """
+    try:  # Python >= 3.11
+        import tomllib
+    except ModuleNotFoundError:  # pragma: no cover - Python 3.10
+        import tomli as tomllib
+
+    from acc_controller.validation import ParameterError
+    from runner.events import EventSettings
+
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError):
+        return None  # not ours: the sweep-file loader reports it
+    if "plug" not in data:
+        return None
+    plug = data["plug"]
+    where = f"{path}: plug"
+    if not isinstance(plug, dict) or (unknown := sorted(set(plug) - set(PLUG_KEYS))):
+        raise ParameterError(f"{where}: unknown keys {unknown}; expected {', '.join(PLUG_KEYS)}")
+    if "config" not in plug:
+        raise ParameterError(f"{where}.config is missing (the SUMO configuration)")
+    config = Path(plug["config"])
+    if not config.is_absolute() and (path.parent / config).exists():
+        config = path.parent / config
+    if not config.is_file():
+        raise ParameterError(f"{where}.config: no file {plug['config']!r}")
+    axes = plug.get("axes", {})
+    if not isinstance(axes, dict) or (unknown := sorted(set(axes) - set(PLUG_AXES_KEYS))):
+        raise ParameterError(f"{where}.axes: unknown keys {unknown}; expected {', '.join(PLUG_AXES_KEYS)}")
+    for key, values in axes.items():
+        if not (isinstance(values, list) and all(isinstance(v, (int, float)) for v in values)):
+            raise ParameterError(f"{where}.axes.{key} must be a list of numbers, got {values!r}")
+    events = plug.get("events", {})
+    try:
+        EventSettings(**events)
+    except TypeError as exc:
+        raise ParameterError(f"{where}.events: {exc}") from None
+    sumo_args = plug.get("sumo_args", list(DEFAULT_PLUG_SUMO_ARGS))
+    if not (isinstance(sumo_args, list) and all(isinstance(a, str) for a in sumo_args)):
+        raise ParameterError(f"{where}.sumo_args must be a list of strings, got {sumo_args!r}")
+    end = plug.get("end")
+    if end is not None and not isinstance(end, (int, float)):
+        raise ParameterError(f"{where}.end must be a number of seconds, got {end!r}")
+    return PlugSweep(
+        config,
+        **{k: tuple(v) for k, v in axes.items()},
+        end=None if end is None else float(end),
+        sumo_args=tuple(sumo_args),
+        settings=events,
+        name=str(data.get("name", path.stem)),
+    )

@@ -18,6 +18,7 @@ examples:
   cutin-acc batch sweep.toml --out results/big --resume        # after an interrupt
   cutin-acc batch sweep.toml --out results/big --scheduler tcp://head-node:8786
   cutin-acc report results/big
+  cutin-acc batch plug-sweep.toml --out results/plug  # a [plug] table: plug runs, events pooled
 
 The sweep file format, the results table and how to run a Dask cluster are
 described in docs/batch.md.
@@ -141,7 +142,17 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--jobs and --scheduler exclude each other (Dask workers set their own processes)")
     if args.jobs is not None and args.jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {args.jobs}")
-    spec = load_sweep(args.spec)
+    from acc_controller.validation import ParameterError
+    from runner.batch_plug import load_plug_sweep
+
+    try:
+        spec = load_plug_sweep(
+            args.spec
+        )  # a plug sweep (a [plug] table): cutin-acc plug runs and their events
+    except ParameterError as exc:
+        raise UserError(str(exc)) from None
+    if spec is None:
+        spec = load_sweep(args.spec)
     if not logging.getLogger().handlers:
         logging.basicConfig(level=logging.WARNING, format="cutin-acc batch: %(levelname)s: %(message)s")
     progress = _ProgressBar(enabled=not args.no_progress)
@@ -169,11 +180,35 @@ def run(args: argparse.Namespace) -> int:
         return 130
     finally:
         progress.close()
+    if hasattr(spec, "runs"):  # a plug sweep: its events pooled into one validation
+        return _pooled_plug_events(summary, args.json)
     if args.json:
         json.dump(_summary_json(summary), sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         print(_summary_text(spec.name, summary))
+    return 0
+
+
+def _pooled_plug_events(summary, as_json: bool) -> int:
+    """Write the plug batch's pooled ``events.parquet`` and ``validation.json`` into its folder."""
+    from runner.batch_plug import pooled_events
+
+    pooled = pooled_events(summary.out_dir)
+    if len(pooled.events):
+        pooled.events.to_parquet(summary.out_dir / "events.parquet", index=False)
+    (summary.out_dir / "validation.json").write_text(json.dumps(pooled.validation, indent=1, default=str))
+    counts = pooled.validation["counts"]
+    line = {"runs_ok": summary.n_ok, "runs_failed": summary.n_failed, "skipped": summary.n_skipped, **counts}
+    if as_json:
+        json.dump(line, sys.stdout, indent=2, default=str)
+        sys.stdout.write("\n")
+    else:
+        print(
+            f"plug batch: {summary.n_ok} runs ok, {summary.n_failed} failed ({summary.n_skipped} done before); "
+            f"{counts['events']} events ({counts.get('clean', 0)} clean, {counts.get('replay_modelled', 0)} "
+            f"modelled by the replay) in {summary.out_dir / 'events.parquet'}, validation.json"
+        )
     return 0
 
 

@@ -79,3 +79,41 @@ def test_bad_plug_sweeps_are_refused():
         PlugSweep(Path("x.sumocfg"), delay=())
     with pytest.raises(ParameterError, match="end"):
         PlugSweep(Path("x.sumocfg"), end=-1.0)
+
+
+def _plug_file(tmp_path: Path, extra: str = "") -> Path:
+    path = tmp_path / "plug.toml"
+    path.write_text(
+        f'name = "ramp"\n[plug]\nconfig = "{RAMP}"\nend = 80\n{extra}'
+        "[plug.axes]\ndelay = [0.3]\nseeds = [1]\n[plug.events]\nn_sets = 1\n",
+        encoding="utf-8",
+    )
+    return path
+
+
+def test_cutin_acc_batch_runs_a_plug_sweep_file_and_writes_the_pooled_events(local_batch, tmp_path, capsys):
+    """Reference: the same run of the module's local batch (θ = 0.3 s, seed 1, 80 s)."""
+    import json
+
+    import pandas as pd
+
+    from runner.cli import main
+
+    _, _, summary, _ = local_batch
+    out = tmp_path / "cli"
+    assert main(["batch", str(_plug_file(tmp_path)), "--out", str(out), "--jobs", "1", "--no-progress"]) == 0
+    assert "plug batch: 1 runs ok, 0 failed" in capsys.readouterr().out
+    events = pd.read_parquet(out / "events.parquet")
+    expected = pooled_events(summary.out_dir).events
+    assert len(events) == (expected.delay == 0.3).sum() > 0
+    assert json.loads((out / "validation.json").read_text())["counts"]["events"] == len(events)
+
+
+def test_a_bad_plug_sweep_file_is_one_line_and_exit_code_2(tmp_path, capsys):
+    from runner.cli import main
+
+    out = tmp_path / "never"
+    code = main(["batch", str(_plug_file(tmp_path, "speed = 3\n")), "--out", str(out), "--no-progress"])
+    assert code == 2 and not out.exists()
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "unknown keys ['speed']" in err
