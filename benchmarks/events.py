@@ -8,7 +8,7 @@ extraction with the windows (:func:`analysis.events.extract_events`), the replay
 (:func:`analysis.event_replay.replay_events`), and the prediction (b) with the follower's
 set and over ``--n-sets`` catalogue sets (:func:`analysis.event_predictions.predict_events`).
 Prints each part's time and share, and how many catalogue cases needed the exact
-engine's event solver (a follower that comes to a standstill).
+engine's event solver (a follower that comes to a standstill) and the time they take.
 
 Run: ``python benchmarks/events.py [--events 1000] [--n-sets 20]`` (target: ≤ 5 s for all parts).
 """
@@ -16,6 +16,8 @@ Run: ``python benchmarks/events.py [--events 1000] [--n-sets 20]`` (target: ≤ 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import pstats
 import sys
 import tempfile
 import time
@@ -78,7 +80,8 @@ def main() -> None:
     events, windows = extract_events(states, params, windows=True)
     times["extraction"] = time.perf_counter() - t
     t = time.perf_counter()
-    replay_events(events, windows, delay=0.3, demand_bounds=(profile.min_accel, profile.max_accel))
+    replay_events(events, windows, delay=0.3, demand_bounds=(profile.min_accel, profile.max_accel),
+                  avoidance_spacing=profile.avoidance_spacing)  # fmt: skip
     times["replay (a)"] = time.perf_counter() - t
     t = time.perf_counter()
     predict_events(events, scenario, None)
@@ -88,6 +91,12 @@ def main() -> None:
     times[f"prediction (b), follower's set and {len(catalogue)} catalogue sets"] = time.perf_counter() - t
     conditions, _ = event_conditions(events)
     slow = int(evaluate_catalogue(scenario, catalogue, conditions).used_events.sum())
+    t = time.perf_counter()
+    with cProfile.Profile() as profiler:
+        evaluate_catalogue(scenario, catalogue, conditions)
+    profiled = time.perf_counter() - t
+    stats = pstats.Stats(profiler).stats
+    solver = sum(v[3] for k, v in stats.items() if k[2] == "_solve_event_case")
     total = times["extraction"] + times["replay (a)"] + list(times.values())[-1]
     print(f"{len(events)} events ({copies} copies of {n_base}) from {len(states):,} state rows")
     for name, value in times.items():
@@ -96,7 +105,8 @@ def main() -> None:
     for name in ("extraction", "replay (a)", list(times)[-1]):
         print(f"  share of {name:<51} {100 * times[name] / total:6.1f} %")
     print(f"  catalogue cases on the exact engine's event solver (standstill): {slow} of "
-          f"{len(catalogue) * len(conditions)}")  # fmt: skip
+          f"{len(catalogue) * len(conditions)}, {100 * solver / profiled:.0f} % of the catalogue "
+          f"prediction's time (profiled)")  # fmt: skip
 
 
 if __name__ == "__main__":
