@@ -506,7 +506,7 @@ def _sweep_run(task: dict) -> tuple[dict, EventAnalysis]:
     result = run_plugged(
         task["config"], vclasses=("passenger",), penetration=task["penetration"], seed=task["seed"],
         profile=profile, params=EXAMPLE_CONTROLLER, sensing=sensing, response=response, end=task["end"],
-        sumo_args=task["sumo_args"], intent=intent,
+        sumo_args=task["sumo_args"], intent=intent, record_neighbours=True,
     )  # fmt: skip
     summary = {
         "controller": {c: getattr(EXAMPLE_CONTROLLER, c) for c in CATALOGUE_COLUMNS},
@@ -522,7 +522,10 @@ def _sweep_run(task: dict) -> tuple[dict, EventAnalysis]:
         "seed": task["seed"],
         "end_time": result.end_time - session_step_of(task["sumo_args"]),
     }
-    return task, analyse_run(result.states, result.collisions, summary, settings=task["settings"])
+    analysis = analyse_run(
+        result.states, result.collisions, summary, settings=task["settings"], neighbours=result.neighbours
+    )
+    return task, analysis
 
 
 def session_step_of(sumo_args) -> float:
