@@ -16,10 +16,16 @@ Events are exact: the follower's speed reaching 0 is located by root finding
 follower restarts when its demand becomes positive again.
 
 This solver handles every case and is the reference of the vectorized
-engine in :mod:`analysis.superposition`; its cost grows with the number of
-segments, so use it for single runs and event cases. The bounded-law solver
-:mod:`analysis.bounded` steps with the same :class:`MethodOfSteps` (history,
-solved segments, switch, augmented system) and the same event scans.
+engine in :mod:`analysis.superposition`. The stacked state grows by 7 per
+segment, and so does the cost of its matrix exponentials: for ``0 < θ <=``
+:data:`~analysis.chain_taylor.MAX_DELAY_S` :func:`solve_chain` holds each
+segment as its Taylor polynomial instead (:mod:`analysis.chain_taylor`: the
+same segments and events, the exact recursion of the coefficients, the
+dropped tail below round-off; 5-10x faster), and falls back to the stacked
+form for θ = 0, longer delays or a segment whose series does not reach
+round-off. The bounded-law solver :mod:`analysis.bounded` steps with the same
+:class:`MethodOfSteps` (history, solved segments, switch, augmented system)
+and the same event scans, in the stacked form.
 """
 
 from __future__ import annotations
