@@ -185,5 +185,3 @@ def test_neighbour_records_give_the_cutin_vehicles_state_before_it_is_sensed():
             assert before.spacing_m.iloc[0] == pytest.approx(expected, abs=0.05)
             checked += 1
     assert checked >= 5
-
-
