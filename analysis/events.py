@@ -525,6 +525,7 @@ def extract_events(
     v_c_l = np.where(recorded, v_c_rec[:, 0], v_c0)
     s_c = s_c0 - disp_c + disp_f
     source = np.where(recorded, "recorded", "constant-speed").astype(object)
+    v_c_nb = np.full((E, col0 + 1), np.nan)
     if neighbours is not None and len(neighbours):
         nb_t = np.round(neighbours["time"].to_numpy(dtype=float) / dt).astype(np.int64)
         lookup = {
@@ -543,6 +544,13 @@ def extract_events(
             if hit is not None:
                 s_c[e], v_c_l[e] = hit
                 source[e] = "neighbours"
+                if not recorded[e]:  # its speeds over [t^l, t0) from the neighbours too (the replay's input)
+                    seen = [
+                        lookup.get((int(n[rows[e]] - nb + j), followers_pre[e], c_names[e]))
+                        for j in range(col0)
+                    ]
+                    if all(x is not None for x in seen):
+                        v_c_nb[e] = [x[1] for x in seen] + [v_c0[e]]
     desired = v_f * tau + l0
 
     # --- observed accelerations (m/s²) from the sensed speeds
@@ -631,6 +639,8 @@ def extract_events(
     own_c = np.zeros((E, col0 + 1))
     own_c[:] = np.nan
     own_c[recorded] = v_c_rec[recorded]
+    from_nb = ~recorded & np.isfinite(v_c_nb).all(axis=1)
+    own_c[from_nb] = v_c_nb[from_nb]
     win = EventWindows(
         step=dt,
         start_column=col0,
