@@ -214,3 +214,22 @@ def test_sumo_ssm_columns_take_the_pair_inside_the_window():
     out = sumo_ssm_columns(ev, log, horizon=5.0)
     assert out.sumo_ssm_min_ttc.tolist() == [2.0, np.inf]  # the reversed pair and NA are not f's / g's
     assert out.sumo_ssm_max_drac.tolist() == [1.0, 0.0]
+
+
+def test_neighbours_give_the_cutin_state_and_its_speeds_before_t0():
+    """The cut-in vehicle brakes at 2 m/s² from 27 m/s in the adjacent lane before it cuts in at 3 s:
+    with the neighbours' records its state at t^l and its speeds over [t^l, t0) are theirs (the replay's
+    input), not a constant speed carried back."""
+    states = simple_cutin()
+    t = np.round(np.arange(0.0, 3.0 - 1e-9, H), 1)
+    v_c = 25.0 + 2.0 * (3.0 - t)
+    neighbours = pd.DataFrame(
+        {"time": t, "vehicle": "f", "other": "c", "side": 1, "spacing_m": 30.0 + t, "speed_mps": v_c}
+    )
+    ev, win = extract_events(states, params("f"), windows=True, neighbours=neighbours)
+    assert ev.cutin_state_source[0] == "neighbours"
+    k = np.flatnonzero(np.isclose(t, 2.0))[0]
+    assert ev.cutin_spacing[0] == pytest.approx(32.0) and ev.cutin_speed_difference[0] == pytest.approx(
+        v_c[k] - 30.0
+    )
+    np.testing.assert_allclose(win.cutin_own_speed[0], np.concatenate([v_c[k:], [25.0]]), rtol=0, atol=1e-12)
