@@ -18,7 +18,10 @@ with ``x_j = [s_j - τ v_f - l0, v_j - v_f, a_f]`` relative to the sensed
 vehicle ``j``: the original target before the controller's switch
 ``t_switch + θ`` (``t_switch``: the first sample at which the sensor reports
 the cut-in vehicle), the cut-in vehicle after it; under ``max-braking`` the
-demand is ``clip(u_b, u_low, u_high)`` from the controller's switch on. The
+demand is ``clip(u_b, u_low, u_high)`` from the controller's switch on. With
+``avoidance_spacing`` the minimum also takes the network profile's
+collision-avoidance demand, computed per step as the plugin's controller
+computes it and held over the step (see :func:`replay`). The
 follower never reverses: it stops with ``a_f = 0`` and stays stopped while
 the demand is not positive. Both sensed vehicles follow their observed
 accelerations, piecewise constant per step (exact kinematics, as SUMO's
