@@ -16,10 +16,16 @@ Events are exact: the follower's speed reaching 0 is located by root finding
 follower restarts when its demand becomes positive again.
 
 This solver handles every case and is the reference of the vectorized
-engine in :mod:`analysis.superposition`; its cost grows with the number of
-segments, so use it for single runs and event cases. The bounded-law solver
-:mod:`analysis.bounded` steps with the same :class:`MethodOfSteps` (history,
-solved segments, switch, augmented system) and the same event scans.
+engine in :mod:`analysis.superposition`. The stacked state grows by 7 per
+segment, and so does the cost of its matrix exponentials: for ``0 < θ <=``
+:data:`~analysis.chain_taylor.MAX_DELAY_S` :func:`solve_chain` holds each
+segment as its Taylor polynomial instead (:mod:`analysis.chain_taylor`: the
+same segments and events, the exact recursion of the coefficients, the
+dropped tail below round-off; 5-10x faster), and falls back to the stacked
+form for θ = 0, longer delays or a segment whose series does not reach
+round-off. The bounded-law solver :mod:`analysis.bounded` steps with the same
+:class:`MethodOfSteps` (history, solved segments, switch, augmented system)
+and the same event scans, in the stacked form.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from scipy.sparse.linalg import expm_multiply
 
 from acc_controller.catalogue import ParameterCatalogue
 from analysis.blas import single_blas_thread
+from analysis.chain_taylor import MAX_DELAY_S, TaylorUnfit, solve_taylor
 from analysis.model import feedback_rows, follower_matrices
 from analysis.tracks import Track
 
@@ -123,8 +130,15 @@ class ChainSolution:
         """``[p_f, v_f, a_f]`` at each of ``times``, shape ``(n, 3)``."""
         times = np.asarray(times, dtype=float)
         out = np.empty((times.size, 3))
-        for i, t in enumerate(times):
-            out[i] = self.follower(t)
+        if not all(hasattr(seg, "follower_at") for seg in self.segments):
+            for i, t in enumerate(times):
+                out[i] = self.follower(t)
+            return out
+        starts = np.array([seg.t_a for seg in self.segments[1:]])
+        which = np.searchsorted(starts, times, side="right")  # 0: the first segment
+        for i in np.unique(which):
+            sel = which == i
+            out[sel] = self.segments[i].follower_at(times[sel])
         return out
 
 
@@ -290,6 +304,20 @@ def solve_chain(
     if len(catalogue) != 1:
         raise ValueError(f"solve_chain takes one parameter set, got {len(catalogue)}")
     steps = MethodOfSteps(catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode)
+    if 0.0 < steps.theta <= MAX_DELAY_S:
+        try:
+            segments = solve_taylor(
+                steps,
+                t_end=t_end,
+                max_braking=max_braking,
+                snap=SNAP,
+                scan_step=EVENT_SCAN_STEP,
+                refine=_refine,
+                reverse_tol=REVERSE_TOLERANCE,
+            )
+            return ChainSolution(tuple(segments), t_start, t_end)
+        except TaylorUnfit:
+            steps = MethodOfSteps(catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode)
     b, k_f, w_row, theta = steps.b, steps.k_f, steps.w_row, steps.theta
 
     def demand(t: float) -> float:

@@ -126,6 +126,7 @@ def test_a_farther_new_vehicle_is_no_cutin():
         (lambda s: s[s.time >= 1.5], "truncated"),  # the delay line's 1 s history before t^l is missing
         (lambda s: s.assign(lane=np.where(s.time >= 5.0, "e_1", "e_0")), "follower_left"),
         (lambda s: s.assign(target=np.where(s.time >= 5.0, "", s.target)), "cutin_left"),
+        (lambda s: s.assign(law=np.where(s.time.between(3.5, 3.6), "takeover", "gap")), "other_law"),
     ],
 )
 def test_flags_name_what_breaks_the_studys_assumptions(change, flag):
@@ -135,6 +136,15 @@ def test_flags_name_what_breaks_the_studys_assumptions(change, flag):
     raised = [f for f in FLAGS if ev[f"flag_{f}"][0]]
     assert raised == [flag]
     assert not ev.clean[0]
+
+
+def test_roster_changes_mark_the_steps_a_vehicle_enters_or_leaves():
+    """A second controlled vehicle recorded over [4.0, 6.0] s: the steps at 4.0 s and 6.1 s change the roster."""
+    t = np.round(np.arange(4.0, 6.0 + 1e-9, H), 1)
+    other = follower_states(t, vehicle="g", lane="e_2", target="x")
+    _, win = extract_events(pd.concat([simple_cutin(), other]), params("f", "g"), windows=True)
+    window_times = np.round(2.0 + H * np.arange(win.roster_changed.shape[1]), 1)
+    assert window_times[win.roster_changed[0]].tolist() == [4.0, 6.1]
 
 
 def test_a_second_cutin_ends_the_first_and_flags_it():
@@ -204,3 +214,22 @@ def test_sumo_ssm_columns_take_the_pair_inside_the_window():
     out = sumo_ssm_columns(ev, log, horizon=5.0)
     assert out.sumo_ssm_min_ttc.tolist() == [2.0, np.inf]  # the reversed pair and NA are not f's / g's
     assert out.sumo_ssm_max_drac.tolist() == [1.0, 0.0]
+
+
+def test_neighbours_give_the_cutin_state_and_its_speeds_before_t0():
+    """The cut-in vehicle brakes at 2 m/s² from 27 m/s in the adjacent lane before it cuts in at 3 s:
+    with the neighbours' records its state at t^l and its speeds over [t^l, t0) are theirs (the replay's
+    input), not a constant speed carried back."""
+    states = simple_cutin()
+    t = np.round(np.arange(0.0, 3.0 - 1e-9, H), 1)
+    v_c = 25.0 + 2.0 * (3.0 - t)
+    neighbours = pd.DataFrame(
+        {"time": t, "vehicle": "f", "other": "c", "side": 1, "spacing_m": 30.0 + t, "speed_mps": v_c}
+    )
+    ev, win = extract_events(states, params("f"), windows=True, neighbours=neighbours)
+    assert ev.cutin_state_source[0] == "neighbours"
+    k = np.flatnonzero(np.isclose(t, 2.0))[0]
+    assert ev.cutin_spacing[0] == pytest.approx(32.0) and ev.cutin_speed_difference[0] == pytest.approx(
+        v_c[k] - 30.0
+    )
+    np.testing.assert_allclose(win.cutin_own_speed[0], np.concatenate([v_c[k:], [25.0]]), rtol=0, atol=1e-12)
