@@ -268,6 +268,7 @@ class AccController:
         cap_at_desired_speed: bool = False,
         avoidance_spacing: float | None = None,
         avoidance_onset: float = 0.2,
+        takeover: bool = False,
         hold: str = "midpoint",
     ) -> None:
         self.step_length = require_positive("step", step, "s")
@@ -304,6 +305,12 @@ class AccController:
         self.avoidance_onset = float(avoidance_onset)
         #: Rows whose demand the collision-avoidance term set in the last step.
         self.avoiding = np.zeros(0, dtype=bool)
+        if takeover and avoidance_spacing is None:
+            raise ParameterError("takeover needs the collision avoidance (avoidance_spacing)")
+        self.takeover = bool(takeover)
+        #: Rows whose demand the take-over braking set in the last step (beyond the lower bound).
+        self.taking_over = np.zeros(0, dtype=bool)
+        self._takeover_decel = np.zeros(0)
         self._last_delayed = None
         self.delay_line = DelayLine(
             0, 4, 2, sensing.delay, self.step_length, target_channel=_TARGET, midpoint=hold == "midpoint"
@@ -344,6 +351,7 @@ class AccController:
         accel: np.ndarray | None = None,
         desired_speed: np.ndarray | float = math.inf,
         history: tuple[np.ndarray, np.ndarray] | None = None,
+        takeover_decel: np.ndarray | float = math.inf,
     ) -> slice:
         """Append vehicles; returns the slice of their rows.
 
@@ -363,6 +371,10 @@ class AccController:
             steps before the first readings given to :meth:`step` (see
             :func:`constant_speed_history`). Without it those first readings
             are held constant over the whole history.
+        takeover_decel : float or ndarray, shape (m,)
+            With ``takeover``: the strongest deceleration (m/s², ``> 0``) the
+            take-over braking may demand of each new row (SUMO: the vType's
+            ``emergencyDecel``); ``inf``: none.
         """
         speed = np.atleast_1d(np.asarray(speed, dtype=float))
         m = speed.shape[0]
@@ -375,6 +387,9 @@ class AccController:
         desired = np.broadcast_to(np.asarray(desired_speed, dtype=float), (m,))
         if np.any(np.isnan(desired)) or not np.all(desired >= 0):
             raise ParameterError(f"desired_speed must be >= 0 m/s, got {desired_speed!r}")
+        takeover_decel = np.broadcast_to(np.asarray(takeover_decel, dtype=float), (m,))
+        if not np.all(takeover_decel > 0):
+            raise ParameterError(f"takeover_decel must be > 0 m/s², got {takeover_decel!r}")
         e = np.exp(-self.step_length / rows["lag"])
         for name, value in rows.items():
             self._p[name] = np.concatenate([self._p[name], value])
@@ -388,6 +403,8 @@ class AccController:
         self.cruising = np.concatenate([self.cruising, np.zeros(m, dtype=bool)])
         self.limited = np.concatenate([self.limited, np.zeros(m, dtype=bool)])
         self.avoiding = np.concatenate([self.avoiding, np.zeros(m, dtype=bool)])
+        self.taking_over = np.concatenate([self.taking_over, np.zeros(m, dtype=bool)])
+        self._takeover_decel = np.concatenate([self._takeover_decel, takeover_decel])
         self._last_delayed = None
         self._braking_steps = np.concatenate([self._braking_steps, np.zeros(m, dtype=np.int64)])
         new = self.delay_line.append(m)
@@ -421,6 +438,8 @@ class AccController:
             "cruising",
             "limited",
             "avoiding",
+            "taking_over",
+            "_takeover_decel",
         )
         for name in names:
             setattr(self, name, getattr(self, name)[rows])
@@ -528,6 +547,7 @@ class AccController:
             self._all_primed = True
         delayed, delayed_held = line.read()
         u = self._law(delayed, delayed_held)
+        avoid = None
         if self.avoidance_spacing is not None:
             target = delayed_held[:, _TARGET]
             last = self._last_delayed
@@ -570,7 +590,30 @@ class AccController:
             if self._jerk_step < math.inf:
                 u = np.clip(u, self.demand - self._jerk_step, self.demand + self._jerk_step)
             self.limited = u != wanted
+        if self.takeover:
+            u = self._take_over(u, avoid)
         return self._advance(u)
+
+    def _take_over(self, u: np.ndarray, avoid: np.ndarray) -> np.ndarray:
+        """Brake beyond the lower demand bound where the collision avoidance needs more than it.
+
+        A real ACC asks its driver to take over when its braking authority is
+        not enough (ISO 15622's take-over request), and the driver or an
+        emergency brake then brakes harder. Where the avoidance demand (from the
+        same delayed readings) is below the lower bound, the demand is that
+        avoidance demand, at most the row's ``takeover_decel``; marked in
+        :attr:`taking_over`.
+        """
+        lo = self.demand_bounds[0]
+        take = avoid < lo
+        if not take.any():
+            self.taking_over = take
+            return u
+        braking = np.maximum(avoid, -self._takeover_decel)
+        self.taking_over = take & (braking < u)
+        if self._track_law:
+            self.limited &= ~self.taking_over
+        return np.where(self.taking_over, braking, u)
 
     def _advance(self, u: np.ndarray) -> np.ndarray:
         # v[k+1] = v + u·h + (a - u)·g = v + a·g + u·(h - g);  a[k+1] = u + (a - u)·e

@@ -82,6 +82,17 @@ class NetworkProfile:
     stop_gap : float
         Bumper gap (m, ``>= 0``) the collision-avoidance demand
         (:func:`acc_controller.controller.avoidance_demand`) stops at; default 2 m.
+    takeover : bool
+        Take-over braking (default on): where the collision-avoidance demand
+        needs more deceleration than ``-min_accel``, the ACC's authority is
+        not enough (ISO 15622's take-over request) and the vehicle brakes as
+        that demand asks, beyond the comfort bound, at most ``takeover_decel``;
+        from the same delayed readings, counted per vehicle-step. ``False``:
+        the comfort bound holds always.
+    takeover_decel : float or None
+        Strongest take-over deceleration (m/s², ``> 0``); ``None`` (default):
+        the vehicle's own ``emergencyDecel`` (SUMO's vType; 9 m/s² for a
+        passenger car by default).
 
     Examples
     --------
@@ -101,6 +112,8 @@ class NetworkProfile:
     handover_distance: float = 10.0
     reference_length: float = 3.0
     stop_gap: float = 2.0
+    takeover: bool = True
+    takeover_decel: float | None = None
 
     def __post_init__(self) -> None:
         if self.set_speed is not None:
@@ -122,6 +135,14 @@ class NetworkProfile:
         require_nonnegative("handover_distance", self.handover_distance, "m")
         require_positive("reference_length", self.reference_length, "m")
         require_nonnegative("stop_gap", self.stop_gap, "m")
+        if not isinstance(self.takeover, bool):
+            raise ParameterError(f"takeover must be True or False, got {self.takeover!r}")
+        if self.takeover_decel is not None:
+            decel = require_real("takeover_decel", self.takeover_decel)
+            if not (decel > 0 and math.isfinite(decel)):
+                raise ParameterError(
+                    f"takeover_decel must be a finite deceleration > 0 m/s² or None, got {self.takeover_decel!r}"
+                )
         if not (math.isfinite(self.handover_time) and math.isfinite(self.handover_distance)):
             raise ParameterError("handover_time and handover_distance must be finite")
 

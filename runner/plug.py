@@ -53,7 +53,7 @@ STATE_COLUMNS = (
 #: What set a recorded speed (column ``law``): the gap law, speed control, collision avoidance,
 #: a demand bound or jerk limit; ``road_set`` names the hand-over zone whose SUMO safe speed
 #: lowered the command instead ("" where the ACC's own law set it).
-LAWS = ("gap", "cruise", "avoid", "bound")
+LAWS = ("gap", "cruise", "avoid", "bound", "takeover")
 #: Columns of :attr:`PlugResult.collisions`.
 COLLISION_COLUMNS = (
     "time",
@@ -414,6 +414,8 @@ def run_plugged(
                 zone_vehicle_steps=counts.zone_vehicle_steps,
                 road_vehicle_steps=dict(counts.road_vehicle_steps),
                 road_steps=counts.road_steps,
+                takeover_vehicle_steps=counts.takeover_vehicle_steps,
+                takeover_steps=counts.takeover_steps,
                 acc_law_share=counts.acc_share,
             )
     if scratch is not None:
@@ -465,6 +467,7 @@ def _law_names(controller) -> np.ndarray:
     names[controller.cruising] = "cruise"
     names[controller.avoiding] = "avoid"
     names[controller.limited] = "bound"
+    names[controller.taking_over] = "takeover"
     return names
 
 

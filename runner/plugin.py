@@ -270,6 +270,7 @@ class AccPlugin:
             jerk_limit=math.inf if profile is None else profile.jerk_limit,
             cap_at_desired_speed=profile is not None,
             avoidance_spacing=None if profile is None else profile.avoidance_spacing,
+            takeover=profile is not None and profile.takeover,
         )
         #: The road's rules (network profile only), else None.
         self.road = RoadWatch(conn, profile) if profile is not None else None
@@ -394,11 +395,17 @@ class AccPlugin:
         for v in ids:
             vehicle.setSpeedMode(v, SPEED_MODE)
 
+        takeover_decel = math.inf
+        if self.controller.takeover:
+            takeover_decel = self.profile.takeover_decel or np.array(
+                [vehicle.getEmergencyDecel(v) for v in ids], dtype=float
+            )
         self.controller.add(
             np.maximum(speeds, 0.0),
             self._params_for(ids),
             desired_speed=self.desired_speed,
             history=history,
+            takeover_decel=takeover_decel,
         )
         start = len(self._ids)
         self._ids.extend(ids)
@@ -728,6 +735,8 @@ class AccPlugin:
         if not self._ids:
             return np.zeros(0)
         speeds = self.controller.step(readings)
+        if self.road is not None:
+            self.road.count_takeovers(self.controller.taking_over)
         # map() drives the calls from C, consumed by a zero-length deque: no bytecode per vehicle.
         deque(map(self._set_speed, self._ids, speeds.tolist()), 0)
         return speeds

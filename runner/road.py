@@ -80,12 +80,20 @@ class RoadCounts:
         by the zone's kind (:data:`ZONE_KINDS`).
     road_steps : int
         Simulation steps with at least one such vehicle.
+    takeover_vehicle_steps : int
+        Vehicle-steps in which the take-over braking (beyond the comfort
+        bound, :attr:`acc_controller.network_profile.NetworkProfile.takeover`)
+        set the demand instead of the ACC.
+    takeover_steps : int
+        Simulation steps with at least one such vehicle.
     """
 
     vehicle_steps: int = 0
     zone_vehicle_steps: int = 0
     road_vehicle_steps: dict | None = None
     road_steps: int = 0
+    takeover_vehicle_steps: int = 0
+    takeover_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.road_vehicle_steps is None:
@@ -93,10 +101,14 @@ class RoadCounts:
 
     @property
     def acc_share(self) -> float:
-        """Share of controlled vehicle-steps whose speed the ACC's own law set (NaN before any)."""
+        """Share of controlled vehicle-steps whose speed the ACC's own law set (NaN before any).
+
+        Neither the road (SUMO's safe speed in a zone) nor the take-over braking.
+        """
         if not self.vehicle_steps:
             return float("nan")
-        return 1.0 - sum(self.road_vehicle_steps.values()) / self.vehicle_steps
+        other = sum(self.road_vehicle_steps.values()) + self.takeover_vehicle_steps
+        return 1.0 - other / self.vehicle_steps
 
 
 class RoadWatch:
@@ -172,6 +184,13 @@ class RoadWatch:
         self.road_set = self.road_set[rows]
 
     # ------------------------------------------------------------ per step
+    def count_takeovers(self, taking_over: np.ndarray) -> None:
+        """Count the rows whose demand the take-over braking set in the step just computed."""
+        k = int(np.count_nonzero(taking_over))
+        if k:
+            self.counts.takeover_vehicle_steps += k
+            self.counts.takeover_steps += 1
+
     def overrides(self, ids: Sequence[str], commanded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rows whose last command SUMO lowered (inside a zone), and the speeds SUMO realised.
 
