@@ -601,19 +601,25 @@ class AccController:
         not enough (ISO 15622's take-over request), and the driver or an
         emergency brake then brakes harder. Where the avoidance demand (from the
         same delayed readings) is below the lower bound, the demand is that
-        avoidance demand, at most the row's ``takeover_decel``; marked in
-        :attr:`taking_over`.
+        avoidance demand, at most the row's ``takeover_decel``. :attr:`taking_over`
+        marks those rows and the rows whose lag state is still beyond the bound
+        (the take-over deceleration being realised), the only steps in which
+        the realised deceleration can pass the bound.
         """
         lo = self.demand_bounds[0]
         take = avoid < lo
-        if not take.any():
+        # The lag's state still beyond the bound (a take-over demand being realised): the step's
+        # realised deceleration may exceed the bound although its demand does not.
+        realising = self.accel < lo
+        if not (take.any() or realising.any()):
             self.taking_over = take
             return u
         braking = np.maximum(avoid, -self._takeover_decel)
-        self.taking_over = take & (braking < u)
+        take &= braking < u
+        self.taking_over = take | realising
         if self._track_law:
             self.limited &= ~self.taking_over
-        return np.where(self.taking_over, braking, u)
+        return np.where(take, braking, u)
 
     def _advance(self, u: np.ndarray) -> np.ndarray:
         # v[k+1] = v + u·h + (a - u)·g = v + a·g + u·(h - g);  a[k+1] = u + (a - u)·e

@@ -8,14 +8,16 @@ configuration, also when penetration or the catalogue changes the traffic.
 
 from __future__ import annotations
 
+import gzip
 import hashlib
-from collections.abc import Sequence
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from acc_controller.validation import ParameterError
 
-__all__ = ["FleetSelection", "uniform_draw"]
+__all__ = ["FleetSelection", "uniform_draw", "vtypes_in_routes"]
 
 _SCALE = float(2**64)
 
@@ -87,3 +89,61 @@ class FleetSelection:
     def set_index(self, vehicle_id: str, n_sets: int) -> int:
         """The catalogue set (``0 <= index < n_sets``) a vehicle gets, by a seeded draw."""
         return min(int(uniform_draw(self.seed, vehicle_id, "parameter set") * n_sets), n_sets - 1)
+
+
+#: SUMO's vType of a vehicle without a ``type`` attribute.
+DEFAULT_VTYPE = "DEFAULT_VEHTYPE"
+_VEHICLE_TAGS = frozenset(("vehicle", "flow", "trip"))
+
+
+def vtypes_in_routes(files: Iterable[str]) -> tuple[set[str], set[str]] | None:
+    """The vTypes the vehicles of some SUMO route (or additional) files use, and those the files define.
+
+    A vehicle, flow or trip uses its ``type`` (``DEFAULT_VEHTYPE`` without
+    one); a ``vTypeDistribution`` it uses lends every member (nested vTypes
+    and its ``vTypes`` list). Plain and gzipped XML are read.
+
+    Returns
+    -------
+    (used, defined) : tuple of set of str, or None
+        ``None`` when a file cannot be read or parsed (then nothing is known).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from runner.fleet import vtypes_in_routes
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "r.rou.xml"
+    >>> _ = path.write_text('<routes><vType id="car"/><vType id="bus"/>'
+    ...                     '<flow id="f" type="car" route="r" begin="0" end="9" number="3"/></routes>')
+    >>> used, defined = vtypes_in_routes([str(path)])
+    >>> sorted(used), sorted(defined)
+    (['car'], ['bus', 'car'])
+    """
+    used: set[str] = set()
+    defined: set[str] = set()
+    members: dict[str, set[str]] = {}
+    for name in files:
+        try:
+            opener = gzip.open if name.endswith(".gz") else open
+            with opener(name, "rb") as stream:
+                root = ET.parse(stream).getroot()
+        except (OSError, ET.ParseError, EOFError):
+            return None
+        for element in root.iter():
+            tag = element.tag
+            if tag in _VEHICLE_TAGS:
+                used.add(element.get("type", DEFAULT_VTYPE))
+            elif tag == "vType":
+                defined.add(element.get("id", ""))
+            elif tag == "vTypeDistribution":
+                ids = set((element.get("vTypes") or "").split())
+                ids |= {child.get("id", "") for child in element.iter("vType")}
+                members[element.get("id", "")] = ids
+                defined.add(element.get("id", ""))
+    pending = list(used)
+    while pending:
+        for member in members.get(pending.pop(), ()):
+            if member not in used:
+                used.add(member)
+                pending.append(member)
+    return used, defined

@@ -40,11 +40,11 @@ _COPIED = (
 )
 
 
-def config_additional_files(config: Path) -> list[str]:
-    """The configuration's own ``additional-files``, as absolute paths."""
+def config_additional_files(config: Path, option: str = "additional-files") -> list[str]:
+    """The configuration's own ``additional-files`` (or another file-list ``option``), as absolute paths."""
     root = ET.parse(config).getroot()
     files: list[str] = []
-    for element in root.iter("additional-files"):
+    for element in root.iter(option):
         for name in (element.get("value") or "").split(","):
             name = name.strip()
             if name:

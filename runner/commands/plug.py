@@ -36,7 +36,8 @@ def add_parser(subparsers) -> None:
             "Profile 'network' (default): an ACC as on the road, with a set speed (the lane's limit "
             "x the vehicle's speedFactor, or --set-speed), speed control and the study's gap law "
             "(the smaller demand wins), collision avoidance, demand bounds (--min-accel, --max-accel; "
-            "ISO 15622: -3.5 / +2.0 m/s²) and hand-over zones before junctions without priority, "
+            "ISO 15622: -3.5 / +2.0 m/s²), take-over braking beyond them where the collision "
+            "avoidance needs more (counted; --no-takeover: never) and hand-over zones before junctions without priority, "
             "traffic lights, lane ends the route must leave and lower speed limits, where SUMO's safe "
             "speed may lower the command (each such vehicle-step is counted). Profile 'study': the "
             "study's unbounded law, speed mode 32 everywhere (SUMO never overrules it). "
@@ -124,6 +125,19 @@ def add_parser(subparsers) -> None:
         help="network profile: demand jerk limit (m/s³)",
     )
     parser.add_argument(
+        "--no-takeover",
+        dest="takeover",
+        action="store_false",
+        help="network profile: never brake beyond --min-accel (default: where the collision avoidance "
+        "needs more, the vehicle brakes as it needs, up to its emergencyDecel, counted as take-over)",
+    )
+    parser.add_argument(
+        "--takeover-decel",
+        type=float,
+        metavar="D",
+        help="network profile: strongest take-over deceleration (m/s², > 0; default the vType's emergencyDecel)",
+    )
+    parser.add_argument(
         "--baseline",
         action="store_true",
         help="also run the configuration with SUMO alone and with SUMO's own ACC model on the same "
@@ -164,6 +178,8 @@ def _profile(args: argparse.Namespace):
             ("--min-accel", args.min_accel, -3.5),
             ("--max-accel", args.max_accel, 2.0),
             ("--jerk-limit", args.jerk_limit, math.inf),
+            ("--no-takeover", args.takeover, True),
+            ("--takeover-decel", args.takeover_decel, None),
         ):
             if value != default:
                 raise UserError(f"{flag} belongs to the network profile; --profile study has no bounds")
@@ -176,6 +192,8 @@ def _profile(args: argparse.Namespace):
             max_accel=args.max_accel,
             min_accel=args.min_accel,
             jerk_limit=args.jerk_limit,
+            takeover=args.takeover,
+            takeover_decel=args.takeover_decel,
         )
     except ParameterError as exc:
         raise UserError(str(exc)) from None
@@ -254,7 +272,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--end must be > 0 s, got {args.end}")
     profile = _profile(args)
     vclasses = () if args.vtypes or args.vehicles else ("passenger",)
-    _check_config(args.config, args.vtypes)
+    _check_config(args.config, args.vtypes, args.sumo_args)
     out = output_folder(args.out)
     controller, sensing, response = _settings(args.overrides, catalogue=args.params is not None)
     intent = IntentPredictor(sensing.anticipation) if sensing.anticipation > 0 else None
@@ -295,6 +313,7 @@ def run(args: argparse.Namespace) -> int:
             **fleet,
             **common,
         )
+        _require_controlled(result, args)
         alone = native = None
         if args.baseline:
             alone = run_plugged(args.config, **{**fleet, "vtypes": (), "vehicles": (), "vclasses": ()},
@@ -310,12 +329,6 @@ def run(args: argparse.Namespace) -> int:
         raise
     if not args.json:
         print(file=sys.stderr)
-    if not result.controlled:
-        print(
-            "cutin-acc plug: warning: no vehicle was driven by the ACC (none of the given vTypes or "
-            "vehicles was in the network before the end)",
-            file=sys.stderr,
-        )
     out.mkdir(parents=True, exist_ok=True)
     result.states.to_parquet(out / "states.parquet", index=False)
     result.collisions.to_csv(out / "collisions.csv", index=False)
@@ -387,8 +400,14 @@ def run(args: argparse.Namespace) -> int:
 _COLLISION_DEFAULTS = ("--collision.mingap-factor", "0", "--collision.action", "warn")
 
 
-def _check_config(config: str, vtypes: list[str]) -> None:
-    """One-line errors for a missing or malformed configuration file, before SUMO starts."""
+def _check_config(config: str, vtypes: list[str], sumo_args: list[str]) -> None:
+    """One-line errors for a missing or malformed configuration file, before SUMO starts.
+
+    A ``--vtype`` that the configuration's route and additional files define but
+    no vehicle, flow or trip of theirs uses is refused here (known before the
+    run); one no vehicle of the run had is refused at its end
+    (:func:`_require_controlled`).
+    """
     import xml.etree.ElementTree as ET
 
     from runner.commands.common import UserError
@@ -400,6 +419,36 @@ def _check_config(config: str, vtypes: list[str]) -> None:
         ET.parse(path)
     except ET.ParseError as exc:
         raise UserError(f"{config} is not a SUMO configuration (XML): {exc}") from None
+    if not vtypes or any(arg in _FILE_OPTIONS for arg in sumo_args):
+        return  # nothing to check, or SUMO is given other route files than the configuration's
+    from runner.fleet import vtypes_in_routes
+    from runner.native_acc import config_additional_files
+
+    files = config_additional_files(path, "route-files") + config_additional_files(path)
+    found = vtypes_in_routes(files)
+    if found is None:
+        return  # a file SUMO may read but this check cannot: SUMO's own check and the end of the run decide
+    used, defined = found
+    for vtype in vtypes:
+        if vtype in defined and vtype not in used:
+            raise UserError(f"--vtype {vtype}: no vehicle, flow or trip of {config} has this vType")
+
+
+#: SUMO options that bring other vehicles than the configuration's route and additional files.
+_FILE_OPTIONS = frozenset(("-r", "--route-files", "-a", "--additional-files"))
+
+
+def _require_controlled(result, args: argparse.Namespace) -> None:
+    """A run in which the ACC drove no vehicle (and penetration > 0) is an error: nothing is written."""
+    from runner.commands.common import UserError
+
+    if result.controlled or args.penetration == 0:
+        return
+    what = ", ".join([*(f"vType {v}" for v in args.vtypes), *(f"vehicle {v}" for v in args.vehicles)])
+    raise UserError(
+        f"no vehicle was driven by the ACC: no {what or 'passenger-class vehicle'} was in the network "
+        f"before t = {result.end_time:g} s"
+    )
 
 
 def _alone_summary(result) -> dict:

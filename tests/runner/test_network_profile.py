@@ -98,12 +98,14 @@ def test_cruise_reaches_the_set_speed_within_bounds_and_never_passes_it():
 
 # ---------------------------------------------------------------- real networks
 def _realised_accel(states):
-    """Per vehicle, (v[k+1] - v[k])/h from the recorded speeds, with the row of the later step."""
+    """Per vehicle, (v[k+1] - v[k])/h from the recorded speeds, with the row of the later step and
+    whether the step's demand was the take-over braking's (the ``law`` of the earlier row)."""
     s = states.sort_values(["vehicle", "time"])
     dv = s.groupby("vehicle").speed_mps.diff()
     dt = s.groupby("vehicle").time.diff()
+    takeover = s.groupby("vehicle").law.shift() == "takeover"
     ok = dt.between(0.099, 0.101)
-    return s[ok], (dv / dt)[ok]
+    return s[ok], (dv / dt)[ok], takeover[ok]
 
 
 def _check_drives_like_an_acc(result, profile, alone):
@@ -111,8 +113,11 @@ def _check_drives_like_an_acc(result, profile, alone):
     assert len(states) > 1000
     # Never above its set speed (+0.1 m/s, the issue's tolerance).
     assert (states.speed_mps <= states.set_speed_mps + 0.1).all()
-    rows, accel = _realised_accel(states)
-    free = rows.road_set == ""
+    rows, accel, takeover = _realised_accel(states)
+    # Inside the bounds except where SUMO's safe speed (a zone) or the take-over braking acted,
+    # and those steps are counted.
+    free = (rows.road_set == "") & ~takeover
+    assert takeover.sum() <= result.traffic["takeover_vehicle_steps"]
     assert accel[free].max() <= profile.max_accel + 1e-6
     assert accel[free].min() >= profile.min_accel - 1e-6
     traffic = result.traffic
@@ -189,7 +194,10 @@ def test_delayed_network_acc_still_collides_where_the_bounded_model_says(delay):
     delayed ACC: SUMO with the network profile gives the outcome of the exact engine with the same
     demand bounds (analysis.bounded, an independent event solver) for the study's aggressive cut-in
     under max braking at the profile's bound. Measured: min gaps within 0.01 m, TTC within 2 ms;
-    the tolerance (0.05 m, one step for the TTC) is the O(h²) hold error at h = 0.1 s."""
+    the tolerance (0.05 m, one step for the TTC) is the O(h²) hold error at h = 0.1 s.
+
+    The ACC's own authority only (``takeover=False``): the bounded model has no driver or emergency
+    brake taking over; with the take-over the outcome changes (the next test)."""
     from analysis.exact import evaluate
     from runner.simulation import run_cutin
     from sumo_scenarios.files import load_scenario
@@ -197,7 +205,7 @@ def test_delayed_network_acc_still_collides_where_the_bounded_model_says(delay):
     scenario = load_scenario(
         "aggressive", {"response.mode": "max-braking", "response.max_braking": -3.5, "sensing.delay": delay}
     )
-    profile = NetworkProfile(reference_length=scenario.vehicle.length)
+    profile = NetworkProfile(reference_length=scenario.vehicle.length, takeover=False)
     analytic = evaluate(scenario, demand_bounds=profile.demand_bounds)
     sumo = run_cutin(scenario, profile=profile).outcome
     assert sumo.collision == analytic.collision
@@ -205,3 +213,25 @@ def test_delayed_network_acc_still_collides_where_the_bounded_model_says(delay):
     if analytic.collision:
         assert sumo.ttc == pytest.approx(analytic.ttc, abs=scenario.time.step)
     assert analytic.collision == (delay == 0.3)  # the delay, not the road, decides here
+
+
+def test_take_over_braking_rescues_the_delayed_cut_in_the_bounded_model_loses():
+    """A finding, not a tolerance: the take-over braking (beyond the comfort bound where the collision
+    avoidance needs more, up to the vType's emergencyDecel) turns the θ = 0.3 s collision of the
+    aggressive cut-in that the bounded exact engine predicts (and SUMO reproduces without the
+    take-over, previous test) into a near miss. Reference: the bounded engine's collision at the
+    comfort bound; the same run with the take-over is collision-free with a positive gap."""
+    from analysis.exact import evaluate
+    from runner.simulation import run_cutin
+    from sumo_scenarios.files import load_scenario
+
+    scenario = load_scenario(
+        "aggressive", {"response.mode": "max-braking", "response.max_braking": -3.5, "sensing.delay": 0.3}
+    )
+    profile = NetworkProfile(reference_length=scenario.vehicle.length)
+    assert evaluate(scenario, demand_bounds=profile.demand_bounds).collision
+    run = run_cutin(scenario, profile=profile)
+    assert not run.outcome.collision and run.outcome.min_gap > 0
+    # The rescue needed more than the comfort bound: the follower's realised deceleration passed it.
+    follower = run.columns["vehicle"] == "follower"
+    assert run.columns["acceleration"][follower].min() < profile.min_accel - 0.5

@@ -99,6 +99,8 @@ def test_record_every_thins_the_states(config, tmp_path, capsys):
         (["--penetration", "-0.1"], "--penetration must be a share in [0, 1]"),
         (["--min-accel", "1"], "min_accel must be"),
         (["--profile", "study", "--min-accel", "-5"], "--min-accel belongs to the network profile"),
+        (["--profile", "study", "--no-takeover"], "--no-takeover belongs to the network profile"),
+        (["--takeover-decel", "0"], "takeover_decel must be"),
         (["--", "--no-such-sumo-option", "1"], "SUMO did not start"),
         (["--set", "sensing.delay=0.05"], "-- --step-length"),
         (["--vtype", "acc", "--set", "time.step=0.2"], "time.step"),
@@ -374,3 +376,53 @@ def test_native_acc_twin_types_use_sumos_acc_model(config, tmp_path):
         twin = TWIN_PREFIX + "acc"
         assert libsumo.vehicletype.getTau(twin) == pytest.approx(1.18)
         assert libsumo.vehicletype.getLength(twin) == libsumo.vehicletype.getLength("acc")
+
+
+@pytest.fixture(scope="module")
+def spare_config(tmp_path_factory):
+    """A 1-lane road: vType ``car`` drives now, ``late`` departs at 30 s, ``spare`` no vehicle has."""
+    folder = tmp_path_factory.mktemp("spare")
+    net = highway_network(HighwaySpec(length=1000.0, lanes=1, speed_limit=33.33))
+    routes = folder / "spare.rou.xml"
+    routes.write_text(
+        "<routes>\n"
+        '    <vType id="car"/><vType id="late"/><vType id="spare"/>\n'
+        '    <route id="r" edges="highway"/>\n'
+        '    <vehicle id="c0" type="car" route="r" depart="0"/>\n'
+        '    <vehicle id="l0" type="late" route="r" depart="30"/>\n'
+        "</routes>\n"
+    )
+    cfg = folder / "spare.sumocfg"
+    cfg.write_text(
+        "<configuration>\n"
+        f'  <input><net-file value="{net}"/><route-files value="{routes}"/></input>\n'
+        '  <time><step-length value="0.1"/><end value="60"/></time>\n'
+        "</configuration>\n"
+    )
+    return cfg
+
+
+@pytest.mark.parametrize(
+    "vtype, message",
+    [
+        # Known before SUMO starts: the route file defines ``spare`` and no vehicle uses it.
+        ("spare", "--vtype spare: no vehicle, flow or trip of"),
+        # Known at the run's end only: ``late`` departs after --end.
+        ("late", "no vehicle was driven by the ACC: no vType late was in the network before t = 1 s"),
+    ],
+)
+def test_a_vtype_no_vehicle_has_is_one_line_and_exit_2(spare_config, tmp_path, capsys, vtype, message):
+    code = main(["plug", str(spare_config), "--vtype", vtype, "--out", str(tmp_path / "o"), "--end", "1"])
+    _, stderr = capsys.readouterr()
+    assert code == 2
+    assert message in stderr and len(stderr.strip().splitlines()) == 1, stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_used_vtype_passes_the_check(spare_config, tmp_path, capsys):
+    """The same configuration with the vType its vehicle has: the run goes on and controls it."""
+    code = main(
+        ["plug", str(spare_config), "--vtype", "car", "--out", str(tmp_path / "o"), "--end", "1", "--json"]
+    )
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["controlled_vehicles"] == 1
