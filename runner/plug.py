@@ -416,6 +416,7 @@ def run_plugged(
                 road_steps=counts.road_steps,
                 takeover_vehicle_steps=counts.takeover_vehicle_steps,
                 takeover_steps=counts.takeover_steps,
+                yield_vehicle_steps=counts.yield_vehicle_steps,
                 acc_law_share=counts.acc_share,
             )
     if scratch is not None:

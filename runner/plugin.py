@@ -613,6 +613,50 @@ class AccPlugin:
                 speed[i] = cand_speed[j]
                 code[i] = self.target_code(cand[j])
 
+    def _yield_to_mergers(self, lid, code: np.ndarray, spacing: np.ndarray, speed: np.ndarray) -> None:
+        """Network profile: let in the vehicles that merge from an ending adjacent lane.
+
+        Where an adjacent lane ends ahead (:attr:`runner.road.RoadWatch.merge_side`), the
+        nearest vehicle on it whose back is ahead of this vehicle's front and whose turn signal
+        points into this lane is sensed as the target when it is closer than the current one:
+        the ACC follows it and so opens the gap it needs, as SUMO's cooperative drivers do
+        (their speed requests do not reach the command of a controlled vehicle in any speed
+        mode). Per ending lane and step one ``getLastStepVehicleIDs``, and per vehicle on it
+        ``getLanePosition`` and ``getSignals`` (``getSpeed`` for the one followed).
+        """
+        vehicle, road = self._vehicle, self.road
+        sides = road.merge_side
+        reference = self.profile.reference_length
+        lanes: dict[str, list] = {}
+        yielded = 0
+        for i in np.flatnonzero(sides).tolist():
+            lane = road.merge_lanes[i]
+            if not lane:
+                continue
+            blinker = _BLINKER_LEFT if sides[i] < 0 else _BLINKER_RIGHT
+            if lane not in lanes:
+                lanes[lane] = [
+                    (other, vehicle.getLanePosition(other), vehicle.getSignals(other))
+                    for other in self.conn.lane.getLastStepVehicleIDs(lane)
+                ]
+            front = vehicle.getLanePosition(self._ids[i])
+            for other, position, signals in lanes[lane]:  # from the lane's start to its end
+                if not signals & blinker or other == lid[i]:
+                    continue
+                if other not in self._lengths:
+                    self._lengths[other] = vehicle.getLength(other)
+                gap = position - self._lengths[other] - front
+                if gap < 0:
+                    continue
+                merger_spacing = gap + reference
+                if code[i] == NO_TARGET or merger_spacing < spacing[i]:
+                    spacing[i] = merger_spacing
+                    speed[i] = vehicle.getSpeed(other)
+                    code[i] = self.target_code(other)
+                    yielded += 1
+                break
+        road.counts.yield_vehicle_steps += yielded
+
     # ---------------------------------------------------------------- step
     def read(self) -> tuple[SensorReadings, float]:
         """Sense every controlled vehicle's target (one snapshot); returns the readings and the state time."""
@@ -686,9 +730,12 @@ class AccPlugin:
             speed[none] = 0.0
         forced = None
         pending = self._schedules and not all(entry.merged for entry in self._schedules.values())
-        if pending or self.intent is not None:
+        merging = self.road is not None and self.road.merge_side.any()
+        if pending or self.intent is not None or merging:
             # The predictors may override readings: work on a copy of the cached codes.
             code = code.copy()
+        if merging:
+            self._yield_to_mergers(lid, code, spacing, speed)
         if pending:
             forced_rows: list[int] = []
             self._apply_schedules(t, lid, code, spacing, speed, forced_rows)

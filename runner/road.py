@@ -55,12 +55,17 @@ ZONE_SPEED_MODE = 25
 #: Kinds of points of interest, in the order of their codes (0 = none).
 ZONE_KINDS = ("", "lane_end", "junction", "traffic_light", "speed_limit", "internal")
 _LANE_END, _JUNCTION, _TLS, _LIMIT, _INTERNAL = range(1, 6)
+#: Points where an adjacent lane ends on the right / left (not zones: the ACC yields itself).
+_MERGE_RIGHT, _MERGE_LEFT = 6, 7
 #: Points of interest kept per vehicle (the nearest ones along its route).
 _N_POI = 4
 #: How far ahead (m) points of interest are looked up.
 _LOOKAHEAD = 1000.0
 #: Link states of signalised links (SUMO's LinkState letters).
 _TLS_STATES = frozenset("GgyYrRuoO")
+#: Target speed (m/s) of a ``merge`` point: its zone is the last ``v·handover_time + handover_distance``
+#: metres (plus the braking distance from v to this speed) before the end of an adjacent ending lane.
+MERGE_TARGET_SPEED = 0.0
 #: A realised speed this far (m/s) below the command counts as set by the road.
 _OVERRIDE_TOLERANCE = 1e-6
 
@@ -86,6 +91,9 @@ class RoadCounts:
         set the demand instead of the ACC.
     takeover_steps : int
         Simulation steps with at least one such vehicle.
+    yield_vehicle_steps : int
+        Vehicle-steps in which the ACC followed a vehicle merging in from an
+        ending adjacent lane (its own law, on a target that is not yet in its lane).
     """
 
     vehicle_steps: int = 0
@@ -94,6 +102,7 @@ class RoadCounts:
     road_steps: int = 0
     takeover_vehicle_steps: int = 0
     takeover_steps: int = 0
+    yield_vehicle_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.road_vehicle_steps is None:
@@ -134,6 +143,8 @@ class RoadWatch:
         self._lane_length: dict[str, float] = {}
         self._lane_speed: dict[str, float] = {}
         self.lanes: list[str] = []
+        #: Per row, the adjacent lane that ends ahead (its vehicles merge in; "" for none).
+        self.merge_lanes: list[str] = []
         self.allowed = np.zeros(0)
         self._poi_offset = np.zeros((0, _N_POI))
         self._poi_speed = np.zeros((0, _N_POI))
@@ -144,6 +155,9 @@ class RoadWatch:
         self._internal = np.zeros(0, dtype=bool)
         #: Kind code (:data:`ZONE_KINDS`) of the zone each row is in (0: none).
         self.zone_kind = np.zeros(0, dtype=np.int64)
+        #: Per row, the side of an adjacent lane that ends ahead within the hand-over range
+        #: (-1 right, +1 left, 0 none): its vehicles merge in front of this one.
+        self.merge_side = np.zeros(0, dtype=np.int64)
         #: Kind code of what set each row's current speed (0: the ACC's own law).
         self.road_set = np.zeros(0, dtype=np.int64)
         self.counts = RoadCounts()
@@ -154,6 +168,7 @@ class RoadWatch:
         m = len(ids)
         vehicle = self._vehicle
         self.lanes = [*self.lanes, *([""] * m)]  # "": unknown, looked up on the next step
+        self.merge_lanes = [*self.merge_lanes, *([""] * m)]
         self.allowed = np.concatenate([self.allowed, np.full(m, np.inf)])
         self._poi_offset = np.concatenate([self._poi_offset, np.full((m, _N_POI), np.inf)])
         self._poi_speed = np.concatenate([self._poi_speed, np.zeros((m, _N_POI))])
@@ -164,10 +179,12 @@ class RoadWatch:
         self._internal = np.concatenate([self._internal, np.zeros(m, dtype=bool)])
         self.zone_kind = np.concatenate([self.zone_kind, np.zeros(m, dtype=np.int64)])
         self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
+        self.merge_side = np.concatenate([self.merge_side, np.zeros(m, dtype=np.int64)])
 
     def keep(self, rows: np.ndarray) -> None:
         """Keep only ``rows`` (an index array, in that order)."""
         self.lanes = [self.lanes[i] for i in rows]
+        self.merge_lanes = [self.merge_lanes[i] for i in rows]
         names = (
             "allowed",
             "_poi_offset",
@@ -182,6 +199,7 @@ class RoadWatch:
             setattr(self, name, getattr(self, name)[rows])
         self.zone_kind = self.zone_kind[rows]
         self.road_set = self.road_set[rows]
+        self.merge_side = self.merge_side[rows]
 
     # ------------------------------------------------------------ per step
     def count_takeovers(self, taking_over: np.ndarray) -> None:
@@ -247,6 +265,7 @@ class RoadWatch:
         zone = np.zeros(len(ids), dtype=bool)
         kind = np.zeros(len(ids), dtype=np.int64)
         rows = np.flatnonzero(ahead)
+        merging = False
         if rows.size:
             pos = np.fromiter(map(self._get_pos, [ids[i] for i in rows]), dtype=float, count=rows.size)
             v = speed[rows, None]
@@ -255,10 +274,21 @@ class RoadWatch:
                 (v * v - vt * vt) * self._c2 + v * self.profile.handover_time + self.profile.handover_distance
             )
             inside = (self._poi_offset[rows] - pos[:, None]) < reach
+            kinds = self._poi_kind[rows]
+            merge = kinds >= _MERGE_RIGHT
+            if merge.any():
+                right = (inside & (kinds == _MERGE_RIGHT)).any(axis=1)
+                left = (inside & (kinds == _MERGE_LEFT)).any(axis=1)
+                self.merge_side = np.zeros(len(ids), dtype=np.int64)
+                self.merge_side[rows] = np.where(right, -1, np.where(left, 1, 0))
+                merging = True
+                inside &= ~merge
             hit = inside.any(axis=1)
             zone[rows] = hit
             first = np.argmax(inside, axis=1)
-            kind[rows] = np.where(hit, self._poi_kind[rows, first], 0)
+            kind[rows] = np.where(hit, kinds[np.arange(rows.size), first], 0)
+        if not merging and self.merge_side.any():
+            self.merge_side = np.zeros(len(ids), dtype=np.int64)
         sticky = self._internal & self.zone & ~zone  # on a junction lane entered from a zone
         zone |= sticky
         kind[sticky] = np.where(self.zone_kind[sticky] > 0, self.zone_kind[sticky], _INTERNAL)
@@ -288,9 +318,18 @@ class RoadWatch:
         allowed = float(vehicle.getAllowedSpeed(vehicle_id))
         self.allowed[i] = allowed
         pois: list[tuple[float, float, int]] = []
+        own = _lane_index(lane)
+        self.merge_lanes[i] = ""
         for best in vehicle.getBestLanes(vehicle_id):
-            if best[0] == lane and best[3] != 0:
-                pois.append((float(best[1]), 0.0, _LANE_END))
+            if best[0] == lane:
+                if best[3] != 0:
+                    pois.append((float(best[1]), 0.0, _LANE_END))
+            elif not best[4] and own >= 0 and abs(_lane_index(best[0]) - own) == 1:
+                # The adjacent lane ends beside this one (an acceleration lane, a lane drop): its
+                # vehicles must merge in here (see :attr:`merge_side`).
+                side = _MERGE_RIGHT if _lane_index(best[0]) < own else _MERGE_LEFT
+                pois.append((float(best[1]), MERGE_TARGET_SPEED, side))
+                self.merge_lanes[i] = best[0]  # lane ends on both sides: rare, the last one
         factor, top = self._factor[i], self._max_speed[i]
         offset = self._length(lane)
         for link in vehicle.getNextLinks(vehicle_id):
@@ -317,3 +356,11 @@ class RoadWatch:
         self._poi_kind[i] = 0
         for j, (off, vt, k) in enumerate(pois):
             self._poi_offset[i, j], self._poi_speed[i, j], self._poi_kind[i, j] = off, vt, k
+
+
+def _lane_index(lane: str) -> int:
+    """The index of a normal lane (``edge_2`` -> 2); -1 for an internal lane or an id without one."""
+    if lane.startswith(":"):
+        return -1
+    _, _, index = lane.rpartition("_")
+    return int(index) if index.isdigit() else -1
