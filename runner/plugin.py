@@ -286,6 +286,8 @@ class AccPlugin:
         self._row_code = np.zeros(0, dtype=np.int64)
         self._last_target = np.zeros(0, dtype=np.int64)
         self._last_spacing = np.zeros(0)
+        #: The speeds (m/s) last sent to SUMO per row (NaN: none yet).
+        self._sent = np.zeros(0)
         self._cutins = np.zeros(0, dtype=np.int64)
         self._codes: dict[str, int] = {"": NO_TARGET}
         self._names: list[str] = []
@@ -418,6 +420,7 @@ class AccPlugin:
         first = _UNKNOWN if initial_target is None else self.target_code(initial_target)
         self._last_target = np.concatenate([self._last_target, np.full(len(ids), first, dtype=np.int64)])
         self._last_spacing = np.concatenate([self._last_spacing, np.full(len(ids), np.inf)])
+        self._sent = np.concatenate([self._sent, np.full(len(ids), np.nan)])  # nothing sent yet
         cutins = np.zeros(len(ids), dtype=np.int64)
         if history is not None:
             held = np.asarray(history[1])
@@ -442,6 +445,7 @@ class AccPlugin:
         self._leader_cache = None
         self._last_target = self._last_target[rows]
         self._last_spacing = self._last_spacing[rows]
+        self._sent = self._sent[rows]
         self._cutins = self._cutins[rows]
         if self.road is not None:
             self.road.keep(rows)
@@ -458,6 +462,7 @@ class AccPlugin:
             return
         rows = np.array([self._row[v] for v in ids])
         self.controller.set_speed(rows, np.array([self._vehicle.getSpeed(v) for v in ids], dtype=float))
+        self._sent[rows] = np.nan  # whatever changed the speed may have sent its own command
 
     def detach(self, vehicle_ids: Iterable[str]) -> None:
         """Hand vehicles back to SUMO (``setSpeed(v, -1)``, speed mode 31)."""
@@ -784,8 +789,17 @@ class AccPlugin:
         speeds = self.controller.step(readings)
         if self.road is not None:
             self.road.count_takeovers(self.controller.taking_over)
-        # map() drives the calls from C, consumed by a zero-length deque: no bytecode per vehicle.
-        deque(map(self._set_speed, self._ids, speeds.tolist()), 0)
+        # SUMO keeps a commanded speed until the next setSpeed: only changed ones are sent (a
+        # vehicle cruising at its set speed or standing in a queue needs no call).
+        changed = speeds != self._sent
+        if changed.all():
+            # map() drives the calls from C, consumed by a zero-length deque: no bytecode per vehicle.
+            deque(map(self._set_speed, self._ids, speeds.tolist()), 0)
+        elif changed.any():
+            rows = np.flatnonzero(changed).tolist()
+            ids, values = self._ids, speeds.tolist()
+            deque(map(self._set_speed, [ids[i] for i in rows], [values[i] for i in rows]), 0)
+        self._sent = speeds.copy()  # the controller changes its own array in place (overrides)
         return speeds
 
     def sensed_ids(self) -> np.ndarray:

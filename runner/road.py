@@ -138,6 +138,12 @@ class RoadWatch:
         self._get_lane = fast_call(conn, "vehicle", "getLaneID")
         self._get_pos = fast_call(conn, "vehicle", "getLanePosition")
         self._get_speed = fast_call(conn, "vehicle", "getSpeed")
+        self._step = float(conn.simulation.getDeltaT())
+        # Outside zones SUMO realises the commanded speed exactly, so the lane position follows
+        # from it as SUMO's Euler update computes it (pos += v·h, the same doubles); read from
+        # SUMO on a new lane, inside zones and with the ballistic update.
+        self._reckon = not _ballistic(conn)
+        self._pos = np.zeros(0)
         # handover_range(v, v_t) = (v² - min(v_t, v)²)·c2 + v·T + d, c2 = 1/(2·b)
         self._c2 = 1.0 / (2.0 * -profile.min_accel)
         self._lane_length: dict[str, float] = {}
@@ -180,6 +186,7 @@ class RoadWatch:
         self.zone_kind = np.concatenate([self.zone_kind, np.zeros(m, dtype=np.int64)])
         self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
         self.merge_side = np.concatenate([self.merge_side, np.zeros(m, dtype=np.int64)])
+        self._pos = np.concatenate([self._pos, np.full(m, np.nan)])
 
     def keep(self, rows: np.ndarray) -> None:
         """Keep only ``rows`` (an index array, in that order)."""
@@ -200,6 +207,7 @@ class RoadWatch:
         self.zone_kind = self.zone_kind[rows]
         self.road_set = self.road_set[rows]
         self.merge_side = self.merge_side[rows]
+        self._pos = self._pos[rows]
 
     # ------------------------------------------------------------ per step
     def count_takeovers(self, taking_over: np.ndarray) -> None:
@@ -257,6 +265,7 @@ class RoadWatch:
                 if new != old:
                     self._look_ahead(i, ids[i], new)
                     self._internal[i] = new[:1] == ":"
+                    self._pos[i] = np.nan
             self.lanes = lanes
         set_speed = self.allowed
         if self.profile.set_speed is not None:
@@ -266,8 +275,21 @@ class RoadWatch:
         kind = np.zeros(len(ids), dtype=np.int64)
         rows = np.flatnonzero(ahead)
         merging = False
+        if self._reckon:
+            self._pos = self._pos + speed * self._step
         if rows.size:
-            pos = np.fromiter(map(self._get_pos, [ids[i] for i in rows]), dtype=float, count=rows.size)
+            if self._reckon:
+                pos = self._pos[rows]
+                stale = np.flatnonzero(np.isnan(pos) | self.zone[rows])
+                if stale.size:
+                    pos[stale] = np.fromiter(
+                        map(self._get_pos, [ids[rows[j]] for j in stale.tolist()]),
+                        dtype=float,
+                        count=stale.size,
+                    )
+                    self._pos[rows[stale]] = pos[stale]
+            else:
+                pos = np.fromiter(map(self._get_pos, [ids[i] for i in rows]), dtype=float, count=rows.size)
             v = speed[rows, None]
             vt = np.minimum(self._poi_speed[rows], v)
             reach = (
@@ -364,3 +386,11 @@ def _lane_index(lane: str) -> int:
         return -1
     _, _, index = lane.rpartition("_")
     return int(index) if index.isdigit() else -1
+
+
+def _ballistic(conn: Any) -> bool:
+    """Whether SUMO moves vehicles with its ballistic update (else Euler: pos += v·h)."""
+    try:
+        return str(conn.simulation.getOption("step-method.ballistic")).lower() in ("true", "1")
+    except Exception:  # an old SUMO without getOption: read the positions
+        return True
