@@ -622,44 +622,29 @@ class AccPlugin:
         """Network profile: let in the vehicles that merge from an ending adjacent lane.
 
         Where an adjacent lane ends ahead (:attr:`runner.road.RoadWatch.merge_side`), the
-        nearest vehicle on it whose back is ahead of this vehicle's front and whose turn signal
-        points into this lane is sensed as the target when it is closer than the current one:
-        the ACC follows it and so opens the gap it needs, as SUMO's cooperative drivers do
-        (their speed requests do not reach the command of a controlled vehicle in any speed
-        mode). Per ending lane and step one ``getLastStepVehicleIDs``, and per vehicle on it
-        ``getLanePosition`` and ``getSignals`` (``getSpeed`` for the one followed).
+        adjacent-lane leader on that side (SUMO's ``getNeighbors``), when its back is ahead of this
+        vehicle's front and its turn signal points into this lane, is sensed as the target if it
+        is closer than the current one: the ACC follows it and so opens the gap it needs, as
+        SUMO's cooperative drivers do (their speed requests do not reach the command of a
+        controlled vehicle in any speed mode). Per such vehicle and step one ``getNeighbors``, and
+        ``getSignals`` (``getSpeed`` for the one followed) of its candidate.
         """
         vehicle, road = self._vehicle, self.road
         sides = road.merge_side
         reference = self.profile.reference_length
-        lanes: dict[str, list] = {}
         yielded = 0
         for i in np.flatnonzero(sides).tolist():
-            lane = road.merge_lanes[i]
-            if not lane:
-                continue
-            blinker = _BLINKER_LEFT if sides[i] < 0 else _BLINKER_RIGHT
-            if lane not in lanes:
-                lanes[lane] = [
-                    (other, vehicle.getLanePosition(other), vehicle.getSignals(other))
-                    for other in self.conn.lane.getLastStepVehicleIDs(lane)
-                ]
-            front = vehicle.getLanePosition(self._ids[i])
-            for other, position, signals in lanes[lane]:  # from the lane's start to its end
-                if not signals & blinker or other == lid[i]:
+            right = sides[i] < 0
+            mode, blinker = (_RIGHT_LEADERS, _BLINKER_LEFT) if right else (_LEFT_LEADERS, _BLINKER_RIGHT)
+            for other, dist in vehicle.getNeighbors(self._ids[i], mode):
+                if dist < 0 or other == lid[i] or not vehicle.getSignals(other) & blinker:
                     continue
-                if other not in self._lengths:
-                    self._lengths[other] = vehicle.getLength(other)
-                gap = position - self._lengths[other] - front
-                if gap < 0:
-                    continue
-                merger_spacing = gap + reference
+                merger_spacing = dist + self._min_gap[i] + reference
                 if code[i] == NO_TARGET or merger_spacing < spacing[i]:
                     spacing[i] = merger_spacing
                     speed[i] = vehicle.getSpeed(other)
                     code[i] = self.target_code(other)
                     yielded += 1
-                break
         road.counts.yield_vehicle_steps += yielded
 
     # ---------------------------------------------------------------- step

@@ -149,8 +149,6 @@ class RoadWatch:
         self._lane_length: dict[str, float] = {}
         self._lane_speed: dict[str, float] = {}
         self.lanes: list[str] = []
-        #: Per row, the adjacent lane that ends ahead (its vehicles merge in; "" for none).
-        self.merge_lanes: list[str] = []
         self.allowed = np.zeros(0)
         self._poi_offset = np.zeros((0, _N_POI))
         self._poi_speed = np.zeros((0, _N_POI))
@@ -174,7 +172,6 @@ class RoadWatch:
         m = len(ids)
         vehicle = self._vehicle
         self.lanes = [*self.lanes, *([""] * m)]  # "": unknown, looked up on the next step
-        self.merge_lanes = [*self.merge_lanes, *([""] * m)]
         self.allowed = np.concatenate([self.allowed, np.full(m, np.inf)])
         self._poi_offset = np.concatenate([self._poi_offset, np.full((m, _N_POI), np.inf)])
         self._poi_speed = np.concatenate([self._poi_speed, np.zeros((m, _N_POI))])
@@ -191,7 +188,6 @@ class RoadWatch:
     def keep(self, rows: np.ndarray) -> None:
         """Keep only ``rows`` (an index array, in that order)."""
         self.lanes = [self.lanes[i] for i in rows]
-        self.merge_lanes = [self.merge_lanes[i] for i in rows]
         names = (
             "allowed",
             "_poi_offset",
@@ -341,7 +337,6 @@ class RoadWatch:
         self.allowed[i] = allowed
         pois: list[tuple[float, float, int]] = []
         own = _lane_index(lane)
-        self.merge_lanes[i] = ""
         for best in vehicle.getBestLanes(vehicle_id):
             if best[0] == lane:
                 if best[3] != 0:
@@ -351,7 +346,6 @@ class RoadWatch:
                 # vehicles must merge in here (see :attr:`merge_side`).
                 side = _MERGE_RIGHT if _lane_index(best[0]) < own else _MERGE_LEFT
                 pois.append((float(best[1]), MERGE_TARGET_SPEED, side))
-                self.merge_lanes[i] = best[0]  # lane ends on both sides: rare, the last one
         factor, top = self._factor[i], self._max_speed[i]
         offset = self._length(lane)
         for link in vehicle.getNextLinks(vehicle_id):
