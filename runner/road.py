@@ -257,11 +257,12 @@ class RoadWatch:
         vehicle = self._vehicle
         lanes = list(map(self._get_lane, ids))
         if lanes != self.lanes:
-            for i, (new, old) in enumerate(zip(lanes, self.lanes)):
-                if new != old:
-                    self._look_ahead(i, ids[i], new)
-                    self._internal[i] = new[:1] == ":"
-                    self._pos[i] = np.nan
+            moved = np.flatnonzero(np.array(lanes, dtype=object) != np.array(self.lanes, dtype=object))
+            for i in moved.tolist():
+                new = lanes[i]
+                self._look_ahead(i, ids[i], new)
+                self._internal[i] = new[:1] == ":"
+                self._pos[i] = np.nan
             self.lanes = lanes
         set_speed = self.allowed
         if self.profile.set_speed is not None:
