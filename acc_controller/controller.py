@@ -240,6 +240,18 @@ class AccController:
     cap_at_desired_speed : bool
         Never command a speed above :attr:`desired_speed` (the network
         profile's set speed); off by default, as in the study.
+    avoidance_spacing : float or None
+        Network profile: front-to-front spacing (m) at which the collision
+        avoidance (:func:`avoidance_demand`) stops; ``None`` (default): no
+        collision avoidance, as in the study.
+    avoidance_onset : float
+        The avoidance sets the demand only where it asks for more than this
+        deceleration (m/s², default 0.2).
+    takeover : bool
+        Network profile: where the avoidance demand is below the lower demand
+        bound, brake as it asks beyond the bound, at most each row's
+        ``takeover_decel`` (:meth:`add`); :attr:`taking_over` marks those rows.
+        Off by default.
     hold : {"midpoint", "start"}
         Which instant of the coming step the held demand evaluates the law at
         (continuous readings ``t + h/2 - θ`` or ``t - θ``; see the module

@@ -151,6 +151,13 @@ def test_shipped_ramp_scenario_with_the_network_profile(ramp_alone, penetration)
     # Every controlled vehicle-step is either the ACC's own law or counted as the road's.
     road = sum(traffic["road_vehicle_steps"].values())
     assert (result.states.road_set != "").sum() <= road
+    # The share is exactly what neither the road nor the take-over set.
+    other = road + traffic["takeover_vehicle_steps"]
+    assert traffic["acc_law_share"] == pytest.approx(1 - other / traffic["vehicle_steps"], rel=1e-12)
+    if penetration == 1:
+        # Vehicles merge from the on-ramp's acceleration lane in front of controlled ones: the
+        # ACC followed some of them before they were in its lane.
+        assert traffic["yield_vehicle_steps"] > 0
 
 
 def test_penetration_and_seed_choose_the_same_vehicles_twice():
