@@ -29,10 +29,16 @@ realised is below the command) is counted per vehicle with the zone's kind,
 and the controller is resynchronised to SUMO's speed. Outside the zones the
 ACC's command is realised exactly.
 
-Cost: per vehicle and step two cheap calls (``getLaneID``, and
-``getLanePosition`` for vehicles with a point of interest ahead); the
-route look-up (``getBestLanes``, ``getNextLinks``, ``getAllowedSpeed``) only
-when a vehicle's lane changes; ``getSpeed`` for vehicles inside a zone.
+Where an adjacent lane ends ahead (an acceleration lane, a lane drop), the
+ACC itself lets its vehicles in (:attr:`RoadWatch.merge_side`, used by
+:class:`runner.plugin.AccPlugin`): SUMO's cooperative speed requests never
+reach a commanded speed.
+
+Cost: per vehicle and step one call (``getLaneID``); the lane position is
+read only on a new lane and inside zones (elsewhere it follows from the
+commanded speed as SUMO's Euler update computes it); the route look-up
+(``getBestLanes``, ``getNextLinks``, ``getAllowedSpeed``) only when a
+vehicle's lane changes; ``getSpeed`` for vehicles inside a zone.
 """
 
 from __future__ import annotations
@@ -63,8 +69,8 @@ _N_POI = 4
 _LOOKAHEAD = 1000.0
 #: Link states of signalised links (SUMO's LinkState letters).
 _TLS_STATES = frozenset("GgyYrRuoO")
-#: Target speed (m/s) of a ``merge`` point: its zone is the last ``v·handover_time + handover_distance``
-#: metres (plus the braking distance from v to this speed) before the end of an adjacent ending lane.
+#: Target speed (m/s) of a merge point: the ACC yields to merging vehicles (:attr:`RoadWatch.merge_side`)
+#: within the hand-over range toward this speed before the end of an adjacent ending lane.
 MERGE_TARGET_SPEED = 0.0
 #: A realised speed this far (m/s) below the command counts as set by the road.
 _OVERRIDE_TOLERANCE = 1e-6
