@@ -129,10 +129,13 @@ def _check_drives_like_an_acc(result, profile, alone):
     return traffic
 
 
+RAMP_END = 200.0  # s
+
+
 @pytest.fixture(scope="module")
 def ramp_alone():
     return run_plugged(RAMP, params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0),
-                       response=ResponseParams(), end=150.0, sumo_args=STEP, driver="sumo")  # fmt: skip
+                       response=ResponseParams(), end=RAMP_END, sumo_args=STEP, driver="sumo")  # fmt: skip
 
 
 @pytest.mark.parametrize("penetration", [0.3, 1.0])
@@ -141,12 +144,14 @@ def test_shipped_ramp_scenario_with_the_network_profile(ramp_alone, penetration)
     result = run_plugged(
         RAMP, vclasses=("passenger",), penetration=penetration, seed=1, profile=profile,
         params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),
-        end=150.0, sumo_args=STEP,
+        end=RAMP_END, sumo_args=STEP,
     )  # fmt: skip
     traffic = _check_drives_like_an_acc(result, profile, ramp_alone)
     assert traffic["acc_law_share"] >= 0.8  # the target on motorway scenarios
-    if penetration < 1:
-        assert len(result.collisions) == 0  # θ = 0 (measured: with 30 % ACC none in 400 s either)
+    # θ = 0: no collision (the acceptance). With every car controlled this needs the
+    # take-over: without it the first rear-end collisions come at 194-200 s (measured, 15 in 400 s;
+    # docs/network.md), inside this 200 s run.
+    assert len(result.collisions) == 0
     assert set(result.collisions.acc_role) <= {"rear", "victim", "junction", "lateral"}
     # Every controlled vehicle-step is either the ACC's own law or counted as the road's.
     road = sum(traffic["road_vehicle_steps"].values())
