@@ -33,7 +33,10 @@ One step
 2. **Compute** all vehicles at once in numpy
    (:class:`acc_controller.controller.AccController`): delay line, feedback
    law, response, exact zero-order-hold actuation lag.
-3. **Write** (one call per vehicle): ``vehicle.setSpeed(v, v_next)``.
+3. **Write** (one call per vehicle whose command changed):
+   ``vehicle.setSpeed(v, v_next)``. SUMO keeps a commanded speed until the
+   next ``setSpeed``, so an unchanged one (cruising at the set speed,
+   standing in a queue) is not sent again.
 
 Per step the plugin also makes three or four calls in total (time,
 arrivals, teleports, departures when attached by vType).
