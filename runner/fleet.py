@@ -96,8 +96,9 @@ DEFAULT_VTYPE = "DEFAULT_VEHTYPE"
 _VEHICLE_TAGS = frozenset(("vehicle", "flow", "trip"))
 
 
-def vtypes_in_routes(files: Iterable[str]) -> tuple[set[str], set[str]] | None:
-    """The vTypes the vehicles of some SUMO route (or additional) files use, and those the files define.
+def vtypes_in_routes(files: Iterable[str]) -> tuple[set[str], set[str], dict[str, set[str]]] | None:
+    """The vTypes the vehicles of some SUMO route (or additional) files use, those the files define,
+    and their ``vTypeDistribution`` members.
 
     A vehicle, flow or trip uses its ``type`` (``DEFAULT_VEHTYPE`` without
     one); a ``vTypeDistribution`` it uses lends every member (nested vTypes
@@ -105,8 +106,9 @@ def vtypes_in_routes(files: Iterable[str]) -> tuple[set[str], set[str]] | None:
 
     Returns
     -------
-    (used, defined) : tuple of set of str, or None
-        ``None`` when a file cannot be read or parsed (then nothing is known).
+    (used, defined, distributions) : tuple, or None
+        Sets of vType ids and a dict from each distribution id to its member
+        ids; ``None`` when a file cannot be read or parsed (then nothing is known).
 
     Examples
     --------
@@ -115,7 +117,7 @@ def vtypes_in_routes(files: Iterable[str]) -> tuple[set[str], set[str]] | None:
     >>> path = pathlib.Path(tempfile.mkdtemp()) / "r.rou.xml"
     >>> _ = path.write_text('<routes><vType id="car"/><vType id="bus"/>'
     ...                     '<flow id="f" type="car" route="r" begin="0" end="9" number="3"/></routes>')
-    >>> used, defined = vtypes_in_routes([str(path)])
+    >>> used, defined, distributions = vtypes_in_routes([str(path)])
     >>> sorted(used), sorted(defined)
     (['car'], ['bus', 'car'])
     """
@@ -146,4 +148,4 @@ def vtypes_in_routes(files: Iterable[str]) -> tuple[set[str], set[str]] | None:
             if member not in used:
                 used.add(member)
                 pending.append(member)
-    return used, defined
+    return used, defined, members

@@ -428,8 +428,14 @@ def _check_config(config: str, vtypes: list[str], sumo_args: list[str]) -> None:
     found = vtypes_in_routes(files)
     if found is None:
         return  # a file SUMO may read but this check cannot: SUMO's own check and the end of the run decide
-    used, defined = found
+    used, defined, distributions = found
     for vtype in vtypes:
+        if vtype in distributions:
+            members = ", ".join(sorted(distributions[vtype]))
+            raise UserError(
+                f"--vtype {vtype} is a vTypeDistribution of {config}: its vehicles have one of its vTypes "
+                f"({members}); give those"
+            )
         if vtype in defined and vtype not in used:
             raise UserError(f"--vtype {vtype}: no vehicle, flow or trip of {config} has this vType")
 

@@ -387,6 +387,7 @@ def spare_config(tmp_path_factory):
     routes.write_text(
         "<routes>\n"
         '    <vType id="car"/><vType id="late"/><vType id="spare"/>\n'
+        '    <vTypeDistribution id="mix"><vType id="m1" probability="1"/></vTypeDistribution>\n'
         '    <route id="r" edges="highway"/>\n'
         '    <vehicle id="c0" type="car" route="r" depart="0"/>\n'
         '    <vehicle id="l0" type="late" route="r" depart="30"/>\n'
@@ -409,6 +410,8 @@ def spare_config(tmp_path_factory):
         ("spare", "--vtype spare: no vehicle, flow or trip of"),
         # Known at the run's end only: ``late`` departs after --end.
         ("late", "no vehicle was driven by the ACC: no vType late was in the network before t = 1 s"),
+        # A distribution is not a vehicle's vType (SUMO gives each vehicle one of its members).
+        ("mix", "--vtype mix is a vTypeDistribution of"),
     ],
 )
 def test_a_vtype_no_vehicle_has_is_one_line_and_exit_2(spare_config, tmp_path, capsys, vtype, message):
