@@ -165,12 +165,13 @@ def test_neighbour_records_give_the_cutin_vehicles_state_before_it_is_sensed():
             t = round(plugin.readings_time, 6)
             recorder.record(conn.vehicle, plugin.vehicle_ids, t)
             speeds, _ = plugin.controller.last_state()
-            for v, target, s, vf in zip(
-                plugin.vehicle_ids, plugin.sensed_ids(), plugin.readings.spacing, speeds
-            ):
-                sensed.append((t, v, target, s, vf))
+            for v, target, s, vc, vf in zip(
+                plugin.vehicle_ids, plugin.sensed_ids(), plugin.readings.spacing,
+                plugin.readings.target_speed, speeds,
+            ):  # fmt: skip
+                sensed.append((t, v, target, s, vc, vf))
     table = recorder.table()
-    states = pd.DataFrame(sensed, columns=["time", "vehicle", "target", "spacing", "speed"])
+    states = pd.DataFrame(sensed, columns=["time", "vehicle", "target", "spacing", "target_speed", "speed"])
     states = states.sort_values(["vehicle", "time"])
     change = (states.vehicle == states.vehicle.shift()) & (states.target != states.target.shift())
     change &= (states.target != "") & (states.spacing < states.spacing.shift())
@@ -180,8 +181,9 @@ def test_neighbour_records_give_the_cutin_vehicles_state_before_it_is_sensed():
                        & np.isclose(table.time, row.time - 0.1)]  # fmt: skip
         if len(before):
             # one step of relative motion at most 40 m/s, plus the lateral change of reference
-            # Euler: s(t0) = s(t0 - h) + h·(v_c - v_f), speeds of t0 (v_c taken one step earlier)
-            expected = row.spacing - 0.1 * (before.speed_mps.iloc[0] - row.speed)
+            # Euler: s(t0) = s(t0 - h) + h·(v_c - v_f), both speeds of t0 (the sensor's v_c: a
+            # cut-in vehicle braking at up to 9 m/s² in a take-over changes v_c by 0.9 m/s a step)
+            expected = row.spacing - 0.1 * (row.target_speed - row.speed)
             assert before.spacing_m.iloc[0] == pytest.approx(expected, abs=0.05)
             checked += 1
     assert checked >= 5
