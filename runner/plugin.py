@@ -33,7 +33,10 @@ One step
 2. **Compute** all vehicles at once in numpy
    (:class:`acc_controller.controller.AccController`): delay line, feedback
    law, response, exact zero-order-hold actuation lag.
-3. **Write** (one call per vehicle): ``vehicle.setSpeed(v, v_next)``.
+3. **Write** (one call per vehicle whose command changed):
+   ``vehicle.setSpeed(v, v_next)``. SUMO keeps a commanded speed until the
+   next ``setSpeed``, so an unchanged one (cruising at the set speed,
+   standing in a queue) is not sent again.
 
 Per step the plugin also makes three or four calls in total (time,
 arrivals, teleports, departures when attached by vType).
@@ -270,6 +273,7 @@ class AccPlugin:
             jerk_limit=math.inf if profile is None else profile.jerk_limit,
             cap_at_desired_speed=profile is not None,
             avoidance_spacing=None if profile is None else profile.avoidance_spacing,
+            takeover=profile is not None and profile.takeover,
         )
         #: The road's rules (network profile only), else None.
         self.road = RoadWatch(conn, profile) if profile is not None else None
@@ -285,6 +289,8 @@ class AccPlugin:
         self._row_code = np.zeros(0, dtype=np.int64)
         self._last_target = np.zeros(0, dtype=np.int64)
         self._last_spacing = np.zeros(0)
+        #: The speeds (m/s) last sent to SUMO per row (NaN: none yet).
+        self._sent = np.zeros(0)
         self._cutins = np.zeros(0, dtype=np.int64)
         self._codes: dict[str, int] = {"": NO_TARGET}
         self._names: list[str] = []
@@ -394,11 +400,17 @@ class AccPlugin:
         for v in ids:
             vehicle.setSpeedMode(v, SPEED_MODE)
 
+        takeover_decel = math.inf
+        if self.controller.takeover:
+            takeover_decel = self.profile.takeover_decel or np.array(
+                [vehicle.getEmergencyDecel(v) for v in ids], dtype=float
+            )
         self.controller.add(
             np.maximum(speeds, 0.0),
             self._params_for(ids),
             desired_speed=self.desired_speed,
             history=history,
+            takeover_decel=takeover_decel,
         )
         start = len(self._ids)
         self._ids.extend(ids)
@@ -411,6 +423,7 @@ class AccPlugin:
         first = _UNKNOWN if initial_target is None else self.target_code(initial_target)
         self._last_target = np.concatenate([self._last_target, np.full(len(ids), first, dtype=np.int64)])
         self._last_spacing = np.concatenate([self._last_spacing, np.full(len(ids), np.inf)])
+        self._sent = np.concatenate([self._sent, np.full(len(ids), np.nan)])  # nothing sent yet
         cutins = np.zeros(len(ids), dtype=np.int64)
         if history is not None:
             held = np.asarray(history[1])
@@ -435,6 +448,7 @@ class AccPlugin:
         self._leader_cache = None
         self._last_target = self._last_target[rows]
         self._last_spacing = self._last_spacing[rows]
+        self._sent = self._sent[rows]
         self._cutins = self._cutins[rows]
         if self.road is not None:
             self.road.keep(rows)
@@ -451,6 +465,7 @@ class AccPlugin:
             return
         rows = np.array([self._row[v] for v in ids])
         self.controller.set_speed(rows, np.array([self._vehicle.getSpeed(v) for v in ids], dtype=float))
+        self._sent[rows] = np.nan  # whatever changed the speed may have sent its own command
 
     def detach(self, vehicle_ids: Iterable[str]) -> None:
         """Hand vehicles back to SUMO (``setSpeed(v, -1)``, speed mode 31)."""
@@ -606,6 +621,35 @@ class AccPlugin:
                 speed[i] = cand_speed[j]
                 code[i] = self.target_code(cand[j])
 
+    def _yield_to_mergers(self, lid, code: np.ndarray, spacing: np.ndarray, speed: np.ndarray) -> None:
+        """Network profile: let in the vehicles that merge from an ending adjacent lane.
+
+        Where an adjacent lane ends ahead (:attr:`runner.road.RoadWatch.merge_side`), the
+        adjacent-lane leader on that side (SUMO's ``getNeighbors``), when its back is ahead of this
+        vehicle's front and its turn signal points into this lane, is sensed as the target if it
+        is closer than the current one: the ACC follows it and so opens the gap it needs, as
+        SUMO's cooperative drivers do (their speed requests do not reach the command of a
+        controlled vehicle in any speed mode). Per such vehicle and step one ``getNeighbors``, and
+        ``getSignals`` (``getSpeed`` for the one followed) of its candidate.
+        """
+        vehicle, road = self._vehicle, self.road
+        sides = road.merge_side
+        reference = self.profile.reference_length
+        yielded = 0
+        for i in np.flatnonzero(sides).tolist():
+            right = sides[i] < 0
+            mode, blinker = (_RIGHT_LEADERS, _BLINKER_LEFT) if right else (_LEFT_LEADERS, _BLINKER_RIGHT)
+            for other, dist in vehicle.getNeighbors(self._ids[i], mode):
+                if dist < 0 or other == lid[i] or not vehicle.getSignals(other) & blinker:
+                    continue
+                merger_spacing = dist + self._min_gap[i] + reference
+                if code[i] == NO_TARGET or merger_spacing < spacing[i]:
+                    spacing[i] = merger_spacing
+                    speed[i] = vehicle.getSpeed(other)
+                    code[i] = self.target_code(other)
+                    yielded += 1
+        road.counts.yield_vehicle_steps += yielded
+
     # ---------------------------------------------------------------- step
     def read(self) -> tuple[SensorReadings, float]:
         """Sense every controlled vehicle's target (one snapshot); returns the readings and the state time."""
@@ -679,9 +723,12 @@ class AccPlugin:
             speed[none] = 0.0
         forced = None
         pending = self._schedules and not all(entry.merged for entry in self._schedules.values())
-        if pending or self.intent is not None:
+        merging = self.road is not None and self.road.merge_side.any()
+        if pending or self.intent is not None or merging:
             # The predictors may override readings: work on a copy of the cached codes.
             code = code.copy()
+        if merging:
+            self._yield_to_mergers(lid, code, spacing, speed)
         if pending:
             forced_rows: list[int] = []
             self._apply_schedules(t, lid, code, spacing, speed, forced_rows)
@@ -728,8 +775,19 @@ class AccPlugin:
         if not self._ids:
             return np.zeros(0)
         speeds = self.controller.step(readings)
-        # map() drives the calls from C, consumed by a zero-length deque: no bytecode per vehicle.
-        deque(map(self._set_speed, self._ids, speeds.tolist()), 0)
+        if self.road is not None:
+            self.road.count_takeovers(self.controller.taking_over)
+        # SUMO keeps a commanded speed until the next setSpeed: only changed ones are sent (a
+        # vehicle cruising at its set speed or standing in a queue needs no call).
+        changed = speeds != self._sent
+        if changed.all():
+            # map() drives the calls from C, consumed by a zero-length deque: no bytecode per vehicle.
+            deque(map(self._set_speed, self._ids, speeds.tolist()), 0)
+        elif changed.any():
+            rows = np.flatnonzero(changed).tolist()
+            ids, values = self._ids, speeds.tolist()
+            deque(map(self._set_speed, [ids[i] for i in rows], [values[i] for i in rows]), 0)
+        self._sent = speeds.copy()  # the controller changes its own array in place (overrides)
         return speeds
 
     def sensed_ids(self) -> np.ndarray:

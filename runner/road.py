@@ -29,10 +29,16 @@ realised is below the command) is counted per vehicle with the zone's kind,
 and the controller is resynchronised to SUMO's speed. Outside the zones the
 ACC's command is realised exactly.
 
-Cost: per vehicle and step two cheap calls (``getLaneID``, and
-``getLanePosition`` for vehicles with a point of interest ahead); the
-route look-up (``getBestLanes``, ``getNextLinks``, ``getAllowedSpeed``) only
-when a vehicle's lane changes; ``getSpeed`` for vehicles inside a zone.
+Where an adjacent lane ends ahead (an acceleration lane, a lane drop), the
+ACC itself lets its vehicles in (:attr:`RoadWatch.merge_side`, used by
+:class:`runner.plugin.AccPlugin`): SUMO's cooperative speed requests never
+reach a commanded speed.
+
+Cost: per vehicle and step one call (``getLaneID``); the lane position is
+read only on a new lane and inside zones (elsewhere it follows from the
+commanded speed as SUMO's Euler update computes it); the route look-up
+(``getBestLanes``, ``getNextLinks``, ``getAllowedSpeed``) only when a
+vehicle's lane changes; ``getSpeed`` for vehicles inside a zone.
 """
 
 from __future__ import annotations
@@ -55,12 +61,17 @@ ZONE_SPEED_MODE = 25
 #: Kinds of points of interest, in the order of their codes (0 = none).
 ZONE_KINDS = ("", "lane_end", "junction", "traffic_light", "speed_limit", "internal")
 _LANE_END, _JUNCTION, _TLS, _LIMIT, _INTERNAL = range(1, 6)
+#: Points where an adjacent lane ends on the right / left (not zones: the ACC yields itself).
+_MERGE_RIGHT, _MERGE_LEFT = 6, 7
 #: Points of interest kept per vehicle (the nearest ones along its route).
 _N_POI = 4
 #: How far ahead (m) points of interest are looked up.
 _LOOKAHEAD = 1000.0
 #: Link states of signalised links (SUMO's LinkState letters).
 _TLS_STATES = frozenset("GgyYrRuoO")
+#: Target speed (m/s) of a merge point: the ACC yields to merging vehicles (:attr:`RoadWatch.merge_side`)
+#: within the hand-over range toward this speed before the end of an adjacent ending lane.
+MERGE_TARGET_SPEED = 0.0
 #: A realised speed this far (m/s) below the command counts as set by the road.
 _OVERRIDE_TOLERANCE = 1e-6
 
@@ -80,12 +91,24 @@ class RoadCounts:
         by the zone's kind (:data:`ZONE_KINDS`).
     road_steps : int
         Simulation steps with at least one such vehicle.
+    takeover_vehicle_steps : int
+        Vehicle-steps in which the take-over braking (beyond the comfort
+        bound, :attr:`acc_controller.network_profile.NetworkProfile.takeover`)
+        set the demand instead of the ACC.
+    takeover_steps : int
+        Simulation steps with at least one such vehicle.
+    yield_vehicle_steps : int
+        Vehicle-steps in which the ACC followed a vehicle merging in from an
+        ending adjacent lane (its own law, on a target that is not yet in its lane).
     """
 
     vehicle_steps: int = 0
     zone_vehicle_steps: int = 0
     road_vehicle_steps: dict | None = None
     road_steps: int = 0
+    takeover_vehicle_steps: int = 0
+    takeover_steps: int = 0
+    yield_vehicle_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.road_vehicle_steps is None:
@@ -93,10 +116,14 @@ class RoadCounts:
 
     @property
     def acc_share(self) -> float:
-        """Share of controlled vehicle-steps whose speed the ACC's own law set (NaN before any)."""
+        """Share of controlled vehicle-steps whose speed the ACC's own law set (NaN before any).
+
+        Neither the road (SUMO's safe speed in a zone) nor the take-over braking.
+        """
         if not self.vehicle_steps:
             return float("nan")
-        return 1.0 - sum(self.road_vehicle_steps.values()) / self.vehicle_steps
+        other = sum(self.road_vehicle_steps.values()) + self.takeover_vehicle_steps
+        return 1.0 - other / self.vehicle_steps
 
 
 class RoadWatch:
@@ -117,6 +144,12 @@ class RoadWatch:
         self._get_lane = fast_call(conn, "vehicle", "getLaneID")
         self._get_pos = fast_call(conn, "vehicle", "getLanePosition")
         self._get_speed = fast_call(conn, "vehicle", "getSpeed")
+        self._step = float(conn.simulation.getDeltaT())
+        # Outside zones SUMO realises the commanded speed exactly, so the lane position follows
+        # from it as SUMO's Euler update computes it (pos += v·h, the same doubles); read from
+        # SUMO on a new lane, inside zones and with the ballistic update.
+        self._reckon = not _ballistic(conn)
+        self._pos = np.zeros(0)
         # handover_range(v, v_t) = (v² - min(v_t, v)²)·c2 + v·T + d, c2 = 1/(2·b)
         self._c2 = 1.0 / (2.0 * -profile.min_accel)
         self._lane_length: dict[str, float] = {}
@@ -132,6 +165,9 @@ class RoadWatch:
         self._internal = np.zeros(0, dtype=bool)
         #: Kind code (:data:`ZONE_KINDS`) of the zone each row is in (0: none).
         self.zone_kind = np.zeros(0, dtype=np.int64)
+        #: Per row, the side of an adjacent lane that ends ahead within the hand-over range
+        #: (-1 right, +1 left, 0 none): its vehicles merge in front of this one.
+        self.merge_side = np.zeros(0, dtype=np.int64)
         #: Kind code of what set each row's current speed (0: the ACC's own law).
         self.road_set = np.zeros(0, dtype=np.int64)
         self.counts = RoadCounts()
@@ -152,6 +188,8 @@ class RoadWatch:
         self._internal = np.concatenate([self._internal, np.zeros(m, dtype=bool)])
         self.zone_kind = np.concatenate([self.zone_kind, np.zeros(m, dtype=np.int64)])
         self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
+        self.merge_side = np.concatenate([self.merge_side, np.zeros(m, dtype=np.int64)])
+        self._pos = np.concatenate([self._pos, np.full(m, np.nan)])
 
     def keep(self, rows: np.ndarray) -> None:
         """Keep only ``rows`` (an index array, in that order)."""
@@ -170,8 +208,17 @@ class RoadWatch:
             setattr(self, name, getattr(self, name)[rows])
         self.zone_kind = self.zone_kind[rows]
         self.road_set = self.road_set[rows]
+        self.merge_side = self.merge_side[rows]
+        self._pos = self._pos[rows]
 
     # ------------------------------------------------------------ per step
+    def count_takeovers(self, taking_over: np.ndarray) -> None:
+        """Count the rows whose demand the take-over braking set in the step just computed."""
+        k = int(np.count_nonzero(taking_over))
+        if k:
+            self.counts.takeover_vehicle_steps += k
+            self.counts.takeover_steps += 1
+
     def overrides(self, ids: Sequence[str], commanded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Rows whose last command SUMO lowered (inside a zone), and the speeds SUMO realised.
 
@@ -216,10 +263,12 @@ class RoadWatch:
         vehicle = self._vehicle
         lanes = list(map(self._get_lane, ids))
         if lanes != self.lanes:
-            for i, (new, old) in enumerate(zip(lanes, self.lanes)):
-                if new != old:
-                    self._look_ahead(i, ids[i], new)
-                    self._internal[i] = new[:1] == ":"
+            moved = np.flatnonzero(np.array(lanes, dtype=object) != np.array(self.lanes, dtype=object))
+            for i in moved.tolist():
+                new = lanes[i]
+                self._look_ahead(i, ids[i], new)
+                self._internal[i] = new[:1] == ":"
+                self._pos[i] = np.nan
             self.lanes = lanes
         set_speed = self.allowed
         if self.profile.set_speed is not None:
@@ -228,18 +277,43 @@ class RoadWatch:
         zone = np.zeros(len(ids), dtype=bool)
         kind = np.zeros(len(ids), dtype=np.int64)
         rows = np.flatnonzero(ahead)
+        merging = False
+        if self._reckon:
+            self._pos = self._pos + speed * self._step
         if rows.size:
-            pos = np.fromiter(map(self._get_pos, [ids[i] for i in rows]), dtype=float, count=rows.size)
+            if self._reckon:
+                pos = self._pos[rows]
+                stale = np.flatnonzero(np.isnan(pos) | self.zone[rows])
+                if stale.size:
+                    pos[stale] = np.fromiter(
+                        map(self._get_pos, [ids[rows[j]] for j in stale.tolist()]),
+                        dtype=float,
+                        count=stale.size,
+                    )
+                    self._pos[rows[stale]] = pos[stale]
+            else:
+                pos = np.fromiter(map(self._get_pos, [ids[i] for i in rows]), dtype=float, count=rows.size)
             v = speed[rows, None]
             vt = np.minimum(self._poi_speed[rows], v)
             reach = (
                 (v * v - vt * vt) * self._c2 + v * self.profile.handover_time + self.profile.handover_distance
             )
             inside = (self._poi_offset[rows] - pos[:, None]) < reach
+            kinds = self._poi_kind[rows]
+            merge = kinds >= _MERGE_RIGHT
+            if merge.any():
+                right = (inside & (kinds == _MERGE_RIGHT)).any(axis=1)
+                left = (inside & (kinds == _MERGE_LEFT)).any(axis=1)
+                self.merge_side = np.zeros(len(ids), dtype=np.int64)
+                self.merge_side[rows] = np.where(right, -1, np.where(left, 1, 0))
+                merging = True
+                inside &= ~merge
             hit = inside.any(axis=1)
             zone[rows] = hit
             first = np.argmax(inside, axis=1)
-            kind[rows] = np.where(hit, self._poi_kind[rows, first], 0)
+            kind[rows] = np.where(hit, kinds[np.arange(rows.size), first], 0)
+        if not merging and self.merge_side.any():
+            self.merge_side = np.zeros(len(ids), dtype=np.int64)
         sticky = self._internal & self.zone & ~zone  # on a junction lane entered from a zone
         zone |= sticky
         kind[sticky] = np.where(self.zone_kind[sticky] > 0, self.zone_kind[sticky], _INTERNAL)
@@ -269,9 +343,16 @@ class RoadWatch:
         allowed = float(vehicle.getAllowedSpeed(vehicle_id))
         self.allowed[i] = allowed
         pois: list[tuple[float, float, int]] = []
+        own = _lane_index(lane)
         for best in vehicle.getBestLanes(vehicle_id):
-            if best[0] == lane and best[3] != 0:
-                pois.append((float(best[1]), 0.0, _LANE_END))
+            if best[0] == lane:
+                if best[3] != 0:
+                    pois.append((float(best[1]), 0.0, _LANE_END))
+            elif not best[4] and own >= 0 and abs(_lane_index(best[0]) - own) == 1:
+                # The adjacent lane ends beside this one (an acceleration lane, a lane drop): its
+                # vehicles must merge in here (see :attr:`merge_side`).
+                side = _MERGE_RIGHT if _lane_index(best[0]) < own else _MERGE_LEFT
+                pois.append((float(best[1]), MERGE_TARGET_SPEED, side))
         factor, top = self._factor[i], self._max_speed[i]
         offset = self._length(lane)
         for link in vehicle.getNextLinks(vehicle_id):
@@ -298,3 +379,19 @@ class RoadWatch:
         self._poi_kind[i] = 0
         for j, (off, vt, k) in enumerate(pois):
             self._poi_offset[i, j], self._poi_speed[i, j], self._poi_kind[i, j] = off, vt, k
+
+
+def _lane_index(lane: str) -> int:
+    """The index of a normal lane (``edge_2`` -> 2); -1 for an internal lane or an id without one."""
+    if lane.startswith(":"):
+        return -1
+    _, _, index = lane.rpartition("_")
+    return int(index) if index.isdigit() else -1
+
+
+def _ballistic(conn: Any) -> bool:
+    """Whether SUMO moves vehicles with its ballistic update (else Euler: pos += v·h)."""
+    try:
+        return str(conn.simulation.getOption("step-method.ballistic")).lower() in ("true", "1")
+    except Exception:  # an old SUMO without getOption: read the positions
+        return True
