@@ -26,7 +26,8 @@ from acc_controller.network_profile import NetworkProfile
 from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
 from runner.plugin import AccPlugin, PluginError
-from runner.session import Session
+from runner.session import Session, fast_call
+from runner.stepping import step_function
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -312,9 +313,12 @@ def run_plugged(
         stop = config_end if config_end >= 0 else math.inf  # ``end`` is SUMO's --end here
         step = 0
         ids: tuple[str, ...] = ()
+        # the stepping core's step and collision reads (runner.stepping: the fast path in one place)
+        sumo_step = step_function(conn)
+        get_collisions = fast_call(conn, "simulation", "getCollisions")
         started = time.perf_counter()
         while sim.getMinExpectedNumber() > 0 and sim.getTime() < stop - 1e-9:
-            conn.simulationStep()
+            sumo_step()
             step += 1
             now = round(float(sim.getTime()), 6)
             departed = sim.getDepartedIDList()
@@ -343,7 +347,7 @@ def run_plugged(
                     if wait > 0 and v in controlled:
                         stopped_max[v] = max(stopped_max.get(v, 0.0), wait)
             if plugin is None:
-                for c in sim.getCollisions():
+                for c in get_collisions():
                     role = collision_role(c.collider in controlled, c.victim in controlled, c.type, c.lane)
                     acc = (
                         c.collider
@@ -361,7 +365,7 @@ def run_plugged(
             ids = plugin.vehicle_ids
             if departed:  # attached by this step (departures are the only way in)
                 controlled.update(dict.fromkeys(ids))
-            reported = sim.getCollisions()
+            reported = get_collisions()
             rows = {v: i for i, v in enumerate(ids)} if reported else {}
             for c in reported:
                 if (c.collider, c.victim) in collisions:

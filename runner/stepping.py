@@ -1,11 +1,13 @@
-"""The one SUMO stepping core of the scripted cut-in runs (single and packed).
+"""The one SUMO stepping core: the scripted cut-in runs (single and packed) and ``plug``.
 
 A scripted run (:func:`runner.simulation.run_cutin`, :func:`runner.packed.run_cutins_packed`)
 walks a fixed step grid: at every state ``k`` it records what it measures,
 collects SUMO's collisions, and (before the last state) lets the controller
 and the scripted manoeuvres act, steps SUMO and checks that no vehicle left
 the road. :func:`drive_steps` is that loop, written once; the caller passes
-what it records and what acts. The libsumo fast path (SWIG functions without
+what it records and what acts. ``plug`` (:mod:`runner.plug`) walks a user's
+configuration until it ends, with the same step (:func:`step_function`) and
+the same collision reads. The libsumo fast path (SWIG functions without
 the Python wrapper, :func:`runner.session.fast_call`, and the step without
 libsumo's listener bookkeeping, :func:`step_function`) is decided here and in
 :mod:`runner.session`, nowhere else.
@@ -45,7 +47,7 @@ class SumoCollision:
 def step_function(conn: Any) -> Callable[[], Any]:
     """``simulationStep`` of ``conn``; under libsumo without its step-listener bookkeeping.
 
-    The scripted runs register no step listener, so libsumo's SWIG
+    No run of this package registers a step listener, so libsumo's SWIG
     ``simulation_step(0.0)`` does the same step as the wrapper's
     ``simulationStep()`` without the wrapper's Python work.
     """
