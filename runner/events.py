@@ -427,7 +427,7 @@ def _ssm_file(folder: Path, summary: dict) -> Path | None:
     return None
 
 
-def write_analysis(analysis: EventAnalysis, out: str | Path, dpi: int = 120) -> list[Path]:
+def write_analysis(result: EventAnalysis, out: str | Path, dpi: int = 120) -> list[Path]:
     """Write ``events.parquet``, ``validation.json`` and the figures into ``out``; returns the files."""
     import matplotlib.pyplot as plt
 
@@ -437,20 +437,20 @@ def write_analysis(analysis: EventAnalysis, out: str | Path, dpi: int = 120) -> 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     files = [out / "events.parquet", out / "validation.json"]
-    analysis.events.to_parquet(files[0], index=False)
-    files[1].write_text(json.dumps(json_ready(analysis.validation), indent=2) + "\n", encoding="utf-8")
-    ev = analysis.events
+    result.events.to_parquet(files[0], index=False)
+    files[1].write_text(json.dumps(json_ready(result.validation), indent=2) + "\n", encoding="utf-8")
+    ev = result.events
     figures = {
         "events_min_gap.png": lambda: fe.min_gap_figure(ev),
         "events_roc.png": lambda: fe.roc_figure(ev),
         "events_inverse_ttc.png": lambda: fe.inverse_ttc_figure(ev),
         "events_distributions.png": lambda: fe.distributions_figure(ev),
     }
-    if len(ev) and analysis.windows is not None:
+    if len(ev) and result.windows is not None:
         # the worst event: the smallest observed minimum TTC, then the smallest minimum gap
         gap = np.where(np.isfinite(ev.observed_min_gap), ev.observed_min_gap, np.inf)
         worst = int(np.lexsort((gap, np.nan_to_num(ev.observed_min_ttc.to_numpy(float), nan=np.inf)))[0])
-        figures["events_worst_time_space.png"] = lambda: fe.time_space_figure(ev, analysis.windows, worst)
+        figures["events_worst_time_space.png"] = lambda: fe.time_space_figure(ev, result.windows, worst)
     for name, make in figures.items():
         fig = make()
         fig.savefig(out / name, dpi=dpi)
@@ -522,10 +522,10 @@ def _sweep_run(task: dict) -> tuple[dict, EventAnalysis]:
         "seed": task["seed"],
         "end_time": result.end_time - session_step_of(task["sumo_args"]),
     }
-    analysis = analyse_run(
+    result = analyse_run(
         result.states, result.collisions, summary, settings=task["settings"], neighbours=result.neighbours
     )
-    return task, analysis
+    return task, result
 
 
 def session_step_of(sumo_args) -> float:

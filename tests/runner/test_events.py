@@ -52,18 +52,18 @@ def run():
 
 
 @pytest.fixture(scope="module")
-def analysis(run):
+def event_analysis(run):
     result, summary = run
     from runner.events import EventSettings
 
     return analyse_run(result.states, result.collisions, summary, settings=EventSettings(n_sets=4))
 
 
-def test_every_event_is_one_the_sensor_counted(run, analysis):
+def test_every_event_is_one_the_sensor_counted(run, event_analysis):
     states = run[0].states.sort_values(["vehicle", "time"])
     step = states.groupby("vehicle").cutins.diff()
     counted = set(zip(states.vehicle[step > 0], np.round(states.time[step > 0], 6)))
-    ev = analysis.events
+    ev = event_analysis.events
     assert len(ev) >= 20
     assert set(zip(ev.follower, np.round(ev.time, 6))) <= counted
     # each event: a new vehicle, closer than the previous one, at t0
@@ -76,25 +76,25 @@ def test_every_event_is_one_the_sensor_counted(run, analysis):
         assert at.spacing_m < before.spacing_m
 
 
-def test_the_table_has_the_issues_columns_and_validation(analysis):
+def test_the_table_has_the_issues_columns_and_validation(event_analysis):
     for column in ("clean", "observed_min_gap", "replay_min_gap", "predicted_collision_probability",
                    "observed_min_ttc", "time_start", "cutin_spacing_deviation"):  # fmt: skip
-        assert column in analysis.events.columns
-    v = analysis.validation
-    assert v["counts"]["events"] == len(analysis.events)
+        assert column in event_analysis.events.columns
+    v = event_analysis.validation
+    assert v["counts"]["events"] == len(event_analysis.events)
     assert v["settings"]["catalogue_sets"] == 4
-    assert analysis.events.predicted.any() and analysis.events.replayed.any()
+    assert event_analysis.events.predicted.any() and event_analysis.events.replayed.any()
     # an observed min gap is a min over the samples it was sensed: never above the accepted gap
-    ev = analysis.events
+    ev = event_analysis.events
     assert (ev.observed_min_gap <= ev.accepted_gap + 1e-9).all()
 
 
-def test_the_same_seed_gives_identical_events(run, analysis):
+def test_the_same_seed_gives_identical_events(run, event_analysis):
     again, summary = _run()
     from runner.events import EventSettings
 
     other = analyse_run(again.states, again.collisions, summary, settings=EventSettings(n_sets=4))
-    pd.testing.assert_frame_equal(analysis.events, other.events)
+    pd.testing.assert_frame_equal(event_analysis.events, other.events)
 
 
 def test_events_command_writes_its_files(tmp_path, capsys):
