@@ -122,7 +122,7 @@ def test_workers_end_when_their_driver_is_killed(tmp_path, start_method):
     deadline = time.monotonic() + 30
     workers = []
     while time.monotonic() < deadline and proc.poll() is None:
-        workers = [p for p in driver.children(recursive=True) if "batch" not in " ".join(p.cmdline())]
+        workers = [p for p in driver.children(recursive=True) if "run_batch" not in " ".join(p.cmdline())]
         if len(workers) >= 3:  # two workers and the fork server or resource tracker
             break
         time.sleep(0.1)
