@@ -205,7 +205,7 @@ def single_cutin_predicted(anticipation: float, prediction_accuracy: float, seed
     """Whether the one cut-in of a single run is predicted.
 
     The first draw of a :class:`ScheduledPredictor` seeded with ``seed``: what
-    :meth:`runner.plugin.AccPlugin.schedule_cutin` draws in ``cutin-acc run
+    :meth:`runner.sumo.plugin.AccPlugin.schedule_cutin` draws in ``cutin-acc run
     --seed SEED``, so that an analytic run with the same seed anticipates (or
     not) the same cut-in.
 

@@ -28,13 +28,13 @@ makes it the standard ACC structure:
 * **The road's rules**: within a hand-over distance of a point where the road
   constrains the speed (a junction without priority, a traffic light, a lane
   end the route must leave, a lower speed limit ahead), SUMO's own safe speed
-  caps the ACC's command (see :mod:`runner.road`). Its distance is
+  caps the ACC's command (see :mod:`runner.sumo.road`). Its distance is
   ``(v² - v_poi²)/(2·b) + v·handover_time + handover_distance`` with ``b`` the
   comfort deceleration ``-min_accel``: where a comfortable ACC would begin to
   react to the constraint.
 
-Everything here is pure data; the SUMO side lives in :mod:`runner.road` and
-:mod:`runner.plugin`.
+Everything here is pure data; the SUMO side lives in :mod:`runner.sumo.road` and
+:mod:`runner.sumo.plugin`.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 121 cut-in conditions (Δs_c and Δv_c each from -5 to 0 in steps of 0.5) × 50
 parameter sets × 3 (θ, φ) configurations = 18,150 evaluations per response,
-through :func:`analysis.exact.evaluate_configurations` (the kernel table for
+through :func:`analysis.engine.exact.evaluate_configurations` (the kernel table for
 θ = 0.3 s is built inside the timed call), against the same cases through a general-purpose DDE route: the
 solve_ivp (DOP853) method of steps of ``tests/analysis/dde_reference.py``,
 timed on a random sample and scaled per evaluation. Accuracy of both routes is
@@ -25,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from acc_controller.parameters import ResponseParams, SensingParams  # noqa: E402
-from analysis.exact import InitialConditions, evaluate_configurations, solve  # noqa: E402
-from analysis.tracks import scenario_tracks, timing_of  # noqa: E402
+from analysis.engine.exact import InitialConditions, evaluate_configurations, solve  # noqa: E402
+from analysis.engine.tracks import scenario_tracks, timing_of  # noqa: E402
 from sumo_scenarios.files import load_catalogue, load_scenario  # noqa: E402
 from tests.analysis.dde_reference import solve_reference  # noqa: E402
 

@@ -2,18 +2,18 @@
 
 2,000 SUMO runs (the aggressive cut-in at step 0.1 s; 200 parameter sets of
 the shipped catalogue × 5 sensing delays × 2 anticipations) through
-:func:`runner.batch.run_batch` with ``jobs=1`` and ``jobs=2``, each into a
+:func:`runner.batches.driver.run_batch` with ``jobs=1`` and ``jobs=2``, each into a
 fresh results folder, in two modes:
 
 * ``packed`` (the default of ``cutin-acc batch``): the cut-ins that share a
   time grid, sensing and response run together in one SUMO simulation
-  (:mod:`runner.packed`), up to 100 per simulation;
+  (:mod:`runner.sumo.packed`), up to 100 per simulation;
 * ``single`` (``--no-packing``): one SUMO simulation per run
-  (:func:`runner.simulation.run_cutin`).
+  (:func:`runner.sumo.simulation.run_cutin`).
 
 The wall time includes everything a user waits for (pool start, expansion,
 Parquet writes), except the one-time start of the local pool's fork server
-(:mod:`runner.worker_start`), which every process pays once and
+(:mod:`runner.batches.worker_start`), which every process pays once and
 ``cutin-acc batch`` overlaps with its own imports: the benchmark starts it
 and runs a 10-run warm-up batch first, and prints how long that first batch
 took against the same batch again. Prints runs per second for each, the scaling ratio 2 jobs /
@@ -130,11 +130,11 @@ def main() -> int:
     )
     args = parser.parse_args()
 
-    from runner.batch import run_batch
+    from runner.batches.driver import run_batch
     from sumo_scenarios.sweep import parse_sweep
 
     spec = parse_sweep(sweep_text(args.runs))
-    from runner.worker_start import start_worker_server
+    from runner.batches.worker_start import start_worker_server
 
     start_worker_server()  # as `cutin-acc batch` does before importing the driver
     warm_up = parse_sweep(sweep_text(10))

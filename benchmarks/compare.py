@@ -2,10 +2,10 @@
 
 40 parameter sets of the default catalogue × 25 cut-in conditions (Δs_c, Δv_c
 each on 5 values from -5 to 0) of the aggressive scenario. The SUMO part runs
-every case with :func:`runner.simulation.run_cutin` (one process, one
+every case with :func:`runner.sumo.simulation.run_cutin` (one process, one
 simulation at a time); the analytic part computes all trajectories on SUMO's
-steps in one call of :func:`analysis.exact.follower_trajectories` plus the
-exact outcomes of :func:`analysis.exact.evaluate_catalogue`; then the
+steps in one call of :func:`analysis.engine.exact.follower_trajectories` plus the
+exact outcomes of :func:`analysis.engine.exact.evaluate_catalogue`; then the
 agreement figures of every case. Prints the time per comparison split into
 the two parts. Target: <= 60 s for the 1,000 comparisons.
 
@@ -24,11 +24,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from analysis.comparison import compare_engines  # noqa: E402
-from analysis.exact import InitialConditions, evaluate_catalogue, follower_trajectories  # noqa: E402
-from analysis.tracks import build_track  # noqa: E402
-from runner.compare import _sumo_columns  # noqa: E402
-from runner.simulation import run_cutin  # noqa: E402
+from analysis.engine.exact import InitialConditions, evaluate_catalogue, follower_trajectories  # noqa: E402
+from analysis.engine.tracks import build_track  # noqa: E402
+from analysis.measures.comparison import compare_engines  # noqa: E402
+from runner.sumo.compare import _sumo_columns  # noqa: E402
+from runner.sumo.simulation import run_cutin  # noqa: E402
 from sumo_scenarios.files import load_catalogue, load_scenario  # noqa: E402
 
 

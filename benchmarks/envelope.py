@@ -2,13 +2,13 @@
 
 φ* for every set of the shipped catalogue (334) at the 7 delays θ = 0, 0.05,
 ..., 0.3 s, for both responses (linear; max-braking with u_b = -5 m/s²), on
-the study's aggressive cut-in, through :func:`analysis.envelope.critical_anticipation`
+the study's aggressive cut-in, through :func:`analysis.measures.envelope.critical_anticipation`
 (scan step 0.1 s, brackets shrunk below 1e-5 s; kernel tables built inside the
 timed run, once per delay, shared by both responses).
 
 Against the grid-and-bisection route on the same exact engine: every set at
 every φ of a 1e-3 s grid on [0, θ - t_start] (one
-:func:`analysis.exact.evaluate_catalogue` call per grid point, all sets,
+:func:`analysis.engine.exact.evaluate_catalogue` call per grid point, all sets,
 kernel shared), then bisection to 1e-4 s on each set whose φ* is not 0
 (4 single-set solves each). Running that route in full takes most of an hour,
 so it is timed on a random sample of grid points and of bisection solves and
@@ -32,9 +32,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from acc_controller.parameters import ResponseParams, SensingParams  # noqa: E402
-from analysis.envelope import critical_anticipation  # noqa: E402
-from analysis.exact import evaluate_catalogue  # noqa: E402
-from analysis.kernel import build_kernel  # noqa: E402
+from analysis.engine.exact import evaluate_catalogue  # noqa: E402
+from analysis.engine.kernel import build_kernel  # noqa: E402
+from analysis.measures.envelope import critical_anticipation  # noqa: E402
 from sumo_scenarios.files import load_catalogue, load_scenario  # noqa: E402
 
 DELAYS = tuple(round(0.05 * k, 2) for k in range(7))

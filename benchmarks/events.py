@@ -4,9 +4,9 @@ The states of two real plug runs (SUMO's shipped ``tools/game/ramp.sumocfg`` and
 generated corridor, 30 % on the network ACC, θ = 0.3 s, 600 s at step 0.1 s: about 170
 events) are copied with renamed vehicles until they hold at least ``--events`` events
 (the same traffic, so the mix of cases is the runs'); then timed, each part on its own:
-extraction with the windows (:func:`analysis.events.extract_events`), the replay (a)
-(:func:`analysis.event_replay.replay_events`), and the prediction (b) with the follower's
-set and over ``--n-sets`` catalogue sets (:func:`analysis.event_predictions.predict_events`).
+extraction with the windows (:func:`analysis.traffic.events.extract_events`), the replay (a)
+(:func:`analysis.traffic.event_replay.replay_events`), and the prediction (b) with the follower's
+set and over ``--n-sets`` catalogue sets (:func:`analysis.traffic.event_predictions.predict_events`).
 Prints each part's time and share, and how many catalogue cases needed the exact
 engine's event solver (a follower that comes to a standstill) and the time they take.
 
@@ -34,12 +34,12 @@ import sumo  # noqa: E402
 
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
-from analysis.event_predictions import event_conditions, predict_events, prediction_scenario  # noqa: E402
-from analysis.event_replay import replay_events  # noqa: E402
-from analysis.events import extract_events  # noqa: E402
-from analysis.exact import evaluate_catalogue  # noqa: E402
-from runner.events import _sample, follower_parameters  # noqa: E402
-from runner.plug import run_plugged  # noqa: E402
+from analysis.engine.exact import evaluate_catalogue  # noqa: E402
+from analysis.traffic.event_predictions import event_conditions, predict_events, prediction_scenario  # noqa: E402
+from analysis.traffic.event_replay import replay_events  # noqa: E402
+from analysis.traffic.events import extract_events  # noqa: E402
+from runner.sumo.events import _sample, follower_parameters  # noqa: E402
+from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
 from sumo_scenarios.files import load_catalogue  # noqa: E402
 

@@ -52,9 +52,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from acc_controller.parameters import EXAMPLE_CONTROLLER, SensingParams  # noqa: E402
-from runner.plugin import AccPlugin  # noqa: E402
-from runner.session import Session  # noqa: E402
-from runner.simulation import run_cutin  # noqa: E402
+from runner.sumo.plugin import AccPlugin  # noqa: E402
+from runner.sumo.session import Session  # noqa: E402
+from runner.sumo.simulation import run_cutin  # noqa: E402
 from sumo_scenarios.files import load_scenario  # noqa: E402
 from sumo_scenarios.network import HighwaySpec, highway_network  # noqa: E402
 from sumo_scenarios.sumo_inputs import write_sumo_inputs  # noqa: E402

@@ -5,9 +5,9 @@ The 1,000 sets are drawn from the distribution of the shipped catalogue
 θ = 0.3 s each method decides every set:
 
 * spectral: rank-one Chebyshev collocation + Newton on the quasi-polynomial
-  (:func:`analysis.stability.stability_spectral`), target <= 2 s;
+  (:func:`analysis.spectrum.stability.stability_spectral`), target <= 2 s;
 * Lambert W: ``S_k`` for k = 0, ±1 with Newton on ``q = KQ`` and the residual
-  ``‖S - A - BK e^{-Sθ}‖`` checked (:func:`analysis.stability.stability_lambertw`),
+  ``‖S - A - BK e^{-Sθ}‖`` checked (:func:`analysis.spectrum.stability.stability_lambertw`),
   target: every residual <= 1e-10.
 
 Each method is timed ``--repeat`` times (best reported; the machine is
@@ -33,9 +33,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from acc_controller.parameters import SensingParams  # noqa: E402
-from analysis.exact import solve  # noqa: E402
-from analysis.series import series_solution  # noqa: E402
-from analysis.stability import AGREEMENT_DELAYS, compare_at, stability_lambertw, stability_spectral  # noqa: E402
+from analysis.engine.exact import solve  # noqa: E402
+from analysis.spectrum.series import series_solution  # noqa: E402
+from analysis.spectrum.stability import AGREEMENT_DELAYS, compare_at, stability_lambertw, stability_spectral  # noqa: E402
 from sumo_scenarios.files import load_catalogue, load_scenario  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("make_catalogue", ROOT / "scripts" / "make_catalogue.py")
@@ -93,7 +93,7 @@ def agreement_tables() -> None:
 
 
 def series_table() -> None:
-    """Max spacing error (m) of the series against analysis.exact."""
+    """Max spacing error (m) of the series against analysis.engine.exact."""
     cases = [("table1", 0.3, 0.0), ("aggressive", 0.3, 0.0), ("aggressive", 0.3, 0.2), ("table1", 0.1, 0.0)]
     print("\nmax |spacing error| (m) for t >= θ  [and for t >= t_start + θ]")
     print("| roots | " + " | ".join(f"{n} θ={d:g} φ={p:g}" for n, d, p in cases) + " |")

@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
-from runner.plug import run_plugged  # noqa: E402
+from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
 
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]

@@ -18,8 +18,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from acc_controller.catalogue import ParameterCatalogue  # noqa: E402
-from analysis.bounded import solve_bounded  # noqa: E402
-from analysis.tracks import scenario_tracks, timing_of  # noqa: E402
+from analysis.engine.bounded import solve_bounded  # noqa: E402
+from analysis.engine.tracks import scenario_tracks, timing_of  # noqa: E402
 from sumo_scenarios.files import load_catalogue, load_scenario  # noqa: E402
 from tests.analysis.bounded_reference import solve_bounded_reference  # noqa: E402
 

@@ -26,8 +26,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from analysis.exact import evaluate, solve  # noqa: E402
-from runner.compare import compare_scenario  # noqa: E402
+from analysis.engine.exact import evaluate, solve  # noqa: E402
+from runner.sumo.compare import compare_scenario  # noqa: E402
 from sumo_scenarios.files import load_scenario  # noqa: E402
 
 

@@ -31,7 +31,7 @@ centres with one number changed: the spread of the three gains ks, kv, ka
 multiplied by a factor fitted so that the share of sets stable at
 θ = 0.3 s is the study's, 208 of 334 (ks and kv kept below twice the default's
 upper bounds, :data:`GAIN_CEILING`) (:func:`fit_gain_spread`, by the exact
-delay margin of :func:`analysis.stability.delay_margin`). It fits one
+delay margin of :func:`analysis.spectrum.stability.delay_margin`). It fits one
 published property of the study's population, never an output of the
 experiments (no collision probability enters the fit). The gains are the
 parameters whose spread is least known (ka's is assumed; ks and kv are
@@ -57,7 +57,7 @@ from acc_controller.catalogue import (  # noqa: E402
     ParameterCatalogue,
     stable_without_delay,
 )
-from analysis.stability import delay_margin  # noqa: E402
+from analysis.spectrum.stability import delay_margin  # noqa: E402
 
 SEED = 20261213
 N_SETS = 334

@@ -19,7 +19,7 @@ import sumo  # noqa: E402
 
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
-from runner.plug import run_plugged  # noqa: E402
+from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
 
 GAME = Path(sumo.SUMO_HOME) / "tools" / "game"

@@ -1,4 +1,4 @@
-"""The replay (analysis.replay) against solve_ivp with events, and its speed.
+"""The replay (analysis.engine.replay) against solve_ivp with events, and its speed.
 
 Usage: ``python scripts/replay_accuracy.py``. Prints, for the seeded random
 events of ``tests/analysis/test_replay.py`` (6 per law case, 6 s windows at

@@ -26,8 +26,8 @@ import sumo  # noqa: E402
 
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
-from runner.events import EventSettings, analyse_run  # noqa: E402
-from runner.plug import run_plugged  # noqa: E402
+from runner.sumo.events import EventSettings, analyse_run  # noqa: E402
+from runner.sumo.plug import run_plugged  # noqa: E402
 
 RAMP = Path(sumo.SUMO_HOME) / "tools" / "game" / "ramp.sumocfg"
 

@@ -12,7 +12,7 @@ name made from a hash of everything that determines the file (the node and
 edge definitions, the netconvert options and the SUMO version), so equal
 requests reuse one file and concurrent processes never see a half-written
 one (the file is written under a temporary name and renamed). Other
-networks (e.g. the parallel roads of :mod:`runner.packed`) are built and
+networks (e.g. the parallel roads of :mod:`runner.sumo.packed`) are built and
 cached the same way with :func:`build_cached_network`.
 """
 

@@ -48,7 +48,7 @@ def test_the_walk_finds_the_modules_with_examples():
     assert {
         "acc_controller.delay_line",
         "acc_controller.anticipation",
-        "analysis.batch_report",
-        "analysis.lambertw",
-        "runner.manoeuvres",
+        "analysis.measures.batch_report",
+        "analysis.spectrum.lambertw",
+        "runner.sumo.manoeuvres",
     } <= with_examples

@@ -9,8 +9,8 @@ from runner.commands.common import add_scenario_arguments, print_json, scenario_
 
 if TYPE_CHECKING:
     from acc_controller.catalogue import ParameterCatalogue
-    from analysis.outcome import CutInOutcome
-    from analysis.stochastic import StochasticMeasures
+    from analysis.engine.outcome import CutInOutcome
+    from analysis.measures.stochastic import StochasticMeasures
     from sumo_scenarios.scenario import Scenario
 
 __all__ = [
@@ -165,8 +165,8 @@ def run(args: argparse.Namespace) -> int:
     """Run ``analytic``."""
     # The engines are imported here, not with the module: ``cutin-acc --help`` and the
     # worker processes of ``cutin-acc batch`` (which import the command line) start fast.
-    from analysis.exact import evaluate
-    from analysis.stochastic import stochastic_measures
+    from analysis.engine.exact import evaluate
+    from analysis.measures.stochastic import stochastic_measures
 
     scenario = scenario_from_args(args)
     if args.params is None:

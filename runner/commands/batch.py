@@ -129,13 +129,13 @@ def run(args: argparse.Namespace) -> int:
 
     output_folder(args.out)  # before any work starts
     if args.scheduler is None:
-        from runner.worker_start import start_worker_server
+        from runner.batches.worker_start import start_worker_server
 
         # The local pool's fork server loads the worker code while this process imports the driver
-        # (runner/worker_start.py).
+        # (runner/batches/worker_start.py).
         start_worker_server()
-    from runner.batch import BatchError, run_batch
-    from runner.batch_store import CorruptResultsError
+    from runner.batches.driver import BatchError, run_batch
+    from runner.batches.store import CorruptResultsError
     from sumo_scenarios.sweep import load_sweep
 
     if args.jobs is not None and args.scheduler is not None:
@@ -143,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {args.jobs}")
     from acc_controller.validation import ParameterError
-    from runner.batch_plug import load_plug_sweep
+    from runner.batches.plug import load_plug_sweep
 
     try:
         spec = load_plug_sweep(
@@ -192,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _pooled_plug_events(summary, as_json: bool) -> int:
     """Write the plug batch's pooled ``events.parquet`` and ``validation.json`` into its folder."""
-    from runner.batch_plug import pooled_events
+    from runner.batches.plug import pooled_events
 
     pooled = pooled_events(summary.out_dir)
     if len(pooled.events):
@@ -213,7 +213,7 @@ def _pooled_plug_events(summary, as_json: bool) -> int:
 
 
 def _summary_json(summary) -> dict:
-    from analysis.batch_report import collision_probability, report_axes, run_counts
+    from analysis.measures.batch_report import collision_probability, report_axes, run_counts
 
     results = summary.results
     axes = report_axes(results, summary.axes) if len(results) else []
@@ -234,7 +234,7 @@ def _summary_json(summary) -> dict:
 
 
 def _summary_text(name: str, summary) -> str:
-    from analysis.batch_report import (
+    from analysis.measures.batch_report import (
         collision_probability,
         format_probability_table,
         report_axes,

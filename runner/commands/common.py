@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from analysis.outcome import finite_or_none
+from analysis.engine.outcome import finite_or_none
 from sumo_scenarios.files import example_names, load_scenario, parse_overrides
 from sumo_scenarios.scenario import Scenario
 

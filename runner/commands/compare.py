@@ -73,7 +73,7 @@ DEFAULT_BAND_M = 0.5
 
 
 def _write(out: Path, name: str, comparison) -> None:
-    from analysis.figures_compare import overlay_figure
+    from analysis.figures.compare import overlay_figure
 
     out.mkdir(parents=True, exist_ok=True)
     comparison.data.to_csv(out / f"{name}.csv", index=False)
@@ -87,10 +87,10 @@ def _write(out: Path, name: str, comparison) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``compare``."""
     # Imported here, not with the module, so that the command line starts fast.
-    from analysis.exact import InitialConditions
-    from analysis.figures_compare import convergence_figure
+    from analysis.engine.exact import InitialConditions
+    from analysis.figures.compare import convergence_figure
     from runner.commands.common import UserError, output_folder
-    from runner.compare import compare_scenario, convergence_study, ensemble_comparison
+    from runner.sumo.compare import compare_scenario, convergence_study, ensemble_comparison
 
     if args.ensemble and args.convergence:
         raise UserError("--ensemble and --convergence are two different studies: give one")

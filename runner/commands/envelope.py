@@ -126,7 +126,7 @@ def add_parser(subparsers) -> None:
 
 def _require_stable(catalogue: ParameterCatalogue, delays: list[float], allow: bool) -> None:
     """Refuse (one line) sets unstable at one of ``delays`` unless ``allow``."""
-    from analysis.stability import stability_spectral
+    from analysis.spectrum.stability import stability_spectral
 
     if allow:
         return
@@ -161,9 +161,9 @@ def _one_set(args: argparse.Namespace, scenario: Scenario) -> int:
     import numpy as np
 
     from acc_controller.catalogue import ParameterCatalogue
-    from analysis.anticipation_family import AnticipationFamily
-    from analysis.envelope import critical_anticipation, critical_delay, min_gap_at_delays
-    from analysis.stability import delay_margin
+    from analysis.engine.anticipation_family import AnticipationFamily
+    from analysis.measures.envelope import critical_anticipation, critical_delay, min_gap_at_delays
+    from analysis.spectrum.stability import delay_margin
 
     catalogue = ParameterCatalogue.from_params(scenario.controller)
     _require_stable(catalogue, [scenario.sensing.delay], args.allow_unstable)
@@ -258,8 +258,8 @@ def _format_one(r: dict) -> str:
 def _write_one_set(args: argparse.Namespace, scenario: Scenario, result: dict) -> list[str]:
     import pandas as pd
 
-    from analysis.envelope import safe_boundary
-    from analysis.figures_envelope import boundary_figure
+    from analysis.figures.envelope import boundary_figure
+    from analysis.measures.envelope import safe_boundary
 
     out = output_folder(args.out)
     boundary = safe_boundary(scenario, BOUNDARY_SPEEDS)
@@ -283,8 +283,13 @@ def _catalogue(args: argparse.Namespace, scenario: Scenario) -> int:
     import numpy as np
     import pandas as pd
 
-    from analysis.envelope import STUDY_POINTS, anticipation_needed, critical_anticipation, critical_delay
-    from analysis.stability import delay_margin
+    from analysis.measures.envelope import (
+        STUDY_POINTS,
+        anticipation_needed,
+        critical_anticipation,
+        critical_delay,
+    )
+    from analysis.spectrum.stability import delay_margin
 
     refuse_overrides(args, ("controller",), "with --params the catalogue gives the controller parameters")
     delays = _list_of(args.delays, "--delays (the θ grid)", lambda v: v >= 0)
@@ -410,8 +415,8 @@ def _format_catalogue(result: dict, per_set, table, max_delay: float) -> str:
 def _write_catalogue(args, scenario, catalogue, per_set, table, needed, result) -> list[str]:
     import pandas as pd
 
-    from analysis.envelope import collision_probability_levels
-    from analysis.figures_envelope import levels_figure, needed_figure
+    from analysis.figures.envelope import levels_figure, needed_figure
+    from analysis.measures.envelope import collision_probability_levels
 
     out = output_folder(args.out)
     levels = collision_probability_levels(scenario, catalogue, LEVEL_SPACINGS, LEVEL_SPEEDS)

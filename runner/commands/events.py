@@ -133,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``events``."""
     from acc_controller.validation import ParameterError
     from runner.commands.analytic import catalogue_from_args
-    from runner.events import EventSettings, analyse_folder, pool_analyses, write_analysis
+    from runner.sumo.events import EventSettings, analyse_folder, pool_analyses, write_analysis
 
     if len(args.folders) > 1 and not args.out:
         raise UserError("several folders are pooled: give --out FOLDER for the pooled results")

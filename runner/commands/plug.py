@@ -259,10 +259,10 @@ def run(args: argparse.Namespace) -> int:
     from acc_controller.anticipation import IntentPredictor
     from acc_controller.validation import ParameterError
     from runner.commands.common import UserError
-    from runner.plug import run_plugged
-    from runner.plugin import PluginError
-    from runner.session import SessionError, SumoError
-    from runner.versions import software_versions
+    from runner.sumo.plug import run_plugged
+    from runner.sumo.plugin import PluginError
+    from runner.sumo.session import SessionError, SumoError
+    from runner.sumo.versions import software_versions
 
     if not 0.0 <= args.penetration <= 1.0:
         raise UserError(f"--penetration must be a share in [0, 1], got {args.penetration}")
@@ -369,7 +369,7 @@ def run(args: argparse.Namespace) -> int:
     }
     (out / "summary.json").write_text(json.dumps(json_ready(summary), indent=2) + "\n", encoding="utf-8")
     if args.events:
-        from runner.events import analyse_folder, write_analysis
+        from runner.sumo.events import analyse_folder, write_analysis
 
         write_analysis(analyse_folder(out), out)
     if args.json:
@@ -421,8 +421,8 @@ def _check_config(config: str, vtypes: list[str], sumo_args: list[str]) -> None:
         raise UserError(f"{config} is not a SUMO configuration (XML): {exc}") from None
     if not vtypes or any(arg in _FILE_OPTIONS for arg in sumo_args):
         return  # nothing to check, or SUMO is given other route files than the configuration's
-    from runner.fleet import vtypes_in_routes
-    from runner.native_acc import config_additional_files
+    from runner.sumo.fleet import vtypes_in_routes
+    from runner.sumo.native_acc import config_additional_files
 
     files = config_additional_files(path, "route-files") + config_additional_files(path)
     found = vtypes_in_routes(files)

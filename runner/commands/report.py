@@ -46,8 +46,8 @@ def run(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
 
-    from analysis.batch_report import collision_probability, report_contents, run_counts
-    from runner.batch_store import CorruptResultsError, ResultsFolder
+    from analysis.measures.batch_report import collision_probability, report_contents, run_counts
+    from runner.batches.store import CorruptResultsError, ResultsFolder
     from runner.commands.common import UserError, output_folder
 
     if args.axes:

@@ -148,7 +148,7 @@ def _responses_for(name: str):
     standstill in the aggressive cut-in at θ = 0.3 s, and the exact engine's event solver
     then takes 107 s for that one cell (measured), against 0.4 s with max-braking.
     """
-    from analysis.reproduction import RESPONSES
+    from analysis.measures.reproduction import RESPONSES
 
     return RESPONSES[1:] if name == "fitted" else RESPONSES
 
@@ -235,8 +235,8 @@ def _write_study(folder, name, study, catalogue, dpi, plan) -> list[tuple[str, s
     import numpy as np
 
     from analysis import figures_reproduction as fr
-    from analysis.figures_stability import stability_figure
-    from analysis.stability import rightmost_real_curve
+    from analysis.figures.stability import stability_figure
+    from analysis.spectrum.stability import rightmost_real_curve
 
     census = study["census"]
     sets = catalogue if plan.n_sets is None else catalogue.subset(slice(0, plan.n_sets))
@@ -285,7 +285,7 @@ def _progress(started: float, message: str) -> None:
 
 
 def _default_jobs() -> int:
-    from runner.batch import default_jobs
+    from runner.batches.driver import default_jobs
 
     return default_jobs()
 
@@ -294,9 +294,9 @@ def _analytic_part(task) -> dict:
     """One catalogue's headline and study experiments, tables and figures written (a worker's job)."""
     import functools
 
-    from analysis.figures_reproduction import anticipation_figure, delay_figure, severity_figure
-    from analysis.reproduction import RESPONSES, collision_curves, headline_table, severity_map
-    from analysis.study_experiments import run_study
+    from analysis.figures.reproduction import anticipation_figure, delay_figure, severity_figure
+    from analysis.measures.reproduction import RESPONSES, collision_curves, headline_table, severity_map
+    from analysis.measures.study_experiments import run_study
 
     name, full_catalogue, source, base, default_case, plan, study_plan, out, dpi, started = task
     progress = functools.partial(_progress, started)
@@ -381,15 +381,15 @@ def run(args: argparse.Namespace) -> int:
     # Imported here, not with the module, so that the command line starts fast.
     import pandas as pd
 
-    from analysis.reproduction import (
+    from analysis.measures.reproduction import (
         FULL_PLAN,
         QUICK_PLAN,
     )
-    from analysis.study_claims import claims_table
-    from analysis.study_experiments import FULL_STUDY_PLAN, QUICK_STUDY_PLAN
+    from analysis.measures.study_claims import claims_table
+    from analysis.measures.study_experiments import FULL_STUDY_PLAN, QUICK_STUDY_PLAN
     from runner.commands.common import UserError
-    from runner.reproduction_report import report_markdown
-    from runner.versions import software_versions
+    from runner.study.reproduction_report import report_markdown
+    from runner.sumo.versions import software_versions
     from sumo_scenarios.files import load_scenario, parse_overrides, scenario_to_dict
 
     out = output_folder(args.out)
@@ -455,7 +455,7 @@ def run(args: argparse.Namespace) -> int:
         catalogue = full_catalogue if plan.n_sets is None else full_catalogue.subset(slice(0, plan.n_sets))
         sumo_tables[name] = pd.DataFrame()
         if not args.no_sumo:
-            from runner.reproduction_sumo import agreement_table, run_sumo_cells
+            from runner.study.reproduction_sumo import agreement_table, run_sumo_cells
 
             since = time.monotonic()
             sets_csv = folder / "sets.csv"

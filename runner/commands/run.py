@@ -112,8 +112,8 @@ def plot_run(result, path: Path, title: str = "") -> Path:
 def run(args: argparse.Namespace) -> int:
     """Run ``run``."""
     from runner.commands.common import UserError
-    from runner.session import SessionError, SumoError, require_display
-    from runner.simulation import run_cutin
+    from runner.sumo.session import SessionError, SumoError, require_display
+    from runner.sumo.simulation import run_cutin
 
     scenario = scenario_from_args(args)
     if (args.fcd or args.ssm) and not args.out:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.outcome import finite_or_none
+from analysis.engine.outcome import finite_or_none
 from runner.commands.common import print_json
 
 __all__ = ["add_parser", "run"]
@@ -67,7 +67,7 @@ def _root(z) -> dict | None:
 def run(args: argparse.Namespace) -> int:
     """Run ``stability``."""
     from acc_controller.validation import ParameterError, require_delay
-    from analysis.stability import (
+    from analysis.spectrum.stability import (
         compare_at,
         delay_margin,
         require_stable_without_delay,
@@ -195,8 +195,8 @@ def _plot_path(path: str) -> Path:
 
 
 def _plot(path: Path, catalogue, delay, stable, margin) -> None:
-    from analysis.figures_stability import stability_figure
-    from analysis.stability import rightmost_real_curve
+    from analysis.figures.stability import stability_figure
+    from analysis.spectrum.stability import rightmost_real_curve
 
     delays = np.linspace(0.0, max(1.2, 2.0 * delay), PLOT_POINTS)
     print(f"cutin-acc stability: spectral abscissa at {delays.size} delays for the plot...", file=sys.stderr)

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from analysis.tracks import Track
+from analysis.engine.tracks import Track
 from tests.analysis.dde_reference import DelayCuts
 
 

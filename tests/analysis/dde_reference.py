@@ -16,7 +16,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from analysis.tracks import Track, scenario_tracks, timing_of
+from analysis.engine.tracks import Track, scenario_tracks, timing_of
 
 
 class DelayCuts:

@@ -11,10 +11,10 @@ from scipy.optimize import minimize_scalar
 
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.validation import ParameterError
-from analysis.bounded import solve_bounded
-from analysis.chain import solve_chain
-from analysis.exact import evaluate_catalogue, solve
-from analysis.tracks import scenario_tracks, timing_of
+from analysis.engine.bounded import solve_bounded
+from analysis.engine.chain import solve_chain
+from analysis.engine.exact import evaluate_catalogue, solve
+from analysis.engine.tracks import scenario_tracks, timing_of
 from sumo_scenarios.files import load_catalogue, load_scenario
 from tests.analysis.bounded_reference import solve_bounded_reference
 
@@ -83,7 +83,7 @@ def test_events_of_every_kind_match_solve_ivp(name, overrides, law):
 
 
 def test_without_bounds_it_is_the_chain_solver():
-    """Reference: analysis.chain.solve_chain (itself held against solve_ivp to 1e-9 m)."""
+    """Reference: analysis.engine.chain.solve_chain (itself held against solve_ivp to 1e-9 m)."""
     s, leader, cutin, timing = _case(load_scenario("aggressive"), 42)
     sets = ParameterCatalogue.from_params(s.controller)
     times = np.linspace(s.time.start, s.time.end, 301)
@@ -146,7 +146,9 @@ def test_bad_bounds_are_refused(bounds, match):
         evaluate_catalogue(base, ParameterCatalogue.from_params(base.controller), demand_bounds=bounds)
 
 
-@pytest.mark.parametrize("module", ["analysis.bounded", "analysis.replay", "analysis.exact"])
+@pytest.mark.parametrize(
+    "module", ["analysis.engine.bounded", "analysis.engine.replay", "analysis.engine.exact"]
+)
 def test_docstring_examples_run(module):
     import doctest
     import importlib

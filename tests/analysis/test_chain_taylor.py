@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import analysis.chain as chain
+import analysis.engine.chain as chain
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import SensingParams
-from analysis.chain import solve_chain
-from analysis.tracks import scenario_tracks, timing_of
+from analysis.engine.chain import solve_chain
+from analysis.engine.tracks import scenario_tracks, timing_of
 from sumo_scenarios.scenario import Manoeuvre, Scenario, TimeGrid
 from tests.analysis.dde_reference import solve_reference
 

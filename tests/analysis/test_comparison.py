@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.comparison import compare_engines, observed_order, verdict_confusion
-from analysis.outcome import CutInOutcome
+from analysis.engine.outcome import CutInOutcome
+from analysis.measures.comparison import compare_engines, observed_order, verdict_confusion
 
 
 def _outcome(collision, ttc, min_gap, engine):

@@ -1,11 +1,11 @@
-"""Critical anticipation, critical delay and the safe region (analysis.envelope).
+"""Critical anticipation, critical delay and the safe region (analysis.measures.envelope).
 
 References, independent of the root finder under test:
 
-* the exact engine's own :func:`analysis.exact.evaluate_catalogue`, one call
+* the exact engine's own :func:`analysis.engine.exact.evaluate_catalogue`, one call
   per (set, φ): it solves the superposition with the switch as a breakpoint
   of its own, not as a jump added to the leader-only solution
-  (:mod:`analysis.anticipation_family`);
+  (:mod:`analysis.engine.anticipation_family`);
 * brute force: a fine grid (step 1e-3 s) of the swept variable, then
   bisection on the exact engine to 1e-4 s (the issue's acceptance).
 """
@@ -22,8 +22,10 @@ import pytest
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
-from analysis.anticipation_family import AnticipationFamily
-from analysis.envelope import (
+from analysis.engine.anticipation_family import AnticipationFamily
+from analysis.engine.exact import InitialConditions, evaluate_catalogue
+from analysis.engine.kernel import build_kernel
+from analysis.measures.envelope import (
     anticipation_needed,
     bracket_roots,
     critical_anticipation,
@@ -31,8 +33,6 @@ from analysis.envelope import (
     safe_boundary,
     study_manoeuvres,
 )
-from analysis.exact import InitialConditions, evaluate_catalogue
-from analysis.kernel import build_kernel
 from sumo_scenarios.files import load_catalogue, load_scenario
 
 #: 20 catalogue sets spread over the shipped catalogue (every 16th).
@@ -294,7 +294,7 @@ def test_safe_boundary_points_have_zero_min_gap():
         assert abs(gaps[1]) < 1e-3  # |∂ min gap/∂Δs_c| ≤ ~1, bracket 1e-5 m
 
 
-@pytest.mark.parametrize("module", ["analysis.envelope", "analysis.anticipation_family"])
+@pytest.mark.parametrize("module", ["analysis.measures.envelope", "analysis.engine.anticipation_family"])
 def test_docstring_examples(module):
     result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
     assert result.failed == 0

@@ -1,8 +1,8 @@
-"""The study's SSM per event from its initial state (analysis.event_predictions).
+"""The study's SSM per event from its initial state (analysis.traffic.event_predictions).
 
 References: the same cut-ins written as scenario files and solved one by one by
-``analysis.exact.evaluate`` (the path of ``cutin-acc analytic``), and the catalogue's
-collision probability of ``analysis.stochastic.stochastic_measures`` for the study's
+``analysis.engine.exact.evaluate`` (the path of ``cutin-acc analytic``), and the catalogue's
+collision probability of ``analysis.measures.stochastic.stochastic_measures`` for the study's
 aggressive case; the solve_ivp method of steps of ``tests/analysis/dde_reference.py``
 for one event's minimum gap.
 """
@@ -18,9 +18,9 @@ import pytest
 from acc_controller.catalogue import CATALOGUE_COLUMNS
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
-from analysis.event_predictions import predict_events, prediction_scenario
-from analysis.exact import evaluate
-from analysis.stochastic import stochastic_measures
+from analysis.engine.exact import evaluate
+from analysis.measures.stochastic import stochastic_measures
+from analysis.traffic.event_predictions import predict_events, prediction_scenario
 from sumo_scenarios.files import load_catalogue, load_scenario
 from tests.analysis.dde_reference import reference_min_gap
 

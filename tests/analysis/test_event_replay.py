@@ -1,8 +1,8 @@
-"""Replay of recorded cut-ins (analysis.event_replay).
+"""Replay of recorded cut-ins (analysis.traffic.event_replay).
 
 Reference: "recorded" states written from the exact engine's solution of the study's
-aggressive cut-in (``analysis.exact.solve``, a method of steps with matrix exponentials
-that shares no code with ``analysis.replay``), sampled every 0.1 s with positions in
+aggressive cut-in (``analysis.engine.exact.solve``, a method of steps with matrix exponentials
+that shares no code with ``analysis.engine.replay``), sampled every 0.1 s with positions in
 SUMO's Euler scheme; the replay driven by those records must give back their minimum
 gap (in Euler positions) and the exact engine's (in exact positions). And a follower that did not react at all
 (recorded at constant speed) must be replayed as braking, i.e. with a larger gap.
@@ -15,9 +15,9 @@ import pandas as pd
 import pytest
 
 from acc_controller.validation import ParameterError
-from analysis.event_replay import replay_events
-from analysis.events import extract_events
-from analysis.exact import solve
+from analysis.engine.exact import solve
+from analysis.traffic.event_replay import replay_events
+from analysis.traffic.events import extract_events
 from sumo_scenarios.files import load_scenario
 
 T0 = 20.0  # SUMO time of the cut-in

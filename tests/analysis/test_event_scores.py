@@ -1,4 +1,4 @@
-"""Validation scores (analysis.event_scores).
+"""Validation scores (analysis.traffic.event_scores).
 
 References: brute-force definitions written here (the AUC as the share of
 positive-negative pairs ordered right, ties half; Spearman as Pearson's correlation of
@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.event_scores import (
+from analysis.traffic.event_scores import (
     confusion,
     error_summary,
     reliability_curve,
@@ -23,7 +23,7 @@ from analysis.event_scores import (
     spearman,
     validation_summary,
 )
-from analysis.events import FLAGS
+from analysis.traffic.events import FLAGS
 
 RNG = np.random.default_rng(4)
 

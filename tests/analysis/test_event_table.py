@@ -1,4 +1,4 @@
-"""Cut-in events from recorded states (analysis.events).
+"""Cut-in events from recorded states (analysis.traffic.events).
 
 References: hand-built state tables whose kinematics are closed forms (constant speeds,
 constant accelerations, SUMO's Euler positions ``x_k = x_{k-1} + v_k·h``), so every
@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from acc_controller.validation import ParameterError
-from analysis.events import EVENT_COLUMNS, FLAGS, extract_events, recording_step
+from analysis.traffic.events import EVENT_COLUMNS, FLAGS, extract_events, recording_step
 
 H = 0.1
 P = {"ks": 0.26, "kv": 0.71, "ka": -1.31, "time_gap": 1.18, "standstill": 7.64, "lag": 0.37}
@@ -199,7 +199,7 @@ def test_recording_step_and_no_events():
 
 
 def test_sumo_ssm_columns_take_the_pair_inside_the_window():
-    from analysis.events import sumo_ssm_columns
+    from analysis.traffic.events import sumo_ssm_columns
 
     ev = pd.DataFrame({"follower": ["f", "g"], "cutin_vehicle": ["c", "d"], "time": [10.0, 20.0]})
     log = pd.DataFrame(

@@ -12,10 +12,10 @@ from scipy.optimize import brentq
 
 from acc_controller.catalogue import ParameterCatalogue, stable_without_delay
 from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
-from analysis.chain import solve_chain
-from analysis.exact import InitialConditions, evaluate, evaluate_catalogue, evaluate_many, solve
-from analysis.kernel import KernelTable, tabulate_fundamental
-from analysis.tracks import scenario_tracks, timing_of
+from analysis.engine.chain import solve_chain
+from analysis.engine.exact import InitialConditions, evaluate, evaluate_catalogue, evaluate_many, solve
+from analysis.engine.kernel import KernelTable, tabulate_fundamental
+from analysis.engine.tracks import scenario_tracks, timing_of
 from sumo_scenarios.files import load_catalogue, load_scenario
 from sumo_scenarios.scenario import Manoeuvre, Scenario, TimeGrid
 from tests.analysis.dde_reference import solve_reference

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from acc_controller.catalogue import stable_without_delay
-from analysis.stability import stability_lambertw, stability_spectral
+from analysis.spectrum.stability import stability_lambertw, stability_spectral
 from sumo_scenarios.files import load_catalogue, shipped_catalogue_path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -29,7 +29,7 @@ def fitted():
 @pytest.mark.parametrize("method", [stability_spectral, stability_lambertw])
 def test_stable_share_at_0_3_s_is_the_studys_208_of_334(fitted, method):
     """The study reports 208 of its 334 sets stable at θ = 0.3 s. The fit used the closed-form delay
-    margin (analysis.stability.delay_margin); here each method decides from its own roots (spectral
+    margin (analysis.spectrum.stability.delay_margin); here each method decides from its own roots (spectral
     collocation; the Lambert W branch rule), and every set must be decided."""
     result = method(fitted, 0.3)
     assert len(fitted) == 334

@@ -10,8 +10,8 @@ from scipy.special import lambertw
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import EXAMPLE_CONTROLLER
 from acc_controller.validation import ParameterError
-from analysis.acc_dde import delay_system
-from analysis.lambertw import (
+from analysis.engine.acc_dde import delay_system
+from analysis.spectrum.lambertw import (
     RESIDUAL_TOL,
     LambertWError,
     batched_expm,

@@ -9,9 +9,9 @@ import pytest
 
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.validation import ParameterError
-from analysis.exact import evaluate
-from analysis.replay import replay
-from analysis.tracks import build_track
+from analysis.engine.exact import evaluate
+from analysis.engine.replay import replay
+from analysis.engine.tracks import build_track
 from sumo_scenarios.files import load_catalogue, load_scenario
 from tests.analysis.bounded_reference import solve_bounded_reference
 
@@ -119,7 +119,7 @@ def test_replay_converges_with_substeps():
 
 @pytest.mark.parametrize("mode", ["linear", "max-braking"])
 def test_replay_of_a_study_cut_in_is_the_exact_engine(mode):
-    """Reference: analysis.exact.evaluate on the aggressive case (φ = 0.3 s), the replay's window from
+    """Reference: analysis.engine.exact.evaluate on the aggressive case (φ = 0.3 s), the replay's window from
     the scenario's start with its constant-speed history: the sensor switches at -φ (step 7), the
     gap counts from the cut-in (step 10). Tolerance 1e-4 m (measured ≤ 1e-5 m)."""
     s = load_scenario("aggressive", {"sensing.anticipation": 0.3, "response.mode": mode})

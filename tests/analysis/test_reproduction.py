@@ -1,4 +1,4 @@
-"""The study's headline experiments (analysis/reproduction.py) against independent routes."""
+"""The study's headline experiments (analysis/measures/reproduction.py) against independent routes."""
 
 from __future__ import annotations
 
@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from acc_controller.validation import ParameterError
-from analysis.reproduction import RESPONSES, ReproductionPlan, collision_curves, headline_table, severity_map
+from analysis.measures.reproduction import (
+    RESPONSES,
+    ReproductionPlan,
+    collision_curves,
+    headline_table,
+    severity_map,
+)
 from sumo_scenarios.files import load_catalogue, load_scenario
 from tests.analysis.dde_reference import reference_min_gap
 
@@ -166,7 +172,7 @@ def test_a_plan_without_the_headline_cases_is_refused(change, message):
 def test_anticipation_beyond_the_runs_start_acts_as_theta_minus_start(catalogue, curves):
     """A switch θ - φ before t_start acts at t_start (Scenario.effective_anticipation): with
     t_start = -1 s and θ = 0.3 s, φ = 2 s is the run of φ = 1.3 s, evaluated here directly."""
-    from analysis.stochastic import stochastic_measures
+    from analysis.measures.stochastic import stochastic_measures
 
     base = load_scenario("aggressive")
     for label, response in RESPONSES:

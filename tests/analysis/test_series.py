@@ -10,10 +10,10 @@ import pytest
 from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import EXAMPLE_CONTROLLER, SensingParams
 from acc_controller.validation import ParameterError
-from analysis.acc_dde import delay_system
-from analysis.exact import solve
-from analysis.series import root_residues, series_roots, series_solution
-from analysis.tracks import build_track
+from analysis.engine.acc_dde import delay_system
+from analysis.engine.exact import solve
+from analysis.engine.tracks import build_track
+from analysis.spectrum.series import root_residues, series_roots, series_solution
 from sumo_scenarios.files import load_scenario
 from tests.analysis.dde_reference import solve_reference
 
@@ -36,7 +36,7 @@ def _spacing_error(scenario, n_terms, t_from):
 
 @pytest.mark.parametrize(("n_terms", "bound"), [(4, 1e-3), (10, 1e-5), (20, 1e-6)])
 def test_series_converges_to_the_exact_engine(table1, n_terms, bound):
-    # Reference: analysis.exact (method of steps, exact on every piece, ~1e-12).
+    # Reference: analysis.engine.exact (method of steps, exact on every piece, ~1e-12).
     # Table 1 at θ = 0.3 s: errors measured 1.1e-4 / 1.6e-6 / 1.4e-7 m; each
     # bound is the next power of ten above the measurement.
     err = _spacing_error(table1, n_terms, table1.sensing.delay)

@@ -9,8 +9,8 @@ from scipy.special import lambertw
 from acc_controller.catalogue import ParameterCatalogue, characteristic_coefficients_no_delay
 from acc_controller.parameters import EXAMPLE_CONTROLLER
 from acc_controller.validation import ParameterError
-from analysis.acc_dde import delay_system, quasi_polynomial
-from analysis.spectral import (
+from analysis.engine.acc_dde import delay_system, quasi_polynomial
+from analysis.spectrum.spectral import (
     ROOT_RTOL,
     acc_characteristic_roots,
     characteristic_roots,

@@ -8,9 +8,9 @@ import pytest
 from acc_controller.catalogue import ParameterCatalogue, stable_without_delay
 from acc_controller.parameters import EXAMPLE_CONTROLLER
 from acc_controller.validation import ParameterError
-from analysis.acc_dde import delay_system, quasi_polynomial
-from analysis.lambertw import RESIDUAL_TOL, solve_branch_rank_one
-from analysis.stability import (
+from analysis.engine.acc_dde import delay_system, quasi_polynomial
+from analysis.spectrum.lambertw import RESIDUAL_TOL, solve_branch_rank_one
+from analysis.spectrum.stability import (
     AGREEMENT_DELAYS,
     compare_at,
     delay_margin,

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from acc_controller.parameters import SensingParams
-from analysis.exact import evaluate
-from analysis.stochastic import StochasticMeasures, inverse_ttc, stochastic_measures
+from analysis.engine.exact import evaluate
+from analysis.measures.stochastic import StochasticMeasures, inverse_ttc, stochastic_measures
 from sumo_scenarios.files import load_catalogue, load_scenario
 
 

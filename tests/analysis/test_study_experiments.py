@@ -1,4 +1,4 @@
-"""The study's experiments (analysis/study_experiments.py) and the claims' rules (analysis/study_claims.py)."""
+"""The study's experiments (analysis/measures/study_experiments.py) and the claims' rules (analysis/measures/study_claims.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from acc_controller.parameters import SensingParams
-from analysis.study_claims import CLAIMS, Claim
-from analysis.study_experiments import FOLLOWERS, grid_conditions, stability_pair, three_followers
+from analysis.measures.study_claims import CLAIMS, Claim
+from analysis.measures.study_experiments import FOLLOWERS, grid_conditions, stability_pair, three_followers
 from sumo_scenarios.files import load_catalogue, load_scenario
 from tests.analysis.dde_reference import reference_min_gap
 

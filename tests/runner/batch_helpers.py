@@ -10,7 +10,7 @@ import os
 import signal
 import time
 
-from runner.batch_tasks import RunRequest
+from runner.batches.tasks import RunRequest
 
 __all__ = ["toy_run", "failing_run", "dying_run", "slow_run", "FAILING_DELAY"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from runner.session import libsumo_busy
+from runner.sumo.session import libsumo_busy
 
 
 @pytest.fixture(autouse=True)

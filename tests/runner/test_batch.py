@@ -20,9 +20,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from runner.batch import BatchError, run_batch
-from runner.batch_store import ResultsFolder, read_results
-from runner.batch_tasks import RunRequest, run_each
+from runner.batches.driver import BatchError, run_batch
+from runner.batches.store import ResultsFolder, read_results
+from runner.batches.tasks import RunRequest, run_each
 from sumo_scenarios.sweep import expand_runs, load_sweep, spec_fingerprint
 from tests.runner.batch_helpers import FAILING_DELAY, dying_run, failing_run, slow_run, toy_run
 
@@ -108,10 +108,10 @@ def test_every_run_has_one_row_with_the_contract_columns(small_local):
 
 
 def test_rows_match_the_engines_called_directly(small_local):
-    # Reference: analysis.exact.evaluate and runner.simulation.run_cutin on each resolved
+    # Reference: analysis.engine.exact.evaluate and runner.sumo.simulation.run_cutin on each resolved
     # scenario, in this process (the batch vectorizes the one and packs the other).
-    from analysis.exact import evaluate
-    from runner.simulation import run_cutin
+    from analysis.engine.exact import evaluate
+    from runner.sumo.simulation import run_cutin
     from sumo_scenarios.files import scenario_from_dict
 
     spec, summary = small_local
@@ -197,8 +197,8 @@ def test_an_invalid_combination_is_a_failed_row_and_is_not_run(tmp_path):
 DRIVER = """\
 import sys
 from functools import partial
-from runner.batch import run_batch
-from runner.batch_tasks import RunRequest, run_each
+from runner.batches.driver import run_batch
+from runner.batches.tasks import RunRequest, run_each
 from sumo_scenarios.sweep import load_sweep
 from tests.runner.batch_helpers import slow_run
 run_batch(load_sweep(sys.argv[1]), sys.argv[2], jobs=2, resume=True,

@@ -12,9 +12,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from analysis.batch_report import collision_probability
-from runner.batch import run_batch
-from runner.batch_store import read_results
+from analysis.measures.batch_report import collision_probability
+from runner.batches.driver import run_batch
+from runner.batches.store import read_results
 from runner.cli import main
 from sumo_scenarios.sweep import load_sweep
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from runner.batch import run_batch
-from runner.batch_plug import PlugSweep, pooled_events
-from runner.batch_store import read_manifest
-from runner.events import EventSettings, sweep_events
+from runner.batches.driver import run_batch
+from runner.batches.plug import PlugSweep, pooled_events
+from runner.batches.store import read_manifest
+from runner.sumo.events import EventSettings, sweep_events
 from tests.runner.test_events import RAMP
 
 SETTINGS = {"n_sets": 1}

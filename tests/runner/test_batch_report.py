@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from analysis.batch_report import (
+from analysis.measures.batch_report import (
     collision_probability,
     curve_figure,
     engine_agreement,
@@ -77,7 +77,7 @@ def test_inverse_ttc_is_zero_without_collision_and_nan_when_failed(results):
 
 
 def test_a_collision_at_the_cutin_instant_has_infinite_inverse_ttc(results):
-    """t* = 0 gives 1/t* = inf (as analysis.stochastic.inverse_ttc), not 0: the worst case is no safe run."""
+    """t* = 0 gives 1/t* = inf (as analysis.measures.stochastic.inverse_ttc), not 0: the worst case is no safe run."""
     frame = results.copy()
     hit = frame.index[frame["collision"].fillna(False).astype(bool)][0]
     frame.loc[hit, "ttc"] = 0.0

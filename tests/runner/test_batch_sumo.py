@@ -18,11 +18,11 @@ import pandas as pd
 import pytest
 
 from acc_controller.parameters import ResponseParams, SensingParams
-from runner.batch import run_batch
-from runner.batch_store import ResultsFolder, read_results
+from runner.batches.driver import run_batch
+from runner.batches.store import ResultsFolder, read_results
 from runner.cli import main
-from runner.packed import run_cutins_packed
-from runner.simulation import run_cutin
+from runner.sumo.packed import run_cutins_packed
+from runner.sumo.simulation import run_cutin
 from sumo_scenarios.files import load_catalogue, load_scenario
 from sumo_scenarios.scenario import Manoeuvre
 from sumo_scenarios.sweep import expand_runs, load_sweep
@@ -61,7 +61,7 @@ PACKS = packs()
 
 @pytest.mark.parametrize("name", list(PACKS))
 def test_packed_simulation_gives_the_single_run_outcomes_exactly(name):
-    # Reference: runner.simulation.run_cutin, one SUMO simulation per cut-in. Packing is adopted
+    # Reference: runner.sumo.simulation.run_cutin, one SUMO simulation per cut-in. Packing is adopted
     # only because these agree bit for bit (collision, TTC, minimum gap and its time).
     scenarios = PACKS[name]
     packed = [run.outcome for run in run_cutins_packed(scenarios)]

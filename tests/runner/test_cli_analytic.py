@@ -99,10 +99,10 @@ def test_console_entry_point_in_a_fresh_process():
 def test_a_single_run_draws_its_prediction_as_sumo_does(capsys):
     """p < 1: the analytic run anticipates its cut-in exactly when SUMO's run with the same seed does.
 
-    Reference: the plugin's scheduled draw in a real SUMO run (runner.simulation.run_cutin).
+    Reference: the plugin's scheduled draw in a real SUMO run (runner.sumo.simulation.run_cutin).
     With the draw resolved the engines agree; before, the analytic engine ignored p.
     """
-    from runner.simulation import run_cutin
+    from runner.sumo.simulation import run_cutin
     from sumo_scenarios.files import load_scenario
 
     overrides = ["--set", "sensing.prediction_accuracy=0.5", "--set", "sensing.anticipation=0.6"]
@@ -121,7 +121,7 @@ def test_a_single_run_draws_its_prediction_as_sumo_does(capsys):
 
 def test_single_run_engine_refuses_an_undrawn_prediction():
     from acc_controller.validation import ParameterError
-    from analysis.exact import evaluate
+    from analysis.engine.exact import evaluate
     from sumo_scenarios.files import load_scenario
 
     scenario = load_scenario("aggressive", {"sensing.prediction_accuracy": 0.5, "sensing.anticipation": 0.6})

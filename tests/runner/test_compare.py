@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from analysis.exact import InitialConditions
+from analysis.engine.exact import InitialConditions
 from runner.cli import main
-from runner.compare import PREDICTED_ORDER, compare_scenario, convergence_study, ensemble_comparison
+from runner.sumo.compare import PREDICTED_ORDER, compare_scenario, convergence_study, ensemble_comparison
 from sumo_scenarios.files import load_catalogue, load_scenario
 
 

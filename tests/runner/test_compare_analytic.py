@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.comparison import observed_order
-from analysis.exact import evaluate
-from runner.simulation import run_cutin
+from analysis.engine.exact import evaluate
+from analysis.measures.comparison import observed_order
+from runner.sumo.simulation import run_cutin
 from sumo_scenarios.files import load_scenario, parse_overrides
 
 
@@ -26,7 +26,7 @@ def _scenario(name, step, mode="linear", delay=0.3, anticipation=0.0):
 @pytest.mark.parametrize("delay", [0.0, 0.3])
 @pytest.mark.parametrize("anticipation", [0.0, 0.3, 0.6])
 def test_min_gap_within_a_quarter_metre_of_the_analytic_engine(name, mode, delay, anticipation):
-    # Independent reference: analysis.exact (exact solution of the delay
+    # Independent reference: analysis.engine.exact (exact solution of the delay
     # differential equation). Tolerance 0.25 m is the acceptance figure;
     # at step 0.01 s the measured differences are <= 0.05 m: the plugin holds the
     # demand over each step at the law's midpoint value, a second-order error (see

@@ -20,8 +20,8 @@ import pytest
 from acc_controller.network_profile import NetworkProfile
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
 from runner.cli import main
-from runner.events import analyse_run
-from runner.plug import run_plugged
+from runner.sumo.events import analyse_run
+from runner.sumo.plug import run_plugged
 
 SUMO_HOME = Path(__import__("sumo").SUMO_HOME)
 RAMP = SUMO_HOME / "tools" / "game" / "ramp.sumocfg"
@@ -54,7 +54,7 @@ def run():
 @pytest.fixture(scope="module")
 def event_analysis(run):
     result, summary = run
-    from runner.events import EventSettings
+    from runner.sumo.events import EventSettings
 
     return analyse_run(result.states, result.collisions, summary, settings=EventSettings(n_sets=4))
 
@@ -91,7 +91,7 @@ def test_the_table_has_the_issues_columns_and_validation(event_analysis):
 
 def test_the_same_seed_gives_identical_events(run, event_analysis):
     again, summary = _run()
-    from runner.events import EventSettings
+    from runner.sumo.events import EventSettings
 
     other = analyse_run(again.states, again.collisions, summary, settings=EventSettings(n_sets=4))
     pd.testing.assert_frame_equal(event_analysis.events, other.events)
@@ -147,9 +147,9 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, message):
 def test_neighbour_records_give_the_cutin_vehicles_state_before_it_is_sensed():
     """Reference: the sensor's own spacing to the cut-in vehicle at t0 (getLeader), against the
     recorder's (getNeighbors) one step earlier: they differ by one Euler step of relative motion."""
-    from runner.events import NeighbourRecorder
-    from runner.plugin import AccPlugin
-    from runner.session import Session
+    from runner.sumo.events import NeighbourRecorder
+    from runner.sumo.plugin import AccPlugin
+    from runner.sumo.session import Session
 
     profile = NetworkProfile()
     recorder = NeighbourRecorder(profile.reference_length)

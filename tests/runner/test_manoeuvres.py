@@ -7,8 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from runner.manoeuvres import scripted_speeds
-from runner.simulation import run_cutin
+from runner.sumo.manoeuvres import scripted_speeds
+from runner.sumo.simulation import run_cutin
 from sumo_scenarios.scenario import Manoeuvre
 
 

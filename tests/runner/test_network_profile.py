@@ -18,8 +18,8 @@ from acc_controller.controller import AccController, SensorReadings, avoidance_d
 from acc_controller.network_profile import NetworkProfile
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
-from runner.fleet import FleetSelection
-from runner.plug import run_plugged
+from runner.sumo.fleet import FleetSelection
+from runner.sumo.plug import run_plugged
 from sumo_scenarios.corridor import corridor_config
 
 SUMO_HOME = Path(__import__("sumo").SUMO_HOME)
@@ -204,14 +204,14 @@ def test_generated_corridor_ramp_lane_drop_and_traffic_light(corridor):
 def test_delayed_network_acc_still_collides_where_the_bounded_model_says(delay):
     """On a straight road the profile's set speed, collision avoidance and zones do not rescue the
     delayed ACC: SUMO with the network profile gives the outcome of the exact engine with the same
-    demand bounds (analysis.bounded, an independent event solver) for the study's aggressive cut-in
+    demand bounds (analysis.engine.bounded, an independent event solver) for the study's aggressive cut-in
     under max braking at the profile's bound. Measured: min gaps within 0.01 m, TTC within 2 ms;
     the tolerance (0.05 m, one step for the TTC) is the O(h²) hold error at h = 0.1 s.
 
     The ACC's own authority only (``takeover=False``): the bounded model has no driver or emergency
     brake taking over; with the take-over the outcome changes (the next test)."""
-    from analysis.exact import evaluate
-    from runner.simulation import run_cutin
+    from analysis.engine.exact import evaluate
+    from runner.sumo.simulation import run_cutin
     from sumo_scenarios.files import load_scenario
 
     scenario = load_scenario(
@@ -233,8 +233,8 @@ def test_take_over_braking_rescues_the_delayed_cut_in_the_bounded_model_loses():
     aggressive cut-in that the bounded exact engine predicts (and SUMO reproduces without the
     take-over, previous test) into a near miss. Reference: the bounded engine's collision at the
     comfort bound; the same run with the take-over is collision-free with a positive gap."""
-    from analysis.exact import evaluate
-    from runner.simulation import run_cutin
+    from analysis.engine.exact import evaluate
+    from runner.sumo.simulation import run_cutin
     from sumo_scenarios.files import load_scenario
 
     scenario = load_scenario(

@@ -7,8 +7,8 @@ import warnings
 import numpy as np
 import pytest
 
-from runner.outcome_rules import pair_collision_times, sumo_outcome
-from runner.simulation import SumoCollision
+from runner.sumo.outcome_rules import pair_collision_times, sumo_outcome
+from runner.sumo.simulation import SumoCollision
 from sumo_scenarios.files import load_scenario
 from sumo_scenarios.sumo_inputs import scenario_layout
 

@@ -182,7 +182,7 @@ def _fcd(path):
 def test_states_carry_the_time_sumo_gives_that_state(config, tmp_path):
     """Reference: SUMO's own FCD output. The row stamped t holds the speed SUMO reports at t and
     the spacing between the FCD positions at t (FCD's pos is the front's lane position; one edge)."""
-    from runner.plug import run_plugged
+    from runner.sumo.plug import run_plugged
 
     fcd_path = tmp_path / "fcd.xml"
     result = run_plugged(
@@ -239,7 +239,7 @@ def test_a_collision_is_reported_once_at_the_time_sumo_gives_it(crash_config, tm
     every step it lasts; the result lists the pair once, at SUMO's time of its first report."""
     import xml.etree.ElementTree as ET
 
-    from runner.plug import run_plugged
+    from runner.sumo.plug import run_plugged
 
     out = tmp_path / "collisions.xml"
     result = run_plugged(
@@ -366,8 +366,8 @@ def test_native_acc_twin_types_use_sumos_acc_model(config, tmp_path):
     """SUMO loads the twins with the controller's time gap and the original's attributes (read back)."""
     import libsumo
 
-    from runner.native_acc import TWIN_PREFIX, native_acc_inputs
-    from runner.session import Session
+    from runner.sumo.native_acc import TWIN_PREFIX, native_acc_inputs
+    from runner.sumo.session import Session
 
     args = ["-c", str(config)]
     extra = native_acc_inputs(config, args, 1.18, tmp_path)

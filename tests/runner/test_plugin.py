@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from acc_controller.parameters import EXAMPLE_CONTROLLER, SensingParams
-from runner.plugin import DEFAULT_SPEED_MODE, SPEED_MODE, AccPlugin, PluginError
-from runner.session import Session
+from runner.sumo.plugin import DEFAULT_SPEED_MODE, SPEED_MODE, AccPlugin, PluginError
+from runner.sumo.session import Session
 from sumo_scenarios.network import HighwaySpec, highway_network
 
 N_ACC = 4

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from acc_controller.parameters import EXAMPLE_CONTROLLER, SensingParams
-from runner.plugin import AccPlugin
-from runner.session import Session
+from runner.sumo.plugin import AccPlugin
+from runner.sumo.session import Session
 from sumo_scenarios.network import HighwaySpec, highway_network
 
 LANE_CHANGE_STEP = 40

@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
-from runner.batch_store import read_results
+from runner.batches.store import read_results
 from runner.cli import main
 from runner.commands.reproduce import FILES, TOP_FILES
 from sumo_scenarios.files import load_catalogue, load_scenario, shipped_catalogue_path

@@ -8,7 +8,7 @@ import threading
 
 import pytest
 
-from runner.session import Session, SessionError, SumoError, import_libsumo
+from runner.sumo.session import Session, SessionError, SumoError, import_libsumo
 from sumo_scenarios.network import HighwaySpec, highway_network
 
 
@@ -68,7 +68,7 @@ def test_traci_and_libsumo_sessions_coexist(net_args):
 
 def test_runs_in_a_fresh_process(net_args):
     code = (
-        "from runner.session import Session\n"
+        "from runner.sumo.session import Session\n"
         f"with Session({net_args!r}) as s:\n"
         "    s.conn.simulationStep()\n"
         "    print(s.version())\n"

@@ -14,8 +14,8 @@ import pytest
 
 from acc_controller.parameters import ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
-from runner.session import Session, SessionError
-from runner.simulation import TRAJECTORY_COLUMNS, run_cutin
+from runner.sumo.session import Session, SessionError
+from runner.sumo.simulation import TRAJECTORY_COLUMNS, run_cutin
 from sumo_scenarios.files import ScenarioError, load_scenario, parse_overrides
 from sumo_scenarios.network import HighwaySpec, highway_network
 from sumo_scenarios.scenario import Manoeuvre
@@ -124,7 +124,7 @@ def test_runs_from_a_non_main_thread(table1):
 def test_runs_in_a_fresh_process():
     code = (
         "from sumo_scenarios.files import load_scenario\n"
-        "from runner.simulation import run_cutin\n"
+        "from runner.sumo.simulation import run_cutin\n"
         "print(run_cutin(load_scenario('table1')).outcome.min_gap)\n"
     )
     cmd = [sys.executable, "-c", code]
@@ -199,8 +199,8 @@ def test_sumo_realises_the_followers_commanded_speed_at_every_step(aggressive, t
     # The cut-in scenario driven step by step as run_cutin does; reference: SUMO's
     # getSpeed of the follower after each step, which must equal the plugin's
     # command to the bit (speed mode 32).
-    from runner.manoeuvres import ScriptedManoeuvres
-    from runner.plugin import AccPlugin
+    from runner.sumo.manoeuvres import ScriptedManoeuvres
+    from runner.sumo.plugin import AccPlugin
     from sumo_scenarios.sumo_inputs import write_sumo_inputs
 
     inputs = write_sumo_inputs(aggressive, tmp_path)

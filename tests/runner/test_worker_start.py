@@ -1,4 +1,4 @@
-"""How batch workers start: the fork server of `cutin-acc batch` (runner/worker_start.py), in fresh processes."""
+"""How batch workers start: the fork server of `cutin-acc batch` (runner/batches/worker_start.py), in fresh processes."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from runner.batch_store import ResultsFolder
-from runner.worker_start import fork_server_available
+from runner.batches.store import ResultsFolder
+from runner.batches.worker_start import fork_server_available
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -81,8 +81,8 @@ def test_user_error_under_python_m_is_one_line_and_exit_2(tmp_path):
 WATCHED_DRIVER = """\
 import sys
 from functools import partial
-from runner.batch import run_batch
-from runner.batch_tasks import run_each
+from runner.batches.driver import run_batch
+from runner.batches.tasks import run_each
 from sumo_scenarios.sweep import load_sweep
 from tests.runner.batch_helpers import slow_run
 run_batch(load_sweep(sys.argv[1]), sys.argv[2], jobs=2, start_method=sys.argv[3],

@@ -7,7 +7,7 @@ from dataclasses import replace
 import pytest
 
 from acc_controller.validation import ParameterError
-from runner.session import Session
+from runner.sumo.session import Session
 from sumo_scenarios.scenario import Manoeuvre, TimeGrid
 from sumo_scenarios.sumo_inputs import CUTIN_LANE, FOLLOWER_LANE, scenario_layout, write_sumo_inputs
 

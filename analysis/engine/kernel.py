@@ -1,0 +1,382 @@
+"""The fundamental solution of the follower's delay equation, tabulated exactly.
+
+For ``t >= t_start`` the follower obeys ``y' = M y + N y(t-θ) + b f(t)`` with
+``N = b k_f`` acting only on the part of the solution after ``t_start`` (the
+history is moved into the known input ``f``). By linearity and time
+invariance the solution is
+
+    y(t) = G(t - t_start) y0 + Σ_i Σ_p c_ip R_p(t - β_i),
+
+where ``G`` is the fundamental matrix (zero initial function, ``G(0) = I``)
+and ``R_p(s) = ∫_0^s G(s - r) b r^p/p! dr`` is the response to a truncated
+power starting at ``β_i``. Augmenting ``y`` with a polynomial generator
+``q = [q0, q1, q2]`` (``q0' = 0, q1' = q0, q2' = q1``, input ``b q2``) turns all
+four into the columns of one 6×6 fundamental matrix
+``Ŷ(s) = [G | R_2 | R_1 | R_0]`` of ``ŷ' = M̂ ŷ + N̂ ŷ(s - θ)``.
+
+On ``s = kθ + σ`` the chain ``z_k(σ) = Ŷ(kθ + σ)`` obeys the block-bidiagonal
+ODE ``z_k' = M̂ z_k + N̂ z_{k-1}``; its exponential over a sub-step ``h`` is
+block lower-triangular Toeplitz with blocks ``Φ_m(h)``, computed exactly as
+the first block column of one matrix exponential. ``‖Φ_m(h)‖`` falls like
+``(‖N̂‖h)^m/m!``, so blocks beyond :data:`CHAIN_BLOCKS` are below round-off
+and are not formed. The table stores, at every anchor ``s_a = a·h`` (the
+anchors include every multiple of θ, where ``Ŷ`` has kinks), the Taylor
+coefficients ``Ŷ^(n)(s_a)/n!`` obtained exactly from the delay equation
+``ŷ^(n)(s) = M̂ ŷ^(n-1)(s) + N̂ ŷ^(n-1)(s-θ)``; evaluation between anchors sums
+the series, whose truncation error is below round-off for ``h <=``
+:data:`MAX_SUBSTEP` (docs/design.md §5.2: one matrix exponential per interval).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import factorial
+
+import numpy as np
+
+from acc_controller.catalogue import ParameterCatalogue
+from analysis.engine.blas import single_blas_thread
+from analysis.engine.model import feedback_rows, follower_matrices
+
+__all__ = [
+    "KernelTable",
+    "build_kernel",
+    "tabulate_fundamental",
+    "MAX_SUBSTEP",
+    "TAYLOR_ORDER",
+    "CHAIN_BLOCKS",
+    "toeplitz_exponential",
+]
+
+#: Largest anchor spacing h (s).
+MAX_SUBSTEP = 0.02
+#: Taylor order of the stored series at each anchor. The truncation error of
+#: the series over one sub-step is about ``(‖T‖h)^11/11!``; with ``‖T‖ <= 15``
+#: (lags down to 0.2 s, gains of the catalogue) and ``h = 0.02`` that is < 5e-15.
+TAYLOR_ORDER = 10
+#: Most Toeplitz blocks Φ_0..Φ_{CHAIN_BLOCKS-1} kept per sub-step (fewer when
+#: ``(‖N̂‖h)^m/m!`` is already below 1e-17, see ``_blocks_needed``).
+CHAIN_BLOCKS = 24
+
+_J = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class KernelTable:
+    """Taylor tables of ``Ŷ(s)`` for ``M`` parameter sets at one delay.
+
+    Attributes
+    ----------
+    coef : numpy.ndarray
+        Shape ``(M, A, TAYLOR_ORDER + 1, 3, 6)``: ``Ŷ^(n)(a·h)/n!``, follower rows only.
+    step : float
+        Anchor spacing h (s).
+    delay : float
+        θ (s).
+    horizon : float
+        Largest ``s`` (s) the table covers.
+    """
+
+    coef: np.ndarray
+    step: float
+    delay: float
+    horizon: float
+
+    @property
+    def n_sets(self) -> int:
+        return self.coef.shape[0]
+
+    def evaluate(
+        self, s: np.ndarray, set_index: np.ndarray | None = None, rows: slice = slice(0, 3)
+    ) -> np.ndarray:
+        """``Ŷ(s)[:3]`` (zero for ``s < 0``).
+
+        Parameters
+        ----------
+        s : numpy.ndarray
+            Shape ``(M, ...)`` (a row per set), or any shape with ``set_index``
+            of the same shape.
+
+        Returns
+        -------
+        numpy.ndarray
+            Shape ``s.shape + (3, 6)``.
+        """
+        s = np.asarray(s, dtype=float)
+        if set_index is None:
+            set_index = np.arange(self.n_sets).reshape((-1,) + (1,) * (s.ndim - 1))
+            set_index = np.broadcast_to(set_index, s.shape)
+        n_anchor = self.coef.shape[1]
+        a = np.clip(np.floor(s / self.step + 1e-9).astype(int), 0, n_anchor - 1)
+        delta = np.where(s >= 0, s - a * self.step, 0.0)
+        c = self.coef[set_index, a, :, rows]  # (..., n+1, r, 6)
+        out = c[..., -1, :, :]
+        for n in range(c.shape[-3] - 2, -1, -1):
+            out = out * delta[..., None, None] + c[..., n, :, :]
+        return np.where((s >= 0)[..., None, None], out, 0.0)
+
+    def at_offset(self, fraction: float) -> np.ndarray:
+        """``Ŷ((a + fraction)·h)[:3]`` at every anchor a, shape ``(M, A, 3, 6)``; ``0 <= fraction < 1``."""
+        if fraction == 0.0:
+            return self.coef[:, :, 0]
+        delta = fraction * self.step
+        out = self.coef[:, :, -1].copy()
+        for n in range(self.coef.shape[2] - 2, -1, -1):
+            out *= delta
+            out += self.coef[:, :, n]
+        return out
+
+    def evaluate_shared(self, s: np.ndarray) -> np.ndarray:
+        """``Ŷ(s)[:3]`` at the same ``s`` (shape ``(n,)``) for every set: ``(M, n, 3, 6)``."""
+        s = np.asarray(s, dtype=float)
+        n_anchor = self.coef.shape[1]
+        a = np.clip(np.floor(s / self.step + 1e-9).astype(int), 0, n_anchor - 1)
+        delta = np.where(s >= 0, s - a * self.step, 0.0)
+        c = self.coef[:, a]  # (M, n, order+1, 3, 6)
+        out = c[:, :, -1]
+        for n in range(c.shape[2] - 2, -1, -1):
+            out = out * delta[None, :, None, None] + c[:, :, n]
+        return np.where((s >= 0)[None, :, None, None], out, 0.0)
+
+
+def _augmented(catalogue: ParameterCatalogue) -> tuple[np.ndarray, np.ndarray]:
+    m3, b = follower_matrices(catalogue.lag)
+    k_f, _ = feedback_rows(catalogue)
+    n_sets = len(catalogue)
+    m_hat = np.zeros((n_sets, 6, 6))
+    m_hat[:, :3, :3] = m3
+    m_hat[:, :3, 5] = b
+    m_hat[:, 3:, 3:] = _J
+    n_hat = np.zeros((n_sets, 6, 6))
+    n_hat[:, :3, :3] = b[:, :, None] * k_f[:, None, :]
+    return m_hat, n_hat
+
+
+@single_blas_thread
+def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) -> KernelTable:
+    """Tabulate ``Ŷ`` on ``[0, horizon]`` for every set of ``catalogue`` at delay θ.
+
+    Parameters
+    ----------
+    catalogue : ParameterCatalogue
+    delay : float
+        θ (s), ``>= 0``.
+    horizon : float
+        Largest ``s`` needed (s): ``t_end - t_start``.
+    """
+    m_hat, n_hat = _augmented(catalogue)
+    values, h, n_sub = _anchor_values(m_hat, n_hat, delay, horizon)
+    k_f, _ = feedback_rows(catalogue)
+    coef = _follower_taylor(values, catalogue.lag, k_f, h, n_sub if delay > 0 else 0)
+    return KernelTable(coef=coef, step=h, delay=float(delay), horizon=float(horizon))
+
+
+def _follower_taylor(
+    values: np.ndarray, lag: np.ndarray, k_f: np.ndarray, h: float, shift: int
+) -> np.ndarray:
+    """Taylor coefficients of the follower rows of ``Ŷ`` from the structure of ``M̂`` and ``N̂``.
+
+    Rows 3-5 of ``Ŷ`` are the generator's known polynomials (``q2 = s²/2, s, 1``
+    in columns 3, 4, 5), so the delay equation for the follower rows reads
+    ``p' = v, v' = a, a' = (q2 - a + k_f·y(s - θ))/T_L``: each derivative order
+    is a few element-wise operations (``shift`` = anchors per delay, 0 for θ = 0).
+    """
+    n_sets, n_anchor = values.shape[:2]
+    coef = np.empty((n_sets, n_anchor, TAYLOR_ORDER + 1, 3, 6))
+    # the y rows p, v, a as contiguous (M, A, 6) arrays, derivative order 0
+    rows = [np.ascontiguousarray(values[:, :, i, :]) for i in range(3)]
+    s = h * np.arange(n_anchor)
+    # q2 row and its derivatives at the anchors, per column: (A, 6) per order
+    q2 = np.zeros((TAYLOR_ORDER + 1, n_anchor, 6))
+    q2[0, :, 3], q2[0, :, 4], q2[0, :, 5] = 0.5 * s**2, s, 1.0
+    q2[1, :, 3], q2[1, :, 4] = s, 1.0
+    q2[2, :, 3] = 1.0
+    inv_lag = (1.0 / lag)[:, None, None]
+    k0, k1, k2 = (k_f[:, i, None, None] for i in range(3))
+    coef[:, :, 0] = values[:, :, :3, :]
+    delayed = np.zeros((n_sets, n_anchor, 6))  # k_f·y(s - θ), zero before θ
+    for n in range(1, TAYLOR_ORDER + 1):
+        p, v, a = rows
+        target = delayed[:, shift:] if shift else delayed
+        np.multiply(k0, p[:, : n_anchor - shift], out=target)
+        target += k1 * v[:, : n_anchor - shift]
+        target += k2 * a[:, : n_anchor - shift]
+        jerk = q2[n - 1][None] - a
+        jerk += delayed
+        jerk *= inv_lag
+        rows = [v, a, jerk]
+        for i in range(3):
+            np.divide(rows[i], factorial(n), out=coef[:, :, n, i])
+    return coef
+
+
+def tabulate_fundamental(
+    m_hat: np.ndarray, n_hat: np.ndarray, delay: float, horizon: float, rows: slice = slice(None)
+) -> tuple[np.ndarray, float]:
+    """Taylor tables of the fundamental matrix of ``x' = M̂ x + N̂ x(s - θ)`` (zero history, ``x(0) = I``).
+
+    Parameters
+    ----------
+    m_hat, n_hat : numpy.ndarray
+        Shape ``(M, d, d)``.
+    delay : float
+        θ (s), ``>= 0``.
+    horizon : float
+        Largest ``s`` (s).
+    rows : slice
+        Rows of the fundamental matrix to keep.
+
+    Returns
+    -------
+    coef : numpy.ndarray
+        ``X^(n)(a·h)/n!``, shape ``(M, A, TAYLOR_ORDER + 1, rows, d)``.
+    step : float
+        Anchor spacing h (s); θ is a whole number of steps.
+    """
+    values, h, n_sub = _anchor_values(m_hat, n_hat, delay, horizon)
+    n_sets, n_anchor, d = values.shape[0], values.shape[1], values.shape[-1]
+    # Taylor coefficients from the delay equation, exactly. Layout (M, row, anchor·col)
+    # so that each product with M̂ or N̂ is one (d×d)·(d×A·d) matrix product per set.
+    current = values.transpose(0, 2, 1, 3).reshape(n_sets, d, n_anchor * d)
+    orders = [current]
+    m_plus_n = m_hat + n_hat
+    for _ in range(TAYLOR_ORDER):
+        if delay > 0:
+            shifted = np.zeros_like(current)
+            shifted[:, :, n_sub * d :] = current[:, :, : -n_sub * d]
+            current = m_hat @ current + n_hat @ shifted
+        else:
+            current = m_plus_n @ current
+        orders.append(current)
+    derivs = np.stack(orders, axis=1).reshape(n_sets, TAYLOR_ORDER + 1, d, n_anchor, d)
+    scale = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
+    coef = derivs[:, :, rows].transpose(0, 3, 1, 2, 4) * scale[None, None, :, None, None]
+    return np.ascontiguousarray(coef), h
+
+
+def _anchor_values(
+    m_hat: np.ndarray, n_hat: np.ndarray, delay: float, horizon: float
+) -> tuple[np.ndarray, float, int]:
+    """The fundamental matrix at the anchors ``a·h``: ``(values (M, A, d, d), h, anchors per delay)``."""
+    n_sets, d = m_hat.shape[0], m_hat.shape[-1]
+    if delay > 0:
+        n_sub = int(np.ceil(delay / MAX_SUBSTEP - 1e-9))
+        h = delay / n_sub
+    else:
+        n_sub = 1
+        h = MAX_SUBSTEP
+    n_anchor = int(np.ceil(horizon / h - 1e-9)) + 2
+    values = np.empty((n_sets, n_anchor, d, d))
+    eye = np.broadcast_to(np.eye(d), (n_sets, d, d))
+    values[:, 0] = eye
+    if delay > 0:
+        n_blocks = min(_blocks_needed(n_hat, h), n_anchor // n_sub + 2)
+        phi = toeplitz_exponential(m_hat * h, n_hat * h, n_blocks)  # Φ_m(h), (M, blocks, d, d)
+        # Level by level: with F_k(i) = Σ_{m>=1} Φ_m(h) z_{k-m}(i h) known from lower levels,
+        # z_k(j h) = P_j z_k(0) + Σ_{i<j} P_{j-1-i} F_k(i), P_j = Φ_0(h)^j: two products per level.
+        powers = [eye]
+        for _ in range(n_sub):
+            powers.append(phi[:, 0] @ powers[-1])
+        p_stack = np.concatenate(powers[1:], axis=1)  # (M, n_sub·d, d): P_1..P_n
+        conv = np.zeros((n_sets, n_sub * d, n_sub * d))
+        for j in range(1, n_sub + 1):
+            for i in range(j):
+                conv[:, (j - 1) * d : j * d, i * d : (i + 1) * d] = powers[j - 1 - i]
+        phi_lower = phi[:, 1:].transpose(0, 2, 1, 3).reshape(n_sets, d, d * (n_blocks - 1))
+        n_levels = int(np.ceil((n_anchor - 1) / n_sub))
+        # the levels z_l(i h), i < n_sub, as (row, i, col) blocks in reverse order of l, so that
+        # levels k-1, k-2, ..., k-depth are one contiguous slice: reversed[:, n_levels - l] = z_l
+        reversed_levels = np.empty((n_sets, n_levels + 1, d, n_sub, d))
+        for k in range(n_levels):
+            first = k * n_sub
+            depth = min(k, n_blocks - 1)
+            forcing = np.zeros((n_sets, n_sub, d, d))
+            if depth:
+                # stacked[:, (m-1, row), (i, col)] = z_{k-m}(i h), m = 1..depth
+                lower = reversed_levels[:, n_levels - k + 1 : n_levels - k + 1 + depth]
+                stacked = lower.reshape(n_sets, depth * d, n_sub * d)
+                forcing = (phi_lower[:, :, : depth * d] @ stacked).reshape(n_sets, d, n_sub, d)
+                forcing = forcing.transpose(0, 2, 1, 3)
+            level = p_stack @ values[:, first] + conv @ forcing.reshape(n_sets, n_sub * d, d)
+            last = min(first + n_sub, n_anchor - 1)
+            values[:, first + 1 : last + 1] = level.reshape(n_sets, n_sub, d, d)[:, : last - first]
+            if last == first + n_sub:  # level k complete
+                reversed_levels[:, n_levels - k] = values[:, first:last].transpose(0, 2, 1, 3)
+    else:
+        step = toeplitz_exponential((m_hat + n_hat) * h, np.zeros_like(n_hat), 1)[:, 0]
+        for a in range(1, n_anchor):
+            values[:, a] = step @ values[:, a - 1]
+    return values, h, n_sub
+
+
+def toeplitz_exponential(diagonal: np.ndarray, lower: np.ndarray, n_blocks: int) -> np.ndarray:
+    """First block column of ``expm`` of the block lower-bidiagonal Toeplitz matrix of ``diagonal``, ``lower``.
+
+    The matrix has ``diagonal`` (``A``) on its block diagonal and ``lower``
+    (``B``) below it, ``n_blocks`` blocks a side; its exponential is block
+    lower-triangular Toeplitz, so its first block column ``E_0 .. E_{n-1}``
+    holds all of it, and the truncation to ``n_blocks`` leaves those blocks
+    exact. Taylor series on the column (``(T C)_k = A C_k + B C_{k-1}``) after
+    scaling to a norm ``<= 1/2`` (30 terms: remainder ``< 2^-31/31!``, far below
+    round-off; stopped once a term is below 1e-17), then squaring as a block convolution ``(E²)_k = Σ_j E_{k-j} E_j``.
+    Costs ``O(n_blocks²)`` small products where a dense ``expm`` costs
+    ``O(n_blocks³)``.
+
+    Parameters
+    ----------
+    diagonal, lower : numpy.ndarray
+        ``A`` and ``B``, shape ``(M, d, d)``.
+    n_blocks : int
+        Blocks of the column, ``>= 1``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``E_k``, shape ``(M, n_blocks, d, d)``.
+
+    Examples
+    --------
+    >>> from scipy.linalg import expm
+    >>> rng = np.random.default_rng(1)
+    >>> a, b = rng.normal(size=(2, 3, 2, 2))
+    >>> big = np.block([[a[0], np.zeros((2, 2)), np.zeros((2, 2))],
+    ...                 [b[0], a[0], np.zeros((2, 2))], [np.zeros((2, 2)), b[0], a[0]]])
+    >>> first_column = expm(big)[:, :2].reshape(3, 2, 2)
+    >>> bool(np.allclose(toeplitz_exponential(a[:1], b[:1], 3)[0], first_column, rtol=1e-12, atol=1e-14))
+    True
+    """
+    n_sets, d = diagonal.shape[0], diagonal.shape[-1]
+    norm = float(np.abs(diagonal).sum(axis=-2).max() + np.abs(lower).sum(axis=-2).max()) if n_sets else 0.0
+    squarings = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    a, b = diagonal / 2.0**squarings, lower / 2.0**squarings
+    column = np.zeros((n_sets, n_blocks, d, d))
+    column[:, 0] = np.eye(d)
+    term = column.copy()
+    for n in range(1, 31):
+        new = a[:, None] @ term
+        new[:, 1:] += b[:, None] @ term[:, :-1]
+        term = new / n
+        column += term
+        if not np.abs(term).max(initial=0.0) > 1e-17:  # the rest is below round-off of E_0 ~ I
+            break
+    if squarings and n_blocks > 1:
+        rows, cols = np.tril_indices(n_blocks)  # block (k, j) of the Toeplitz matrix is E_{k-j}
+    for _ in range(squarings):
+        if n_blocks == 1:
+            column = column @ column
+            continue
+        toeplitz = np.zeros((n_sets, n_blocks, n_blocks, d, d))
+        toeplitz[:, rows, cols] = column[:, rows - cols]
+        full = toeplitz.transpose(0, 1, 3, 2, 4).reshape(n_sets, n_blocks * d, n_blocks * d)
+        column = (full @ column.reshape(n_sets, n_blocks * d, d)).reshape(n_sets, n_blocks, d, d)
+    return column
+
+
+def _blocks_needed(n_hat: np.ndarray, h: float) -> int:
+    """Toeplitz blocks to keep: the smallest m with ``(‖N̂‖h)^m/m! < 1e-17`` (at least 2)."""
+    nu = float(np.abs(n_hat).sum(axis=-2).max()) * h
+    m, term = 1, nu
+    while term >= 1e-17 and m < CHAIN_BLOCKS:
+        m += 1
+        term *= nu / m
+    return max(m + 1, 2)

@@ -1,0 +1,1 @@
+"""Figures (matplotlib, no files written): comparison, envelope, events, reproduction, stability."""

@@ -1,0 +1,1 @@
+"""The study's measures over catalogues: stochastic SSM, reproduction, comparison with SUMO, envelopes, batch reports."""

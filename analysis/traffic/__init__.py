@@ -1,0 +1,1 @@
+"""Cut-in events of traffic runs: extraction, replay, the study's prediction and their scores."""

@@ -1,0 +1,397 @@
+"""The road's rules for ACC vehicles on a network: set speeds, hand-over zones and SUMO's overrides.
+
+Why hand-over zones
+-------------------
+SUMO applies everything a road imposes on a vehicle (junction right of way,
+red lights, the lane-end wait of a strategic lane change, speed limits ahead)
+through one quantity, its safe speed vSafe, and a commanded speed is capped by
+vSafe only with bit 0 of the speed mode. But vSafe also holds SUMO's own
+car-following safe speed toward the leader, which would brake for a delayed
+ACC and hide exactly the collisions this project studies. So controlled
+vehicles drive with speed mode 32 (nothing of SUMO's) on open road, and
+switch to speed mode 25 (safe speed, right of way, red lights; no
+acceleration bounds, so that SUMO can brake as hard as a red light needs)
+only inside a **hand-over zone**: the last
+:meth:`~acc_controller.network_profile.NetworkProfile.handover_range` metres
+before a *point of interest* on the vehicle's route, where a comfortable
+driver starts to react to it:
+
+* ``lane_end``: the end of the lane sequence the vehicle can follow without a
+  lane change, when its route needs one (``getBestLanes``: offset ≠ 0);
+* ``junction``: a link without priority (any link state but ``M``);
+* ``traffic_light``: a signalised link, whatever its current state;
+* ``speed_limit``: a lane or junction lane ahead whose allowed speed is
+  lower than the current one (target: that speed).
+
+Inside a zone, and on a junction's internal lane entered from one, SUMO's
+vSafe caps the ACC's command; every step in which it did (the speed SUMO
+realised is below the command) is counted per vehicle with the zone's kind,
+and the controller is resynchronised to SUMO's speed. Outside the zones the
+ACC's command is realised exactly.
+
+Where an adjacent lane ends ahead (an acceleration lane, a lane drop), the
+ACC itself lets its vehicles in (:attr:`RoadWatch.merge_side`, used by
+:class:`runner.sumo.plugin.AccPlugin`): SUMO's cooperative speed requests never
+reach a commanded speed.
+
+Cost: per vehicle and step one call (``getLaneID``); the lane position is
+read only on a new lane and inside zones (elsewhere it follows from the
+commanded speed as SUMO's Euler update computes it); the route look-up
+(``getBestLanes``, ``getNextLinks``, ``getAllowedSpeed``) only when a
+vehicle's lane changes; ``getSpeed`` for vehicles inside a zone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from acc_controller.network_profile import NetworkProfile
+from runner.sumo.session import fast_call
+
+__all__ = ["RoadWatch", "ZONE_KINDS", "FREE_SPEED_MODE", "ZONE_SPEED_MODE", "RoadCounts"]
+
+#: Speed mode on open road: no SUMO check caps the ACC's command.
+FREE_SPEED_MODE = 32
+#: Speed mode inside a hand-over zone: SUMO's safe speed, right of way and red lights act.
+ZONE_SPEED_MODE = 25
+#: Kinds of points of interest, in the order of their codes (0 = none).
+ZONE_KINDS = ("", "lane_end", "junction", "traffic_light", "speed_limit", "internal")
+_LANE_END, _JUNCTION, _TLS, _LIMIT, _INTERNAL = range(1, 6)
+#: Points where an adjacent lane ends on the right / left (not zones: the ACC yields itself).
+_MERGE_RIGHT, _MERGE_LEFT = 6, 7
+#: Points of interest kept per vehicle (the nearest ones along its route).
+_N_POI = 4
+#: How far ahead (m) points of interest are looked up.
+_LOOKAHEAD = 1000.0
+#: Link states of signalised links (SUMO's LinkState letters).
+_TLS_STATES = frozenset("GgyYrRuoO")
+#: Target speed (m/s) of a merge point: the ACC yields to merging vehicles (:attr:`RoadWatch.merge_side`)
+#: within the hand-over range toward this speed before the end of an adjacent ending lane.
+MERGE_TARGET_SPEED = 0.0
+#: A realised speed this far (m/s) below the command counts as set by the road.
+_OVERRIDE_TOLERANCE = 1e-6
+
+
+@dataclass
+class RoadCounts:
+    """Vehicle-steps of the controlled vehicles, by who set the speed.
+
+    Attributes
+    ----------
+    vehicle_steps : int
+        Controlled vehicle-steps (a vehicle's speed realised in one step).
+    zone_vehicle_steps : int
+        Of those, inside a hand-over zone (SUMO's safe speed could act).
+    road_vehicle_steps : dict
+        Vehicle-steps in which SUMO's safe speed lowered the ACC's command,
+        by the zone's kind (:data:`ZONE_KINDS`).
+    road_steps : int
+        Simulation steps with at least one such vehicle.
+    takeover_vehicle_steps : int
+        Vehicle-steps in which the take-over braking (beyond the comfort
+        bound, :attr:`acc_controller.network_profile.NetworkProfile.takeover`)
+        set the demand instead of the ACC.
+    takeover_steps : int
+        Simulation steps with at least one such vehicle.
+    yield_vehicle_steps : int
+        Vehicle-steps in which the ACC followed a vehicle merging in from an
+        ending adjacent lane (its own law, on a target that is not yet in its lane).
+    """
+
+    vehicle_steps: int = 0
+    zone_vehicle_steps: int = 0
+    road_vehicle_steps: dict | None = None
+    road_steps: int = 0
+    takeover_vehicle_steps: int = 0
+    takeover_steps: int = 0
+    yield_vehicle_steps: int = 0
+
+    def __post_init__(self) -> None:
+        if self.road_vehicle_steps is None:
+            self.road_vehicle_steps = dict.fromkeys(ZONE_KINDS[1:], 0)
+
+    @property
+    def acc_share(self) -> float:
+        """Share of controlled vehicle-steps whose speed the ACC's own law set (NaN before any).
+
+        Neither the road (SUMO's safe speed in a zone) nor the take-over braking.
+        """
+        if not self.vehicle_steps:
+            return float("nan")
+        other = sum(self.road_vehicle_steps.values()) + self.takeover_vehicle_steps
+        return 1.0 - other / self.vehicle_steps
+
+
+class RoadWatch:
+    """Set speeds, hand-over zones and overrides of the controlled vehicles (one snapshot per step).
+
+    Parameters
+    ----------
+    conn : module or connection
+        libsumo or traci.
+    profile : NetworkProfile
+    """
+
+    def __init__(self, conn: Any, profile: NetworkProfile) -> None:
+        self.conn = conn
+        self.profile = profile
+        self._vehicle = conn.vehicle
+        self._lane = conn.lane
+        self._get_lane = fast_call(conn, "vehicle", "getLaneID")
+        self._get_pos = fast_call(conn, "vehicle", "getLanePosition")
+        self._get_speed = fast_call(conn, "vehicle", "getSpeed")
+        self._step = float(conn.simulation.getDeltaT())
+        # Outside zones SUMO realises the commanded speed exactly, so the lane position follows
+        # from it as SUMO's Euler update computes it (pos += v·h, the same doubles); read from
+        # SUMO on a new lane, inside zones and with the ballistic update.
+        self._reckon = not _ballistic(conn)
+        self._pos = np.zeros(0)
+        # handover_range(v, v_t) = (v² - min(v_t, v)²)·c2 + v·T + d, c2 = 1/(2·b)
+        self._c2 = 1.0 / (2.0 * -profile.min_accel)
+        self._lane_length: dict[str, float] = {}
+        self._lane_speed: dict[str, float] = {}
+        self.lanes: list[str] = []
+        self.allowed = np.zeros(0)
+        self._poi_offset = np.zeros((0, _N_POI))
+        self._poi_speed = np.zeros((0, _N_POI))
+        self._poi_kind = np.zeros((0, _N_POI), dtype=np.int64)
+        self._factor = np.zeros(0)
+        self._max_speed = np.zeros(0)
+        self.zone = np.zeros(0, dtype=bool)
+        self._internal = np.zeros(0, dtype=bool)
+        #: Kind code (:data:`ZONE_KINDS`) of the zone each row is in (0: none).
+        self.zone_kind = np.zeros(0, dtype=np.int64)
+        #: Per row, the side of an adjacent lane that ends ahead within the hand-over range
+        #: (-1 right, +1 left, 0 none): its vehicles merge in front of this one.
+        self.merge_side = np.zeros(0, dtype=np.int64)
+        #: Kind code of what set each row's current speed (0: the ACC's own law).
+        self.road_set = np.zeros(0, dtype=np.int64)
+        self.counts = RoadCounts()
+
+    # ------------------------------------------------------------ rows
+    def add(self, ids: Sequence[str]) -> None:
+        """Append rows for newly controlled vehicles (in the network now)."""
+        m = len(ids)
+        vehicle = self._vehicle
+        self.lanes = [*self.lanes, *([""] * m)]  # "": unknown, looked up on the next step
+        self.allowed = np.concatenate([self.allowed, np.full(m, np.inf)])
+        self._poi_offset = np.concatenate([self._poi_offset, np.full((m, _N_POI), np.inf)])
+        self._poi_speed = np.concatenate([self._poi_speed, np.zeros((m, _N_POI))])
+        self._poi_kind = np.concatenate([self._poi_kind, np.zeros((m, _N_POI), dtype=np.int64)])
+        self._factor = np.concatenate([self._factor, [vehicle.getSpeedFactor(v) for v in ids]])
+        self._max_speed = np.concatenate([self._max_speed, [vehicle.getMaxSpeed(v) for v in ids]])
+        self.zone = np.concatenate([self.zone, np.zeros(m, dtype=bool)])
+        self._internal = np.concatenate([self._internal, np.zeros(m, dtype=bool)])
+        self.zone_kind = np.concatenate([self.zone_kind, np.zeros(m, dtype=np.int64)])
+        self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
+        self.merge_side = np.concatenate([self.merge_side, np.zeros(m, dtype=np.int64)])
+        self._pos = np.concatenate([self._pos, np.full(m, np.nan)])
+
+    def keep(self, rows: np.ndarray) -> None:
+        """Keep only ``rows`` (an index array, in that order)."""
+        self.lanes = [self.lanes[i] for i in rows]
+        names = (
+            "allowed",
+            "_poi_offset",
+            "_poi_speed",
+            "_poi_kind",
+            "_factor",
+            "_max_speed",
+            "zone",
+            "_internal",
+        )
+        for name in names:
+            setattr(self, name, getattr(self, name)[rows])
+        self.zone_kind = self.zone_kind[rows]
+        self.road_set = self.road_set[rows]
+        self.merge_side = self.merge_side[rows]
+        self._pos = self._pos[rows]
+
+    # ------------------------------------------------------------ per step
+    def count_takeovers(self, taking_over: np.ndarray) -> None:
+        """Count the rows whose demand the take-over braking set in the step just computed."""
+        k = int(np.count_nonzero(taking_over))
+        if k:
+            self.counts.takeover_vehicle_steps += k
+            self.counts.takeover_steps += 1
+
+    def overrides(self, ids: Sequence[str], commanded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rows whose last command SUMO lowered (inside a zone), and the speeds SUMO realised.
+
+        Parameters
+        ----------
+        ids : sequence of str
+            Controlled vehicles in row order.
+        commanded : ndarray, shape (n,)
+            The speeds (m/s) commanded in the last step.
+
+        Returns
+        -------
+        rows : ndarray of int
+        speeds : ndarray, shape (len(rows),)
+        """
+        self.road_set = np.zeros(len(ids), dtype=np.int64)
+        zone_rows = np.flatnonzero(self.zone)
+        n = len(ids)
+        self.counts.vehicle_steps += n
+        if not zone_rows.size:
+            return zone_rows, np.zeros(0)
+        self.counts.zone_vehicle_steps += int(zone_rows.size)
+        realised = np.fromiter(
+            map(self._get_speed, [ids[i] for i in zone_rows]), dtype=float, count=zone_rows.size
+        )
+        lowered = realised < commanded[zone_rows] - _OVERRIDE_TOLERANCE
+        rows = zone_rows[lowered]
+        if rows.size:
+            kinds = self.zone_kind[rows]
+            self.road_set[rows] = kinds
+            for k in kinds.tolist():
+                self.counts.road_vehicle_steps[ZONE_KINDS[k]] += 1
+            self.counts.road_steps += 1
+        return rows, realised[lowered]
+
+    def update(self, ids: Sequence[str], speed: np.ndarray) -> np.ndarray:
+        """Look at the road ahead of every row; returns the set speeds (m/s, shape ``(n,)``).
+
+        Updates :attr:`zone` and :attr:`zone_kind` and switches speed modes
+        where a vehicle enters or leaves a zone.
+        """
+        vehicle = self._vehicle
+        lanes = list(map(self._get_lane, ids))
+        if lanes != self.lanes:
+            moved = np.flatnonzero(np.array(lanes, dtype=object) != np.array(self.lanes, dtype=object))
+            for i in moved.tolist():
+                new = lanes[i]
+                self._look_ahead(i, ids[i], new)
+                self._internal[i] = new[:1] == ":"
+                self._pos[i] = np.nan
+            self.lanes = lanes
+        set_speed = self.allowed
+        if self.profile.set_speed is not None:
+            set_speed = np.minimum(set_speed, self.profile.set_speed)
+        ahead = np.isfinite(self._poi_offset[:, 0])
+        zone = np.zeros(len(ids), dtype=bool)
+        kind = np.zeros(len(ids), dtype=np.int64)
+        rows = np.flatnonzero(ahead)
+        merging = False
+        if self._reckon:
+            self._pos = self._pos + speed * self._step
+        if rows.size:
+            if self._reckon:
+                pos = self._pos[rows]
+                stale = np.flatnonzero(np.isnan(pos) | self.zone[rows])
+                if stale.size:
+                    pos[stale] = np.fromiter(
+                        map(self._get_pos, [ids[rows[j]] for j in stale.tolist()]),
+                        dtype=float,
+                        count=stale.size,
+                    )
+                    self._pos[rows[stale]] = pos[stale]
+            else:
+                pos = np.fromiter(map(self._get_pos, [ids[i] for i in rows]), dtype=float, count=rows.size)
+            v = speed[rows, None]
+            vt = np.minimum(self._poi_speed[rows], v)
+            reach = (
+                (v * v - vt * vt) * self._c2 + v * self.profile.handover_time + self.profile.handover_distance
+            )
+            inside = (self._poi_offset[rows] - pos[:, None]) < reach
+            kinds = self._poi_kind[rows]
+            merge = kinds >= _MERGE_RIGHT
+            if merge.any():
+                right = (inside & (kinds == _MERGE_RIGHT)).any(axis=1)
+                left = (inside & (kinds == _MERGE_LEFT)).any(axis=1)
+                self.merge_side = np.zeros(len(ids), dtype=np.int64)
+                self.merge_side[rows] = np.where(right, -1, np.where(left, 1, 0))
+                merging = True
+                inside &= ~merge
+            hit = inside.any(axis=1)
+            zone[rows] = hit
+            first = np.argmax(inside, axis=1)
+            kind[rows] = np.where(hit, kinds[np.arange(rows.size), first], 0)
+        if not merging and self.merge_side.any():
+            self.merge_side = np.zeros(len(ids), dtype=np.int64)
+        sticky = self._internal & self.zone & ~zone  # on a junction lane entered from a zone
+        zone |= sticky
+        kind[sticky] = np.where(self.zone_kind[sticky] > 0, self.zone_kind[sticky], _INTERNAL)
+        changed = np.flatnonzero(zone != self.zone)
+        set_mode = vehicle.setSpeedMode
+        for i in changed.tolist():
+            set_mode(ids[i], ZONE_SPEED_MODE if zone[i] else FREE_SPEED_MODE)
+        self.zone, self.zone_kind = zone, kind
+        return set_speed
+
+    # ------------------------------------------------------------ route look-up
+    def _length(self, lane: str) -> float:
+        value = self._lane_length.get(lane)
+        if value is None:
+            value = self._lane_length[lane] = float(self._lane.getLength(lane))
+        return value
+
+    def _limit(self, lane: str) -> float:
+        value = self._lane_speed.get(lane)
+        if value is None:
+            value = self._lane_speed[lane] = float(self._lane.getMaxSpeed(lane))
+        return value
+
+    def _look_ahead(self, i: int, vehicle_id: str, lane: str) -> None:
+        """Allowed speed and points of interest (offsets from the start of ``lane``) of row ``i``."""
+        vehicle = self._vehicle
+        allowed = float(vehicle.getAllowedSpeed(vehicle_id))
+        self.allowed[i] = allowed
+        pois: list[tuple[float, float, int]] = []
+        own = _lane_index(lane)
+        for best in vehicle.getBestLanes(vehicle_id):
+            if best[0] == lane:
+                if best[3] != 0:
+                    pois.append((float(best[1]), 0.0, _LANE_END))
+            elif not best[4] and own >= 0 and abs(_lane_index(best[0]) - own) == 1:
+                # The adjacent lane ends beside this one (an acceleration lane, a lane drop): its
+                # vehicles must merge in here (see :attr:`merge_side`).
+                side = _MERGE_RIGHT if _lane_index(best[0]) < own else _MERGE_LEFT
+                pois.append((float(best[1]), MERGE_TARGET_SPEED, side))
+        factor, top = self._factor[i], self._max_speed[i]
+        offset = self._length(lane)
+        for link in vehicle.getNextLinks(vehicle_id):
+            if offset > _LOOKAHEAD:
+                break
+            approached, via, state = link[0], link[4], link[5]
+            if state in _TLS_STATES:
+                pois.append((offset, 0.0, _TLS))
+            elif state != "M":
+                pois.append((offset, 0.0, _JUNCTION))
+            for next_lane in (via, approached):
+                if not next_lane:
+                    continue
+                limit = min(self._limit(next_lane) * factor, top)
+                if limit < allowed - 1e-9:
+                    pois.append((offset, limit, _LIMIT))
+                if next_lane == via:
+                    offset += self._length(via)
+            offset += self._length(approached)
+        pois.sort()
+        pois = pois[:_N_POI]
+        self._poi_offset[i] = np.inf
+        self._poi_speed[i] = 0.0
+        self._poi_kind[i] = 0
+        for j, (off, vt, k) in enumerate(pois):
+            self._poi_offset[i, j], self._poi_speed[i, j], self._poi_kind[i, j] = off, vt, k
+
+
+def _lane_index(lane: str) -> int:
+    """The index of a normal lane (``edge_2`` -> 2); -1 for an internal lane or an id without one."""
+    if lane.startswith(":"):
+        return -1
+    _, _, index = lane.rpartition("_")
+    return int(index) if index.isdigit() else -1
+
+
+def _ballistic(conn: Any) -> bool:
+    """Whether SUMO moves vehicles with its ballistic update (else Euler: pos += v·h)."""
+    try:
+        return str(conn.simulation.getOption("step-method.ballistic")).lower() in ("true", "1")
+    except Exception:  # an old SUMO without getOption: read the positions
+        return True
