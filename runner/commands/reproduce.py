@@ -234,7 +234,7 @@ def _write_study(folder, name, study, catalogue, dpi, plan) -> list[tuple[str, s
     """Write one catalogue's study tables and figures; return (caption, relative path) of the figures."""
     import numpy as np
 
-    from analysis import figures_reproduction as fr
+    from analysis.figures import reproduction as fr
     from analysis.figures.stability import stability_figure
     from analysis.spectrum.stability import rightmost_real_curve
 
