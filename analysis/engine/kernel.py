@@ -182,31 +182,38 @@ def _follower_taylor(
     is a few element-wise operations (``shift`` = anchors per delay, 0 for θ = 0).
     """
     n_sets, n_anchor = values.shape[:2]
-    coef = np.empty((n_sets, n_anchor, TAYLOR_ORDER + 1, 3, 6))
-    # the y rows p, v, a as contiguous (M, A, 6) arrays, derivative order 0
-    rows = [np.ascontiguousarray(values[:, :, i, :]) for i in range(3)]
+    order, width = TAYLOR_ORDER, n_anchor * 6
+    # D_k, the k-th derivative of the position row (D_0 = p, D_1 = v, D_2 = a), as (M, k, A·6):
+    # the rows p, v, a of derivative order n are D_n, D_{n+1}, D_{n+2}
+    seq = np.empty((n_sets, order + 3, n_anchor, 6))
+    seq[:, :3] = values[:, :, :3, :].transpose(0, 2, 1, 3)
+    flat = seq.reshape(n_sets, order + 3, width)
     s = h * np.arange(n_anchor)
-    # q2 row and its derivatives at the anchors, per column: (A, 6) per order
-    q2 = np.zeros((TAYLOR_ORDER + 1, n_anchor, 6))
+    # q2 row and its derivatives at the anchors, per column: (A·6) per order
+    q2 = np.zeros((order + 1, n_anchor, 6))
     q2[0, :, 3], q2[0, :, 4], q2[0, :, 5] = 0.5 * s**2, s, 1.0
     q2[1, :, 3], q2[1, :, 4] = s, 1.0
     q2[2, :, 3] = 1.0
-    inv_lag = (1.0 / lag)[:, None, None]
-    k0, k1, k2 = (k_f[:, i, None, None] for i in range(3))
-    coef[:, :, 0] = values[:, :, :3, :]
-    delayed = np.zeros((n_sets, n_anchor, 6))  # k_f·y(s - θ), zero before θ
-    for n in range(1, TAYLOR_ORDER + 1):
-        p, v, a = rows
-        target = delayed[:, shift:] if shift else delayed
-        np.multiply(k0, p[:, : n_anchor - shift], out=target)
-        target += k1 * v[:, : n_anchor - shift]
-        target += k2 * a[:, : n_anchor - shift]
-        jerk = q2[n - 1][None] - a
-        jerk += delayed
+    q2 = q2.reshape(order + 1, width)
+    inv_lag = (1.0 / lag)[:, None]
+    gains = k_f[:, None, :]  # (M, 1, 3)
+    cut = width - 6 * shift  # k_f·y(s - θ) is zero before θ
+    for n in range(1, order + 1):
+        jerk = flat[:, n + 2]
+        np.subtract(q2[n - 1][None], flat[:, n + 1], out=jerk)
+        jerk[:, 6 * shift :] += (gains @ flat[:, n - 1 : n + 2, :cut])[:, 0]
         jerk *= inv_lag
-        rows = [v, a, jerk]
-        for i in range(3):
-            np.divide(rows[i], factorial(n), out=coef[:, :, n, i])
+    # coef[m, a, n, i] = D_{n+i}[m, a] / n!: one pass through a strided view of the sequence
+    st = seq.strides
+    view = np.lib.stride_tricks.as_strided(
+        seq,
+        shape=(n_sets, n_anchor, order + 1, 3, 6),
+        strides=(st[0], st[2], st[1], st[1], st[3]),
+        writeable=False,
+    )
+    inv_factorial = np.array([1.0 / factorial(n) for n in range(order + 1)])
+    coef = np.empty((n_sets, n_anchor, order + 1, 3, 6))
+    np.multiply(view, inv_factorial[None, None, :, None, None], out=coef)
     return coef
 
 
