@@ -128,15 +128,20 @@ def _cell(grid, delay, anticipation, ds, dv, column="collision_probability") -> 
     return read
 
 
+def _manoeuvre_rows(frame, manoeuvre: str, label: str, delay: float, anticipation: float):
+    """The rows of a §3.4 table (``surface``, ``inverse_ttc``) for one manoeuvre, response and (θ, φ)."""
+    return (
+        (frame.manoeuvre == manoeuvre)
+        & (frame.response == label)
+        & np.isclose(frame.delay_s, delay)
+        & np.isclose(frame.anticipation_s, anticipation)
+    )
+
+
 def _surface(manoeuvre, delay, anticipation) -> Reader:
     def read(s, h, label):
         f = s["surface"]
-        hit = f[
-            (f.manoeuvre == manoeuvre)
-            & (f.response == label)
-            & np.isclose(f.delay_s, delay)
-            & np.isclose(f.anticipation_s, anticipation)
-        ]
+        hit = f[_manoeuvre_rows(f, manoeuvre, label, delay, anticipation)]
         return float(hit.collision_probability.iloc[0]) if len(hit) else None
 
     return read
@@ -196,13 +201,7 @@ def _released(manoeuvre, delay, anticipation) -> Reader:
 
     def read(s, h, label):
         f = s["inverse_ttc"]
-        hit = f[
-            (f.manoeuvre == manoeuvre)
-            & (f.response == label)
-            & np.isclose(f.delay_s, delay)
-            & np.isclose(f.anticipation_s, anticipation)
-            & (f.inverse_ttc_per_s == 0)
-        ]
+        hit = f[_manoeuvre_rows(f, manoeuvre, label, delay, anticipation) & (f.inverse_ttc_per_s == 0)]
         return float(hit.cdf.iloc[0]) if len(hit) else None
 
     return read
