@@ -5,7 +5,7 @@ minutes at step 0.1 s, 6,000 vehicles/h offered: about 2,000 vehicles) five ways
 ``--repeats`` times: SUMO alone (its own driver model on every vehicle); SUMO's own ACC model
 (``carFollowModel="ACC"``) and ``cutin-acc``'s network ACC on the same seeded 30 % and on 100 %
 of the passenger cars. Prints per run the KPIs (arrivals, collisions, emergency stops,
-teleports, vehicles waiting over 60 s, mean travel time, the share of controlled vehicle-steps
+teleports, vehicles waiting over 60 s (and of those the ones the road itself held), mean travel time, the share of controlled vehicle-steps
 the ACC's own law set) and the wall-time ratios (whole ``run_plugged`` calls, medians of the
 paired repeats): to SUMO alone, and the plugin's to SUMO's ACC on the same vehicles (the
 issue's target: <= 2.0). Not a timed test: a shared machine only changes the ratios' spread.
@@ -79,7 +79,7 @@ def main() -> None:
     base = walls["SUMO alone"]
     print(f"{config if args.config else 'generated corridor'}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
           f"{args.repeats} paired repeats")  # fmt: skip
-    head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s",
+    head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s (at the road)",
             "mean travel (s)", "ACC law share", "wall (s)", "wall / SUMO alone", "plugin / SUMO's ACC")  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
@@ -93,7 +93,7 @@ def main() -> None:
             vs_native = f"{statistics.median(paired):.2f} ({min(paired):.2f}-{max(paired):.2f})"
         share = t.get("acc_law_share")
         cells = (name, t["departed"], t["arrived"], len(result.collisions), t["emergency_stops"], t["teleported"],
-                 t["stuck"], f"{t['mean_travel_time_s']:.1f}", "-" if share is None else f"{share:.3f}",
+                 f"{t['stuck']} ({t['stuck_at_road']})", f"{t['mean_travel_time_s']:.1f}", "-" if share is None else f"{share:.3f}",
                  f"{statistics.median(walls[name]):.2f}",
                  f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})", vs_native)  # fmt: skip
         print("| " + " | ".join(str(c) for c in cells) + " |")

@@ -43,7 +43,7 @@ def main() -> None:
             "corridor (generated, 600 s)": (corridor_config(tmp, end=600.0), None),
         }
         print("| network | run | arrived | collisions (rear/victim/junction/lateral) | emerg. stops | "
-              "teleports | waiting >60 s | mean travel (s) | ACC law share | take-over vehicle-steps | "
+              "teleports | waiting >60 s (at the road) | mean travel (s) | ACC law share | take-over vehicle-steps | "
               "yield vehicle-steps | max speed over set (m/s) |")  # fmt: skip
         print("|" + "---|" * 12)
         for label, (config, end) in configs.items():
@@ -67,7 +67,7 @@ def main() -> None:
                     else None
                 )
                 print(f"| {label} | {name} | {t['arrived']} | {len(c)} ({roles}) | {t['emergency_stops']} | "
-                      f"{t['teleported']} | {t['stuck']} | {t['mean_travel_time_s']:.1f} | "
+                      f"{t['teleported']} | {t['stuck']} ({t['stuck_at_road']}) | {t['mean_travel_time_s']:.1f} | "
                       f"{'-' if share is None else f'{share:.3f}'} | {t.get('takeover_vehicle_steps', '-')} | "
                       f"{t.get('yield_vehicle_steps', '-')} | {'-' if over is None else f'{over:.3f}'} |",
                       flush=True)  # fmt: skip

@@ -135,6 +135,8 @@ class PlugResult:
         ``mean_travel_time_s`` / ``mean_travel_time_controlled_s`` /
         ``mean_travel_time_uncontrolled_s`` of the arrived vehicles,
         ``stuck`` / ``stuck_controlled`` (vehicles whose SUMO waiting time passed 60 s),
+        ``stuck_at_road`` / ``stuck_at_road_controlled`` (of those, the ones the road itself held
+        then: at a stop line, a red light or a lane end with no vehicle ahead, not in a queue),
         ``max_stopped_s`` (longest SUMO waiting time of a controlled vehicle, sampled every 5 s), and with a network profile ``vehicle_steps``,
         ``zone_vehicle_steps``, ``road_vehicle_steps`` (by zone kind),
         ``road_steps`` and ``acc_law_share``.
@@ -267,6 +269,7 @@ def run_plugged(
     travel: dict[str, float] = {}
     stopped_max: dict[str, float] = {}
     stuck: set[str] = set()
+    stuck_at_road: set[str] = set()
     native = None
     scratch = None
     recorder = None
@@ -344,6 +347,8 @@ def run_plugged(
                     wait = get_wait(v)
                     if wait > STUCK_AFTER_S:
                         stuck.add(v)
+                        if v not in stuck_at_road and _held_by_road(conn, v):
+                            stuck_at_road.add(v)
                     if wait > 0 and v in controlled:
                         stopped_max[v] = max(stopped_max.get(v, 0.0), wait)
             if plugin is None:
@@ -436,6 +441,8 @@ def run_plugged(
         max_stopped_s=max(stopped_max.values(), default=0.0),
         stuck=len(stuck),
         stuck_controlled=len(stuck & set(controlled)),
+        stuck_at_road=len(stuck_at_road),
+        stuck_at_road_controlled=len(stuck_at_road & set(controlled)),
     )
     states = pd.DataFrame(
         {
@@ -464,6 +471,20 @@ DRIVERS = ("plugin", "sumo", "sumo-acc")
 #: (s) counts as stuck; sampled every :data:`_WAIT_SAMPLE_STEPS` steps for every vehicle.
 STUCK_AFTER_S = 60.0
 _WAIT_SAMPLE_STEPS = 50
+#: A stuck vehicle within this distance (m) of its lane's end and with no vehicle this close ahead
+#: waits at the road itself (a yield or stop line, a red light, a lane end), not in a queue.
+HEAD_DISTANCE_M = 10.0
+
+
+def _held_by_road(conn, vehicle_id: str) -> bool:
+    """Whether the road itself holds ``vehicle_id``: it stands at its lane's end (a stop line, a
+    lane end) or inside a junction with no vehicle within :data:`HEAD_DISTANCE_M` ahead (not a
+    vehicle waiting in a queue behind others)."""
+    vehicle = conn.vehicle
+    lane = vehicle.getLaneID(vehicle_id)
+    if not lane.startswith(":") and conn.lane.getLength(lane) - vehicle.getLanePosition(vehicle_id) > HEAD_DISTANCE_M:
+        return False
+    return not vehicle.getLeader(vehicle_id, HEAD_DISTANCE_M)
 
 
 def _law_names(controller) -> np.ndarray:

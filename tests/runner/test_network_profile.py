@@ -9,6 +9,7 @@ traffic light with cross traffic).
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, Sensin
 from acc_controller.validation import ParameterError
 from runner.sumo.fleet import FleetSelection
 from runner.sumo.plug import run_plugged
-from sumo_scenarios.corridor import corridor_config
+from sumo_scenarios.corridor import corridor_config, corridor_network
 
 SUMO_HOME = Path(__import__("sumo").SUMO_HOME)
 RAMP = SUMO_HOME / "tools" / "game" / "ramp.sumocfg"
@@ -247,3 +248,28 @@ def test_take_over_braking_rescues_the_delayed_cut_in_the_bounded_model_loses():
     # The rescue needed more than the comfort bound: the follower's realised deceleration passed it.
     follower = run.columns["vehicle"] == "follower"
     assert run.columns["acceleration"][follower].min() < profile.min_accel - 0.5
+
+
+def test_stuck_vehicles_at_the_road_are_the_heads_of_the_queues(tmp_path):
+    """A red light held for 150 s: every queued vehicle waits over 60 s, only the one at the stop line is held by the road.
+
+    Independent count: the cross road ``FD`` has one lane, so one vehicle stands at the stop
+    line of the red light and all others behind it (SUMO alone drives, so the count does not
+    depend on the controller).
+    """
+    config = corridor_config(tmp_path, main_flow=0.0, ramp_flow=0.0, cross_flow=600.0, end=160.0)
+    net = corridor_network()
+    logic = re.search(r'<tlLogic id="D".*?</tlLogic>', net.read_text(), re.S).group(0)
+    n_links = len(re.search(r'state="([^"]+)"', logic).group(1))
+    red = tmp_path / "red.add.xml"
+    red.write_text(
+        '<additional><tlLogic id="D" type="static" programID="red" offset="0">'
+        f'<phase duration="200" state="{"r" * n_links}"/></tlLogic></additional>'
+    )
+    result = run_plugged(
+        config, vclasses=("passenger",), params=EXAMPLE_CONTROLLER, sensing=SensingParams(),
+        response=ResponseParams(), profile=NetworkProfile(), driver="sumo",
+        sumo_args=["--additional-files", str(red), "--time-to-teleport", "-1"],
+    )  # fmt: skip
+    assert result.traffic["stuck"] >= 5
+    assert result.traffic["stuck_at_road"] == 1
