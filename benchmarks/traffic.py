@@ -5,10 +5,13 @@ minutes at step 0.1 s, 6,000 vehicles/h offered: about 2,000 vehicles) five ways
 ``--repeats`` times: SUMO alone (its own driver model on every vehicle); SUMO's own ACC model
 (``carFollowModel="ACC"``) and ``cutin-acc``'s network ACC on the same seeded 30 % and on 100 %
 of the passenger cars. Prints per run the KPIs (arrivals, collisions, emergency stops,
-teleports, vehicles waiting over 60 s (and of those the ones the road itself held), mean travel time, the share of controlled vehicle-steps
-the ACC's own law set) and the wall-time ratios (whole ``run_plugged`` calls, medians of the
-paired repeats): to SUMO alone, and the plugin's to SUMO's ACC on the same vehicles (the
-issue's target: <= 2.0). Not a timed test: a shared machine only changes the ratios' spread.
+teleports, vehicles waiting over 60 s and of those the ones the road itself held, mean travel
+time, the share of controlled vehicle-steps the ACC's own law set, the mean number of vehicles in
+the network) and the wall-time ratios (whole ``run_plugged`` calls, medians of the paired
+repeats): to SUMO alone, and the plugin's to SUMO's ACC on the same vehicles (the issue's
+target: <= 2.0), also divided by the ratio of their mean vehicles in the network (the cost per
+vehicle-step, where the plugin's slower traffic holds more vehicles at a time). Not a timed
+test: a shared machine only changes the ratios' spread.
 
     python benchmarks/traffic.py [--config CFG] [--end S] [--delay S] [--repeats N]
 """
@@ -80,22 +83,26 @@ def main() -> None:
     print(f"{config if args.config else 'generated corridor'}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
           f"{args.repeats} paired repeats")  # fmt: skip
     head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s (at the road)",
-            "mean travel (s)", "ACC law share", "wall (s)", "wall / SUMO alone", "plugin / SUMO's ACC")  # fmt: skip
+            "mean travel (s)", "ACC law share", "mean vehicles in the network", "wall (s)", "wall / SUMO alone",
+            "plugin / SUMO's ACC", "plugin / SUMO's ACC per vehicle-step")  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for name, result in last.items():
         t = result.traffic
         ratios = [w / b for w, b in zip(walls[name], base)]
         twin = name.replace("plugin", "SUMO's ACC")
-        vs_native = "-"
+        vs_native = per_vehicle = "-"
         if name.startswith("plugin"):
             paired = [w / b for w, b in zip(walls[name], walls[twin])]
             vs_native = f"{statistics.median(paired):.2f} ({min(paired):.2f}-{max(paired):.2f})"
+            # the same ratio per vehicle-step: the plugin's traffic may hold more vehicles at a time
+            load = t["mean_vehicles_in_network"] / last[twin].traffic["mean_vehicles_in_network"]
+            per_vehicle = f"{statistics.median(paired) / load:.2f}"
         share = t.get("acc_law_share")
         cells = (name, t["departed"], t["arrived"], len(result.collisions), t["emergency_stops"], t["teleported"],
                  f"{t['stuck']} ({t['stuck_at_road']})", f"{t['mean_travel_time_s']:.1f}", "-" if share is None else f"{share:.3f}",
-                 f"{statistics.median(walls[name]):.2f}",
-                 f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})", vs_native)  # fmt: skip
+                 f"{t['mean_vehicles_in_network']:.0f}", f"{statistics.median(walls[name]):.2f}",
+                 f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})", vs_native, per_vehicle)  # fmt: skip
         print("| " + " | ".join(str(c) for c in cells) + " |")
 
 

@@ -137,6 +137,7 @@ class PlugResult:
         ``stuck`` / ``stuck_controlled`` (vehicles whose SUMO waiting time passed 60 s),
         ``stuck_at_road`` / ``stuck_at_road_controlled`` (of those, the ones the road itself held
         then: at a stop line, a red light or a lane end with no vehicle ahead, not in a queue),
+        ``mean_vehicles_in_network`` (sampled with the waiting times, every 5 s at step 0.1 s),
         ``max_stopped_s`` (longest SUMO waiting time of a controlled vehicle, sampled every 5 s), and with a network profile ``vehicle_steps``,
         ``zone_vehicle_steps``, ``road_vehicle_steps`` (by zone kind),
         ``road_steps`` and ``acc_law_share``.
@@ -270,6 +271,7 @@ def run_plugged(
     stopped_max: dict[str, float] = {}
     stuck: set[str] = set()
     stuck_at_road: set[str] = set()
+    in_network: list[int] = []  # vehicles in the network at each waiting-time sample
     native = None
     scratch = None
     recorder = None
@@ -343,7 +345,9 @@ def run_plugged(
             traffic["emergency_stops"] += len(sim.getEmergencyStoppingVehiclesIDList())
             if step % _WAIT_SAMPLE_STEPS == 0:
                 get_wait = conn.vehicle.getWaitingTime
-                for v in conn.vehicle.getIDList():
+                present = conn.vehicle.getIDList()
+                in_network.append(len(present))
+                for v in present:
                     wait = get_wait(v)
                     if wait > STUCK_AFTER_S:
                         stuck.add(v)
@@ -443,6 +447,7 @@ def run_plugged(
         stuck_controlled=len(stuck & set(controlled)),
         stuck_at_road=len(stuck_at_road),
         stuck_at_road_controlled=len(stuck_at_road & set(controlled)),
+        mean_vehicles_in_network=float(np.mean(in_network)) if in_network else 0.0,
     )
     states = pd.DataFrame(
         {
