@@ -28,7 +28,7 @@ spacing is given (``avoidance_spacing``): the replay computes it as the
 plugin does (:func:`analysis.engine.replay.replay`). What the replay does not model
 is flagged on the event (the jerk limit, SUMO's safe speed in hand-over
 zones, a second cut-in...): ``replay_modelled`` is true where the event has no
-flag but the laws the replay modelled (:data:`MODELLED_LAW_FLAGS`, plus
+flag but what the replay models (:data:`MODELLED_FLAGS`, plus
 ``avoidance`` when it was given); the error is reported on clean events, on
 modelled ones and per flag kind.
 """
@@ -48,12 +48,13 @@ from acc_controller.validation import ParameterError
 from analysis.engine.replay import replay
 from analysis.traffic.events import FLAGS, EventWindows
 
-__all__ = ["REPLAY_COLUMNS", "MODELLED_LAW_FLAGS", "replay_events"]
+__all__ = ["REPLAY_COLUMNS", "MODELLED_FLAGS", "replay_events"]
 
 #: The controller's avoidance onset (m/s²): a needed deceleration weaker than this leaves the law alone.
 AVOIDANCE_ONSET = float(inspect.signature(AccController).parameters["avoidance_onset"].default)
-#: Flags of laws the replay always models (the demand bounds, the set-speed law).
-MODELLED_LAW_FLAGS = ("bound", "speed_control")
+#: Flags the replay always models: the demand bounds, the set-speed law, and a follower that yields
+#: to a merging vehicle (the replay is driven by whatever the sensor reported, in its lane or not).
+MODELLED_FLAGS = ("bound", "speed_control", "yielded")
 
 #: Columns :func:`replay_events` returns.
 REPLAY_COLUMNS = (
@@ -235,7 +236,7 @@ def replay_events(
     out.loc[idx, "replay_t_min_gap"] = (k - col0) * h
     out.loc[idx, "replay_collision"] = min_gap <= 0
     out.loc[idx, "replay_min_gap_exact"] = exact
-    modelled = MODELLED_LAW_FLAGS + (("avoidance",) if avoidance_spacing is not None else ())
+    modelled = MODELLED_FLAGS + (("avoidance",) if avoidance_spacing is not None else ())
     others = [f"flag_{f}" for f in FLAGS if f not in modelled and f"flag_{f}" in ev]
     out.loc[idx, "replay_modelled"] = ~ev[others].to_numpy(bool).any(axis=1) if others else True
     return out

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from analysis.traffic.event_replay import MODELLED_FLAGS
 from analysis.traffic.events import FLAGS
 
 __all__ = [
@@ -36,9 +37,9 @@ __all__ = [
     "validation_summary",
 ]
 
-#: Flags whose breach the replay models (demand bounds, the set-speed law): an event with no other
-#: flag is fully modelled by the replay (``replay.modelled`` in the validation).
-REPLAY_MODELLED_FLAGS = ("bound", "speed_control")
+#: Flags whose breach the replay models (:data:`analysis.traffic.event_replay.MODELLED_FLAGS`): an event
+#: with no other flag is fully modelled by the replay (``replay.modelled`` in the validation).
+REPLAY_MODELLED_FLAGS = MODELLED_FLAGS
 #: An observed minimum TTC below this (s) counts as a conflict.
 CONFLICT_TTC_S = 1.5
 #: Published cut-in distributions to set the events beside. Alhuraish, Wang and Zhou (2026), "Cut-In Gap

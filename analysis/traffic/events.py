@@ -67,6 +67,7 @@ FLAGS = (
     "road",  # SUMO's safe speed in a hand-over zone set the speed (road_set != "")
     "truncated",  # the window (with its history) is cut by the start or the end of the records
     "other_law",  # a law label this table does not know set the demand (not in KNOWN_LAWS)
+    "yielded",  # the follower sensed the cut-in vehicle before its lane change (the merge yielding)
 )
 #: The ``law`` labels of the plug runs' states (``""``: no record); any other one sets ``other_law``.
 KNOWN_LAWS = ("gap", "cruise", "bound", "avoid", "")
@@ -390,6 +391,11 @@ def extract_events(
         if len(road_names)
         else np.zeros(n_rows, bool)
     )
+    yielding = (
+        states["yielding"].fillna(False).to_numpy(dtype=bool)[order]
+        if "yielding" in states.columns
+        else np.zeros(n_rows, bool)
+    )
     time_values = states["time"].to_numpy(dtype=float)
 
     # --- detection: consecutive rows of one vehicle, target changed to a closer vehicle, lane kept
@@ -491,6 +497,7 @@ def extract_events(
         "road": (road[Wc] & relevant).any(axis=1),
         "truncated": truncated,
         "other_law": (~np.isin(win_law, KNOWN_LAWS)).any(axis=1),
+        "yielded": yielding[rows],
     }
 
     # --- follower parameters

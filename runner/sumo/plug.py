@@ -50,6 +50,7 @@ STATE_COLUMNS = (
     "set_speed_mps",
     "law",
     "road_set",
+    "yielding",
 )
 #: What set a recorded speed (column ``law``): the gap law, speed control, collision avoidance,
 #: a demand bound or jerk limit; ``road_set`` names the hand-over zone whose SUMO safe speed
@@ -78,6 +79,7 @@ _STATE_DTYPES = {
     "cutins": np.int64,
     "law": object,
     "road_set": object,
+    "yielding": bool,
 }
 
 
@@ -117,7 +119,9 @@ class PlugResult:
         its speed (m/s), the sensor's running count of cut-in events; then what
         the controller made of it: the demand (m/s², from the readings θ
         earlier), the speed commanded for the next step (m/s), the set speed
-        (m/s, ``inf`` for none), which law set the demand and ``road_set``.
+        (m/s, ``inf`` for none), which law set the demand and ``road_set``;
+        ``yielding``: the sensed vehicle is a merging vehicle the ACC yields to,
+        still in the adjacent lane (network profile), not SUMO's leader.
     collisions : pandas.DataFrame
         SUMO's collisions (:data:`COLLISION_COLUMNS`), each once: the first step
         a pair (collider, victim) is reported, with that step's time (s, as
@@ -413,6 +417,7 @@ def run_plugged(
                 columns["set_speed_mps"].append(plugin.controller.desired_speed.copy())
                 columns["law"].append(_law_names(plugin.controller))
                 columns["road_set"].append(_road_names(plugin, n))
+                columns["yielding"].append(plugin.yielding.copy())
                 if recorder is not None:
                     recorder.record(conn.vehicle, ids, state_time)
             if progress is not None and step % 100 == 0:

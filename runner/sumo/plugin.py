@@ -292,6 +292,9 @@ class AccPlugin:
         #: The speeds (m/s) last sent to SUMO per row (NaN: none yet).
         self._sent = np.zeros(0)
         self._cutins = np.zeros(0, dtype=np.int64)
+        #: Per row, whether the sensed vehicle of the last step is a merging vehicle the ACC yields
+        #: to (network profile, still in the adjacent lane), not SUMO's leader.
+        self.yielding = np.zeros(0, dtype=bool)
         self._codes: dict[str, int] = {"": NO_TARGET}
         self._names: list[str] = []
         self._lengths: dict[str, float] = {}
@@ -636,6 +639,7 @@ class AccPlugin:
         sides = road.merge_side
         reference = self.profile.reference_length
         yielded = 0
+        yielding = np.zeros(len(self._ids), dtype=bool)
         for i in np.flatnonzero(sides).tolist():
             right = sides[i] < 0
             mode, blinker = (_RIGHT_LEADERS, _BLINKER_LEFT) if right else (_LEFT_LEADERS, _BLINKER_RIGHT)
@@ -647,8 +651,10 @@ class AccPlugin:
                     spacing[i] = merger_spacing
                     speed[i] = vehicle.getSpeed(other)
                     code[i] = self.target_code(other)
+                    yielding[i] = True
                     yielded += 1
         road.counts.yield_vehicle_steps += yielded
+        return yielding
 
     # ---------------------------------------------------------------- step
     def read(self) -> tuple[SensorReadings, float]:
@@ -673,6 +679,7 @@ class AccPlugin:
         if self.road is not None and n:
             self._follow_road(ids)
         if n == 0:
+            self.yielding = np.zeros(0, dtype=bool)
             empty = np.zeros(0)
             return SensorReadings(empty, empty, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)), t
         get_leader, sensor_range = self._get_leader, self.sensor_range
@@ -727,8 +734,10 @@ class AccPlugin:
         if pending or self.intent is not None or merging:
             # The predictors may override readings: work on a copy of the cached codes.
             code = code.copy()
+        yielding = None
         if merging:
-            self._yield_to_mergers(lid, code, spacing, speed)
+            yielding = self._yield_to_mergers(lid, code, spacing, speed)
+            yield_code = code.copy()
         if pending:
             forced_rows: list[int] = []
             self._apply_schedules(t, lid, code, spacing, speed, forced_rows)
@@ -737,6 +746,8 @@ class AccPlugin:
                 forced[forced_rows] = True
         if self.intent is not None:
             self._apply_intent(lid, code, spacing, speed)
+        # rows still sensing the merging vehicle they yield to (a schedule or the intent may override it)
+        self.yielding = yielding & (code == yield_code) if yielding is not None else np.zeros(n, dtype=bool)
         last = self._last_target
         # ``code is last``: the cached codes of the previous step, unchanged (the
         # usual case); neither array is ever modified in place.

@@ -127,6 +127,8 @@ def test_a_farther_new_vehicle_is_no_cutin():
         (lambda s: s.assign(lane=np.where(s.time >= 5.0, "e_1", "e_0")), "follower_left"),
         (lambda s: s.assign(target=np.where(s.time >= 5.0, "", s.target)), "cutin_left"),
         (lambda s: s.assign(law=np.where(s.time.between(3.5, 3.6), "takeover", "gap")), "other_law"),
+        # the follower yields to the cut-in vehicle from its first reading, before its lane change
+        (lambda s: s.assign(yielding=s.time.between(2.95, 3.45)), "yielded"),
     ],
 )
 def test_flags_name_what_breaks_the_studys_assumptions(change, flag):
@@ -233,3 +235,10 @@ def test_neighbours_give_the_cutin_state_and_its_speeds_before_t0():
         v_c[k] - 30.0
     )
     np.testing.assert_allclose(win.cutin_own_speed[0], np.concatenate([v_c[k:], [25.0]]), rtol=0, atol=1e-12)
+
+
+def test_yielding_to_another_vehicle_than_at_the_cutin_raises_no_flag():
+    """Only a cut-in vehicle first sensed while it merges (``yielding`` at ``t0``) is ``yielded``."""
+    states = simple_cutin()
+    ev = extract_events(states.assign(yielding=states.time.between(1.0, 1.5)), params("f"))
+    assert len(ev) == 1 and bool(ev.clean[0]) and not ev.flag_yielded[0]
