@@ -97,7 +97,7 @@ def main() -> None:
             vs_native = f"{statistics.median(paired):.2f} ({min(paired):.2f}-{max(paired):.2f})"
             # the same ratio per vehicle-step: the plugin's traffic may hold more vehicles at a time
             load = t["mean_vehicles_in_network"] / last[twin].traffic["mean_vehicles_in_network"]
-            per_vehicle = f"{statistics.median(paired) / load:.2f}"
+            per_vehicle = f"{statistics.median(paired) / load:.2f}" if load > 0 else "-"
         share = t.get("acc_law_share")
         cells = (name, t["departed"], t["arrived"], len(result.collisions), t["emergency_stops"], t["teleported"],
                  f"{t['stuck']} ({t['stuck_at_road']})", f"{t['mean_travel_time_s']:.1f}", "-" if share is None else f"{share:.3f}",

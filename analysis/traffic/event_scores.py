@@ -25,7 +25,6 @@ from analysis.traffic.events import FLAGS
 
 __all__ = [
     "CONFLICT_TTC_S",
-    "REPLAY_MODELLED_FLAGS",
     "PUBLISHED_CUTINS",
     "error_summary",
     "confusion",
@@ -37,9 +36,6 @@ __all__ = [
     "validation_summary",
 ]
 
-#: Flags whose breach the replay models (:data:`analysis.traffic.event_replay.MODELLED_FLAGS`): an event
-#: with no other flag is fully modelled by the replay (``replay.modelled`` in the validation).
-REPLAY_MODELLED_FLAGS = MODELLED_FLAGS
 #: An observed minimum TTC below this (s) counts as a conflict.
 CONFLICT_TTC_S = 1.5
 #: Published cut-in distributions to set the events beside. Alhuraish, Wang and Zhou (2026), "Cut-In Gap
@@ -227,7 +223,7 @@ def validation_summary(events: pd.DataFrame, *, threshold_probability: float = 0
     -------
     dict
         ``counts`` (events, clean, per flag), ``replay`` (on clean events, on the
-        events the replay models fully (no flag but :data:`REPLAY_MODELLED_FLAGS`),
+        events the replay models fully (no flag but :data:`analysis.traffic.event_replay.MODELLED_FLAGS`),
         on all, and on the events with each flag: error of the minimum gap and verdicts),
         ``predictive`` (against observed conflicts, :func:`observed_conflict`, and
         collisions: precision and recall of the follower's set's predicted
@@ -237,7 +233,9 @@ def validation_summary(events: pd.DataFrame, *, threshold_probability: float = 0
         ones, and ``distributions`` (accepted gap and relative speed quantiles)
         beside :data:`PUBLISHED_CUTINS`.
     """
-    flags = {f: events[f"flag_{f}"].to_numpy(bool) for f in FLAGS}
+    # a flag missing from events pooled with older folders (written before it existed) is not raised
+    none = pd.Series(False, index=events.index)
+    flags = {f: events.get(f"flag_{f}", none).fillna(False).to_numpy(bool) for f in FLAGS}
     clean = events["clean"].to_numpy(bool)
     out: dict = {
         "counts": {
@@ -258,9 +256,7 @@ def validation_summary(events: pd.DataFrame, *, threshold_probability: float = 0
         if "replay_modelled" in events:  # what the replay modelled for each event
             unmodelled = ~events["replay_modelled"].to_numpy(bool)
         else:
-            unmodelled = np.column_stack([v for f, v in flags.items() if f not in REPLAY_MODELLED_FLAGS]).any(
-                axis=1
-            )
+            unmodelled = np.column_stack([v for f, v in flags.items() if f not in MODELLED_FLAGS]).any(axis=1)
         out["replay"] = {
             "clean": _replay_block(events[clean]),
             "modelled": _replay_block(events[~unmodelled]),
@@ -348,7 +344,15 @@ def _predictive_block(ev: pd.DataFrame, threshold: float) -> dict:
 
 
 def _distributions(ev: pd.DataFrame) -> dict:
+    """Quantiles of the lane changes' accepted gap and speeds beside :data:`PUBLISHED_CUTINS`.
+
+    Events whose follower yielded to the vehicle before its lane change (``flag_yielded``) are
+    left out: their gap at t0 is to a vehicle still in the adjacent lane, not one a lane change
+    accepted.
+    """
     q = [0.05, 0.25, 0.5, 0.75, 0.95]
+    if "flag_yielded" in ev:
+        ev = ev[~ev["flag_yielded"].fillna(False).to_numpy(bool)]
 
     def quantiles(col: str) -> dict | None:
         x = ev[col].to_numpy(float) if len(ev) else np.zeros(0)

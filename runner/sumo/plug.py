@@ -353,9 +353,9 @@ def run_plugged(
                 in_network.append(len(present))
                 for v in present:
                     wait = get_wait(v)
-                    if wait > STUCK_AFTER_S:
+                    if wait > STUCK_AFTER_S and v not in stuck:  # where it stands when it passes 60 s
                         stuck.add(v)
-                        if v not in stuck_at_road and _held_by_road(conn, v):
+                        if _held_by_road(conn, v):
                             stuck_at_road.add(v)
                     if wait > 0 and v in controlled:
                         stopped_max[v] = max(stopped_max.get(v, 0.0), wait)
@@ -452,7 +452,7 @@ def run_plugged(
         stuck_controlled=len(stuck & set(controlled)),
         stuck_at_road=len(stuck_at_road),
         stuck_at_road_controlled=len(stuck_at_road & set(controlled)),
-        mean_vehicles_in_network=float(np.mean(in_network)) if in_network else 0.0,
+        mean_vehicles_in_network=float(np.mean(in_network)) if in_network else math.nan,
     )
     states = pd.DataFrame(
         {
@@ -483,18 +483,24 @@ STUCK_AFTER_S = 60.0
 _WAIT_SAMPLE_STEPS = 50
 #: A stuck vehicle within this distance (m) of its lane's end and with no vehicle this close ahead
 #: waits at the road itself (a yield or stop line, a red light, a lane end), not in a queue.
-HEAD_DISTANCE_M = 10.0
+_HEAD_DISTANCE_M = 10.0
 
 
 def _held_by_road(conn, vehicle_id: str) -> bool:
-    """Whether the road itself holds ``vehicle_id``: it stands at its lane's end (a stop line, a
-    lane end) or inside a junction with no vehicle within :data:`HEAD_DISTANCE_M` ahead (not a
-    vehicle waiting in a queue behind others)."""
+    """Whether the road itself holds ``vehicle_id``, not a queue.
+
+    It stands within :data:`_HEAD_DISTANCE_M` of its lane's end (a stop line, a red light, a
+    lane end) or inside a junction, with no vehicle within :data:`_HEAD_DISTANCE_M` ahead.
+    SUMO's ``getLeader`` may return a leader beyond the distance asked for (that distance is
+    its least look-ahead), and no leader as ``None`` or ``("", -1)``: both are checked.
+    """
     vehicle = conn.vehicle
     lane = vehicle.getLaneID(vehicle_id)
-    if not lane.startswith(":") and conn.lane.getLength(lane) - vehicle.getLanePosition(vehicle_id) > HEAD_DISTANCE_M:
+    to_lane_end_m = conn.lane.getLength(lane) - vehicle.getLanePosition(vehicle_id)
+    if not lane.startswith(":") and to_lane_end_m > _HEAD_DISTANCE_M:
         return False
-    return not vehicle.getLeader(vehicle_id, HEAD_DISTANCE_M)
+    leader = vehicle.getLeader(vehicle_id, _HEAD_DISTANCE_M)
+    return not leader or not leader[0] or leader[1] > _HEAD_DISTANCE_M
 
 
 def _law_names(controller) -> np.ndarray:

@@ -624,7 +624,7 @@ class AccPlugin:
                 speed[i] = cand_speed[j]
                 code[i] = self.target_code(cand[j])
 
-    def _yield_to_mergers(self, lid, code: np.ndarray, spacing: np.ndarray, speed: np.ndarray) -> None:
+    def _yield_to_mergers(self, lid, code: np.ndarray, spacing: np.ndarray, speed: np.ndarray) -> np.ndarray:
         """Network profile: let in the vehicles that merge from an ending adjacent lane.
 
         Where an adjacent lane ends ahead (:attr:`runner.sumo.road.RoadWatch.merge_side`), the
@@ -634,6 +634,12 @@ class AccPlugin:
         SUMO's cooperative drivers do (their speed requests do not reach the command of a
         controlled vehicle in any speed mode). Per such vehicle and step one ``getNeighbors``, and
         ``getSignals`` (``getSpeed`` for the one followed) of its candidate.
+
+        Returns
+        -------
+        ndarray of bool, shape (n,)
+            The rows whose reading is now a merging vehicle (``code``, ``spacing``, ``speed``
+            changed in place).
         """
         vehicle, road = self._vehicle, self.road
         sides = road.merge_side
@@ -734,10 +740,10 @@ class AccPlugin:
         if pending or self.intent is not None or merging:
             # The predictors may override readings: work on a copy of the cached codes.
             code = code.copy()
-        yielding = None
+        yielding = np.zeros(n, dtype=bool)
         if merging:
             yielding = self._yield_to_mergers(lid, code, spacing, speed)
-            yield_code = code.copy()
+            yield_codes = code.copy()
         if pending:
             forced_rows: list[int] = []
             self._apply_schedules(t, lid, code, spacing, speed, forced_rows)
@@ -746,8 +752,11 @@ class AccPlugin:
                 forced[forced_rows] = True
         if self.intent is not None:
             self._apply_intent(lid, code, spacing, speed)
-        # rows still sensing the merging vehicle they yield to (a schedule or the intent may override it)
-        self.yielding = yielding & (code == yield_code) if yielding is not None else np.zeros(n, dtype=bool)
+        if (
+            merging
+        ):  # rows still sensing the merging vehicle they yield to (a schedule or the intent may override it)
+            yielding &= code == yield_codes
+        self.yielding = yielding
         last = self._last_target
         # ``code is last``: the cached codes of the previous step, unchanged (the
         # usual case); neither array is ever modified in place.

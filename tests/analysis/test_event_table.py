@@ -237,8 +237,13 @@ def test_neighbours_give_the_cutin_state_and_its_speeds_before_t0():
     np.testing.assert_allclose(win.cutin_own_speed[0], np.concatenate([v_c[k:], [25.0]]), rtol=0, atol=1e-12)
 
 
-def test_yielding_to_another_vehicle_than_at_the_cutin_raises_no_flag():
-    """Only a cut-in vehicle first sensed while it merges (``yielding`` at ``t0``) is ``yielded``."""
+@pytest.mark.parametrize("window", [(1.0, 1.5), (2.0, 2.95), (3.05, 4.0)])
+def test_yielding_at_other_steps_than_the_cutin_raises_no_flag(window):
+    """Only a cut-in vehicle first sensed while it merges (``yielding`` at ``t0`` = 3 s) is ``yielded``.
+
+    Yielding before the history, to the previous vehicle inside [t^l, t0), or to the cut-in
+    vehicle after t0 (it was sensed in the lane first) is not.
+    """
     states = simple_cutin()
-    ev = extract_events(states.assign(yielding=states.time.between(1.0, 1.5)), params("f"))
+    ev = extract_events(states.assign(yielding=states.time.between(*window)), params("f"))
     assert len(ev) == 1 and bool(ev.clean[0]) and not ev.flag_yielded[0]

@@ -164,6 +164,13 @@ def test_shipped_ramp_scenario_with_the_network_profile(ramp_alone, penetration)
         # Vehicles merge from the on-ramp's acceleration lane in front of controlled ones: the
         # ACC followed some of them before they were in its lane.
         assert traffic["yield_vehicle_steps"] > 0
+    # the states mark each of those steps, and no row whose sensed vehicle is SUMO's leader
+    states = result.states
+    assert int(states.yielding.sum()) == traffic["yield_vehicle_steps"]
+    lane_of = states.set_index(["time", "vehicle"]).lane
+    both = states[states.yielding & states.target.isin(states.vehicle)]
+    target_lanes = lane_of.reindex(list(zip(both.time, both.target))).to_numpy()
+    assert (target_lanes != both.lane.to_numpy()).all()
 
 
 def test_penetration_and_seed_choose_the_same_vehicles_twice():
@@ -255,7 +262,9 @@ def test_stuck_vehicles_at_the_road_are_the_heads_of_the_queues(tmp_path):
 
     Independent count: the cross road ``FD`` has one lane, so one vehicle stands at the stop
     line of the red light and all others behind it (SUMO alone drives, so the count does not
-    depend on the controller).
+    depend on the controller). A vehicle parked 25 m beyond the light is ahead of the first
+    one but not within 10 m: it must not make the first one a queued vehicle (SUMO's
+    ``getLeader`` returns leaders beyond the distance asked for).
     """
     config = corridor_config(tmp_path, main_flow=0.0, ramp_flow=0.0, cross_flow=600.0, end=160.0)
     net = corridor_network()
@@ -264,7 +273,9 @@ def test_stuck_vehicles_at_the_road_are_the_heads_of_the_queues(tmp_path):
     red = tmp_path / "red.add.xml"
     red.write_text(
         '<additional><tlLogic id="D" type="static" programID="red" offset="0">'
-        f'<phase duration="200" state="{"r" * n_links}"/></tlLogic></additional>'
+        f'<phase duration="200" state="{"r" * n_links}"/></tlLogic>'
+        '<route id="beyond" edges="DG"/><vehicle id="parked" route="beyond" depart="0" departPos="25">'
+        '<stop lane="DG_0" endPos="30" duration="1000"/></vehicle></additional>'
     )
     result = run_plugged(
         config, vclasses=("passenger",), params=EXAMPLE_CONTROLLER, sensing=SensingParams(),
@@ -273,3 +284,4 @@ def test_stuck_vehicles_at_the_road_are_the_heads_of_the_queues(tmp_path):
     )  # fmt: skip
     assert result.traffic["stuck"] >= 5
     assert result.traffic["stuck_at_road"] == 1
+    assert 5 <= result.traffic["mean_vehicles_in_network"] <= result.traffic["departed"]
