@@ -31,6 +31,7 @@ and the same event scans, in the stacked form.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.linalg import expm
@@ -39,11 +40,11 @@ from scipy.sparse.linalg import expm_multiply
 
 from acc_controller.catalogue import ParameterCatalogue
 from analysis.engine.blas import single_blas_thread
-from analysis.engine.chain_taylor import MAX_DELAY_S, TaylorUnfit, solve_taylor
+from analysis.engine.chain_taylor import MAX_DELAY_S, TaylorBank, solve_taylor
 from analysis.engine.model import feedback_rows, follower_matrices
 from analysis.engine.tracks import Track
 
-__all__ = ["Segment", "ChainSolution", "MethodOfSteps", "solve_chain"]
+__all__ = ["Segment", "ChainSolution", "MethodOfSteps", "solve_chain", "solve_chains"]
 
 #: Sampling step (s) used to bracket events inside a segment before root finding.
 EVENT_SCAN_STEP = 0.01
@@ -126,19 +127,23 @@ class ChainSolution:
         """``[p_f, v_f, a_f]`` at ``t`` (history before the start)."""
         return self.segment_at(t).follower(t)
 
+    @property
+    def in_taylor_form(self) -> bool:
+        """Whether the segments are those of :func:`~analysis.engine.chain_taylor.solve_taylor`."""
+        return TaylorBank.holds(self.segments)
+
+    @cached_property
+    def _bank(self) -> TaylorBank:
+        return TaylorBank([self.segments])
+
     def follower_on(self, times: np.ndarray) -> np.ndarray:
         """``[p_f, v_f, a_f]`` at each of ``times``, shape ``(n, 3)``."""
         times = np.asarray(times, dtype=float)
+        if self.in_taylor_form:
+            return self._bank.follower_on(times)[0]
         out = np.empty((times.size, 3))
-        if not all(hasattr(seg, "follower_at") for seg in self.segments):
-            for i, t in enumerate(times):
-                out[i] = self.follower(t)
-            return out
-        starts = np.array([seg.t_a for seg in self.segments[1:]])
-        which = np.searchsorted(starts, times, side="right")  # 0: the first segment
-        for i in np.unique(which):
-            sel = which == i
-            out[sel] = self.segments[i].follower_at(times[sel])
+        for i, t in enumerate(times):
+            out[i] = self.follower(t)
         return out
 
 
@@ -257,8 +262,7 @@ class MethodOfSteps:
 
 def _exo_state(track: Track, r: float) -> np.ndarray:
     """The scripted vehicle's ``[p, v, a, 1]`` at ``r`` (right-continuous, snapped)."""
-    p, v, a = track.state(np.array([r]), side=1, snap=SNAP)
-    return np.array([p[0], v[0], a[0], 1.0])
+    return np.array([*track.state_at(r, snap=SNAP), 1.0])
 
 
 def _next_exo_break(track: Track, r: float) -> float:
@@ -301,23 +305,65 @@ def solve_chain(
     max_braking : float
         u_b (m/s²).
     """
-    if len(catalogue) != 1:
-        raise ValueError(f"solve_chain takes one parameter set, got {len(catalogue)}")
-    steps = MethodOfSteps(catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode)
-    if 0.0 < steps.theta <= MAX_DELAY_S:
-        try:
-            segments = solve_taylor(
-                steps,
-                t_end=t_end,
-                max_braking=max_braking,
-                snap=SNAP,
-                scan_step=EVENT_SCAN_STEP,
-                refine=_refine,
-                reverse_tol=REVERSE_TOLERANCE,
-            )
-            return ChainSolution(tuple(segments), t_start, t_end)
-        except TaylorUnfit:
-            steps = MethodOfSteps(catalogue, follower_speed, leader, cutin, t_start, delay, switch_time, mode)
+    timing = {"t_start": t_start, "t_end": t_end, "delay": delay, "switch_time": switch_time}
+    (solution,) = solve_chains(
+        [(catalogue, follower_speed, leader, cutin)], **timing, mode=mode, max_braking=max_braking
+    )
+    return solution
+
+
+@single_blas_thread
+def solve_chains(
+    cases,
+    *,
+    t_start: float,
+    t_end: float,
+    delay: float,
+    switch_time: float,
+    mode: str,
+    max_braking: float,
+) -> list[ChainSolution]:
+    """:func:`solve_chain` for several cut-ins that share the timing and the response.
+
+    Parameters
+    ----------
+    cases : sequence of (ParameterCatalogue, float, Track, Track)
+        Each case's parameter set (one), follower speed (m/s), leader and cut-in vehicle.
+    t_start, t_end, delay, switch_time, mode, max_braking
+        As for :func:`solve_chain`.
+
+    For ``0 < θ <=`` :data:`~analysis.engine.chain_taylor.MAX_DELAY_S` the cases
+    are solved together in Taylor form; a case whose series does not reach
+    round-off, or any case at other delays, in the stacked form.
+    """
+    for catalogue, *_ in cases:
+        if len(catalogue) != 1:
+            raise ValueError(f"solve_chain takes one parameter set, got {len(catalogue)}")
+
+    def steps_of(case) -> MethodOfSteps:
+        return MethodOfSteps(*case, t_start, delay, switch_time, mode)
+
+    taylor = [None] * len(cases)
+    if 0.0 < float(delay) <= MAX_DELAY_S and cases:
+        taylor = solve_taylor(
+            [steps_of(case) for case in cases],
+            t_end=t_end,
+            max_braking=max_braking,
+            snap=SNAP,
+            scan_step=EVENT_SCAN_STEP,
+            refine=_refine,
+            reverse_tol=REVERSE_TOLERANCE,
+        )
+    return [
+        _solve_stacked(steps_of(case), t_end, max_braking)
+        if segments is None
+        else ChainSolution(tuple(segments), t_start, t_end)
+        for case, segments in zip(cases, taylor)
+    ]
+
+
+def _solve_stacked(steps: MethodOfSteps, t_end: float, max_braking: float) -> ChainSolution:
+    """The method of steps of ``steps`` to ``t_end`` in the stacked form (matrix exponentials)."""
     b, k_f, w_row, theta = steps.b, steps.k_f, steps.w_row, steps.theta
 
     def demand(t: float) -> float:
@@ -329,7 +375,7 @@ def solve_chain(
         p, v, _ = steps.track_for(t).state(np.array([r]), side=1)
         return float(k_f @ y + w_row @ np.array([p[0], v[0], 0.0, 1.0]))
 
-    t = t_start
+    t = steps.t_start
     y = steps.history.z_a.copy()
     stopped = False
     while t < t_end - SNAP:

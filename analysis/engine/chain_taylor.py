@@ -22,21 +22,48 @@ is below round-off (:data:`TAIL_TOLERANCE` relative to the state, about
 representation give the same trajectory; this one costs a few polynomial
 operations per segment instead of matrix exponentials of size up to ~150.
 
+A segment costs a fixed handful of operations on vectors of ``DEGREE + 1``
+coefficients, none of which grows with the number of segments:
+
+* each solved segment keeps the series of its feedback term ``k_f·y`` (a
+  vector), so the delayed demand is that vector moved to the new origin: the
+  Taylor shift ``i!·d_i = Σ_k (i + k)!·s_{i+k}·c^k/k!``, one convolution;
+* the recursion is linear in the start state and the demand's coefficients:
+  its matrix (:func:`_feedback_map`, the closed form of
+  :func:`_feedback_coefficients` applied to unit vectors) is formed once per
+  solve, and a segment's coefficients are one matrix-vector product;
+* the powers of the segment's length serve the tail check, the end state and
+  a bound ``|v(h) - v_0| <= Σ_j |v_j| L^j`` that rules a stop out without
+  sampling the speed (a segment is scanned only when that bound allows a
+  stop; the scan and its root are those of the stacked solver).
+
 A stopped follower's demand is read from the stopped state once the delay
 line reaches the stop (``y(t - θ) = [p_s, 0, 0]`` for ``t - θ`` after the
 stop), as in the solve_ivp reference.
+
+The solved segments of one or several solutions are evaluated together by
+:class:`TaylorBank` (coefficients stacked, one gather and one contraction
+per call).
 
 Used by :func:`analysis.engine.chain.solve_chain` for ``0 < θ <=`` :data:`MAX_DELAY_S`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
-from scipy.special import comb
 
-from analysis.engine.tracks import Track
+from analysis.engine.tracks import TrackBank
 
-__all__ = ["DEGREE", "MAX_DELAY_S", "TaylorUnfit", "TaylorSegment", "BrakingSegment", "solve_taylor"]
+__all__ = [
+    "DEGREE",
+    "MAX_DELAY_S",
+    "TaylorSegment",
+    "BrakingSegment",
+    "TaylorBank",
+    "solve_taylor",
+]
 
 #: Degree of each segment's Taylor polynomial.
 DEGREE = 40
@@ -46,14 +73,17 @@ MAX_DELAY_S = 0.6
 TAIL_TOLERANCE = 1e-16
 
 _J = np.arange(DEGREE + 1)
-_BINOMIAL = comb(_J[None, :], _J[:, None])  # [i, j] = C(j, i)
-_SHIFT_POWER = np.clip(_J[None, :] - _J[:, None], 0, None)  # [i, j] = j - i
 _FACTORIAL = np.cumprod(np.concatenate([[1.0], _J[1:].astype(float)]))
 _SIGN = (-1.0) ** _J
 
 
-class TaylorUnfit(ValueError):
-    """A segment's Taylor series does not reach round-off at :data:`DEGREE` (use the stacked solver)."""
+def _powers(h, width: int = DEGREE + 1) -> np.ndarray:
+    """``[1, h, h², ...]`` (``width`` terms, successive products) of each ``h``: shape ``h.shape + (width,)``."""
+    h = np.asarray(h, dtype=float)
+    out = np.empty(h.shape + (width,))
+    out[..., 0] = 1.0
+    out[..., 1:] = h[..., None]
+    return out.cumprod(axis=-1, out=out)
 
 
 class TaylorSegment:
@@ -67,23 +97,11 @@ class TaylorSegment:
 
     def follower_at(self, times: np.ndarray) -> np.ndarray:
         """``[p_f, v_f, a_f]`` at each of ``times``, shape ``(n, 3)``."""
-        h = np.asarray(times, dtype=float) - self.t_a
-        powers = np.empty((h.size, self.coeffs.shape[1]))
-        powers[:, 0] = 1.0
-        powers[:, 1:] = h[:, None]
-        return np.cumprod(powers, axis=1, out=powers) @ self.coeffs.T
+        return _powers(np.asarray(times, dtype=float) - self.t_a, self.coeffs.shape[1]) @ self.coeffs.T
 
     def follower(self, t: float) -> np.ndarray:
         """``y(t) = [p_f, v_f, a_f]``."""
-        return self.follower_at(np.array([t]))[0]
-
-    def shifted(self, c: float) -> np.ndarray:
-        """The coefficients about ``t_a + c``, padded to :data:`DEGREE`, shape ``(3, DEGREE + 1)``."""
-        full = np.zeros((3, DEGREE + 1))
-        full[:, : self.coeffs.shape[1]] = self.coeffs
-        if c == 0.0:
-            return full
-        return full @ (_BINOMIAL * c**_SHIFT_POWER).T
+        return self.coeffs @ _powers(t - self.t_a, self.coeffs.shape[1])
 
 
 class BrakingSegment:
@@ -115,155 +133,438 @@ class BrakingSegment:
         """``y(t) = [p_f, v_f, a_f]``."""
         return self.follower_at(np.array([t]))[0]
 
+    def speed_at(self, times: np.ndarray) -> np.ndarray:
+        """``v_f`` (m/s) at ``times`` (any shape)."""
+        return self.follower_at(np.ravel(times))[:, 1].reshape(np.shape(times))
 
-def _feedback_coefficients(y: np.ndarray, u: np.ndarray, lag: float) -> np.ndarray:
-    """Taylor coefficients of the follower from ``y`` under the demand polynomial ``u``, ``(3, DEGREE + 1)``.
+    def speed(self, t: float) -> float:
+        """``v_f(t)`` (m/s)."""
+        return float(self.follower(t)[1])
 
-    The recursion ``a_{j+1} = (u_j - a_j)/(T_L (j+1))`` in closed form: with
+
+class TaylorBank:
+    """Solutions of :func:`solve_taylor` (segment lists, history first) evaluated together.
+
+    The polynomial segments' coefficients are stacked, zero-padded to
+    :data:`DEGREE`: ``coeffs`` has shape ``(S, 3, DEGREE + 1)`` for the S
+    segments of all solutions; a max-braking segment (closed form) keeps a
+    zero row and is evaluated by itself.
+
+    Parameters
+    ----------
+    solutions : sequence of sequences of TaylorSegment or BrakingSegment
+        The segments of each solution, in time order.
+    """
+
+    def __init__(self, solutions: Sequence[Sequence]):
+        counts = np.array([len(segments) for segments in solutions])
+        self.first = np.concatenate([[0], np.cumsum(counts)[:-1]])  # each solution's history row
+        flat = [seg for segments in solutions for seg in segments]
+        self.t_a = np.array([seg.t_a for seg in flat])
+        self.coeffs = np.zeros((len(flat), 3, DEGREE + 1))
+        self.closed_form = {k: seg for k, seg in enumerate(flat) if isinstance(seg, BrakingSegment)}
+        for k, seg in enumerate(flat):
+            if k not in self.closed_form:
+                self.coeffs[k, :, : seg.coeffs.shape[1]] = seg.coeffs
+        self.is_closed_form = np.zeros(len(flat), dtype=bool)
+        self.is_closed_form[list(self.closed_form)] = True
+        self.starts = np.full((len(solutions), max(counts.max() - 1, 1)), np.inf)  # t_a after the history
+        for i, segments in enumerate(solutions):
+            self.starts[i, : len(segments) - 1] = [seg.t_a for seg in segments[1:]]
+
+    @staticmethod
+    def holds(segments: Sequence) -> bool:
+        """Whether ``segments`` are all in the form of :func:`solve_taylor`."""
+        return all(isinstance(seg, (TaylorSegment, BrakingSegment)) for seg in segments)
+
+    def follower_at(self, times: np.ndarray, which: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` of solution ``which[k]`` at ``times[k]``, shape ``(n, 3)``.
+
+        At a segment boundary the later segment; before the start, the history.
+        """
+        times = np.asarray(times, dtype=float)
+        row = self.first[which] + (self.starts[which] <= times[:, None]).sum(axis=1)
+        y = np.einsum("nij,nj->ni", self.coeffs[row], _powers(times - self.t_a[row]))
+        closed = self.is_closed_form[row]
+        if closed.any():
+            for k in np.unique(row[closed]):
+                sel = row == k
+                y[sel] = self.closed_form[int(k)].follower_at(times[sel])
+        return y
+
+    def follower_on(self, times: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` of every solution at the shared ``times``, shape ``(G, n, 3)``."""
+        times = np.asarray(times, dtype=float)
+        return np.stack([self.follower_at(times, np.full(times.size, g)) for g in range(self.first.size)])
+
+
+def _feedback_coefficients(y: np.ndarray, u: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Taylor coefficients of the follower from ``y`` under the demand polynomial ``u``, ``(K, 3, DEGREE + 1)``.
+
+    ``y`` is ``(K, 3)``, ``u`` ``(K, DEGREE + 1)`` and ``scale`` the cases'
+    ``j! T_L^j`` (:func:`_lag_scale`). The recursion
+    ``a_{j+1} = (u_j - a_j)/(T_L (j+1))`` in closed form: with
     ``A_j = a_j j! T_L^j`` and ``U_j = u_j j! T_L^j``, ``A_{j+1} = U_j - A_j``, so
     ``(-1)^j A_j = A_0 - Σ_{i<j} (-1)^i U_i``.
     """
-    scale = _FACTORIAL * lag**_J  # j! T_L^j
-    big_u = u * scale
-    a = np.empty(DEGREE + 1)
-    a[0] = y[2]
-    a[1:] = _SIGN[1:] * (y[2] - np.cumsum(_SIGN[:-1] * big_u[:-1])) / scale[1:]
-    c = np.empty((3, DEGREE + 1))
-    c[2] = a
-    c[1, 0], c[1, 1:] = y[1], a[:-1] / _J[1:]
-    c[0, 0], c[0, 1:] = y[0], c[1, :-1] / _J[1:]
+    c = np.empty((y.shape[0], 3, DEGREE + 1))
+    a = c[:, 2]
+    a[:, 0] = y[:, 2]
+    big_u = _SIGN[:-1] * u[:, :-1] * scale[:, :-1]
+    a[:, 1:] = _SIGN[1:] * (y[:, 2:3] - np.cumsum(big_u, axis=1)) / scale[:, 1:]
+    c[:, 1, 0], c[:, 1, 1:] = y[:, 1], a[:, :-1] / _J[1:]
+    c[:, 0, 0], c[:, 0, 1:] = y[:, 0], c[:, 1, :-1] / _J[1:]
     return c
 
 
-def _check_tail(c: np.ndarray, length: float) -> None:
-    tail = float(np.abs(c[:, -2]).max() * length ** (DEGREE - 1) + np.abs(c[:, -1]).max() * length**DEGREE)
-    if tail > TAIL_TOLERANCE * (1.0 + float(np.abs(c[:, 0]).max())):
-        raise TaylorUnfit(f"Taylor tail {tail:.1e} on a {length:.3f} s segment")
+def _lag_scale(lag: np.ndarray) -> np.ndarray:
+    """``j! T_L^j`` of each lag ``T_L`` (s), shape ``(K, DEGREE + 1)``."""
+    return _FACTORIAL * np.asarray(lag, dtype=float)[:, None] ** _J
 
 
-def solve_taylor(
-    steps, *, t_end: float, max_braking: float, snap: float, scan_step: float, refine, reverse_tol
-):
-    """Run the method of steps of ``steps`` (a :class:`analysis.engine.chain.MethodOfSteps`) to ``t_end``.
+#: ``[i, k] = i + k``: the Hankel gather of :func:`_shifted`.
+_HANKEL = _J[:, None] + _J[None, :]
 
-    Returns the segments (history first) as a list of :class:`TaylorSegment`
-    and :class:`BrakingSegment`. ``refine(f, lo, hi)`` locates a sign change.
+
+def _shifted(series: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The coefficients in ``h`` of ``Σ_j s_j (h + c)^j`` for each row of ``series`` ``(K, DEGREE + 1)``.
+
+    ``i!·d_i = Σ_k (i + k)!·s_{i+k}·c^k/k!``: a Hankel matrix of ``j!·s_j``
+    (zero beyond :data:`DEGREE`) times ``c^k/k!``. Rows with ``c = 0`` are copied.
     """
-    from analysis.engine.chain import _exo_state, _next_exo_break  # noqa: PLC0415 (chain imports this module)
+    out = series.copy()
+    move = np.flatnonzero(c != 0.0)
+    if move.size:
+        padded = np.zeros((move.size, 2 * DEGREE + 1))
+        padded[:, : DEGREE + 1] = series[move] * _FACTORIAL
+        weights = _powers(c[move]) / _FACTORIAL
+        out[move] = np.einsum("mik,mk->mi", padded[:, _HANKEL], weights) / _FACTORIAL
+    return out
 
-    theta, lag = steps.theta, float(1.0 / steps.b[2])
-    k_f, w_row = steps.k_f, steps.w_row
-    v0 = float(steps.history.z_a[1])
-    history = TaylorSegment(
-        steps.t_start, steps.t_start, np.array([[0.0, v0], [v0, 0.0], [0.0, 0.0]]), "history"
-    )
-    segments: list = [history]
-    starts: list[float] = []  # t_a of segments[1:]
 
-    def lookup(r: float):
-        if r < steps.t_start - snap:
-            return history
-        i = int(np.searchsorted(starts, r + snap, side="right"))
-        return segments[i] if i > 0 else history
+def _tail_fits(c: np.ndarray, powers: np.ndarray) -> np.ndarray:
+    """Whether each series ``c`` ``(K, 3, DEGREE + 1)`` is complete to round-off over its segment.
 
-    def demand_on(times: np.ndarray) -> np.ndarray:
-        """The controller's demand at ``times`` from the solution so far."""
+    ``powers`` are those of the segments' lengths, ``(K, DEGREE + 1)``: the last
+    two terms, at their largest over the rows, are below :data:`TAIL_TOLERANCE`
+    relative to ``1 + max |y|``.
+    """
+    tail = np.einsum("kj,kj->k", np.abs(c[:, :, -2:]).max(axis=1), powers[:, -2:])
+    return tail <= TAIL_TOLERANCE * (1.0 + np.abs(c[:, :, 0]).max(axis=1))
+
+
+def _may_stop(speed: np.ndarray, powers: np.ndarray, reverse_tol: float) -> np.ndarray:
+    """Whether each speed series ``(K, DEGREE + 1)`` may fall to 0 on its segment: ``v_0 - Σ_j |v_j| L^j <= tol``."""
+    return ~(speed[:, 0] - np.einsum("kj,kj->k", np.abs(speed[:, 1:]), powers[:, 1:]) > reverse_tol)
+
+
+def _first_reversing(t_a, t_b, speed_on, scan_step: float, reverse_tol: float):
+    """The first scan interval of each segment ``[t_a, t_b]`` whose end counts as reversing.
+
+    Each segment is sampled at most ``scan_step`` (s) apart, ``n + 1`` times;
+    ``speed_on(times)`` gives the speeds (m/s) at ``times`` ``(K, n_max + 1)``.
+    Returns the interval ends ``t_lo``, ``t_hi`` (s) and whether there is one, each ``(K,)``.
+    """
+    n = np.maximum(1, np.ceil((t_b - t_a) / scan_step).astype(int))
+    h = (t_b - t_a) / n
+    k = np.arange(n.max() + 1)
+    speeds = speed_on(t_a[:, None] + h[:, None] * k)
+    below = (speeds[:, 1:] < -reverse_tol) & (k[1:] <= n[:, None])
+    first = np.argmax(below, axis=1) + 1
+    return t_a + (first - 1) * h, t_a + first * h, below.any(axis=1)
+
+
+#: Kinds of segments, indexed by the codes of :class:`_SegmentStore`.
+_KINDS = ("history", "feedback", "stopped", "max-braking")
+_HISTORY, _FEEDBACK, _STOPPED, _BRAKING = range(len(_KINDS))
+
+
+class _SegmentStore:
+    """The segments of K solutions so far, padded to a shared capacity.
+
+    Row ``k`` holds ``n[k]`` segments in time order, history first: start and
+    end times ``t_a``, ``t_b`` (s; ``inf`` beyond ``n[k]``), Taylor
+    coefficients ``(3, DEGREE + 1)`` (zero for a closed-form braking segment),
+    the series of the feedback term ``k_f·y`` in ``t - t_a`` and the kind (an
+    index into :data:`_KINDS`).
+    """
+
+    def __init__(self, n_cases: int, capacity: int = 48):
+        self.n = np.zeros(n_cases, dtype=int)
+        self.t_a = np.full((n_cases, capacity), np.inf)
+        self.t_b = np.full((n_cases, capacity), np.inf)
+        self.coeffs = np.zeros((n_cases, capacity, 3, DEGREE + 1))
+        self.series = np.zeros((n_cases, capacity, DEGREE + 1))
+        self.kind = np.zeros((n_cases, capacity), dtype=np.int8)
+
+    def append(self, rows, t_a, t_b, coeffs, series, kind: int) -> None:
+        """Append one segment to each of ``rows``."""
+        if self.n[rows].max() >= self.t_a.shape[1]:
+            self._grow()
+        j = self.n[rows]
+        self.t_a[rows, j], self.t_b[rows, j] = t_a, t_b
+        self.coeffs[rows, j], self.series[rows, j], self.kind[rows, j] = coeffs, series, kind
+        self.n[rows] += 1
+
+    def _grow(self) -> None:
+        for name, fill in (("t_a", np.inf), ("t_b", np.inf), ("coeffs", 0.0), ("series", 0.0), ("kind", 0)):
+            old = getattr(self, name)
+            new = np.full((old.shape[0], 2 * old.shape[1]) + old.shape[2:], fill, dtype=old.dtype)
+            new[:, : old.shape[1]] = old
+            setattr(self, name, new)
+
+    def holding(self, rows, r: np.ndarray, t_start: float, snap: float) -> np.ndarray:
+        """Index of the segment that holds ``r[i]`` (the later one at a boundary, within ``snap``).
+
+        In solution ``rows[i]``, or with an integer ``rows`` in that one solution.
+        """
+        if np.ndim(rows) == 0:
+            later = np.searchsorted(self.t_a[rows, 1 : self.n[rows]], r + snap, side="right")
+        else:
+            later = (self.t_a[rows, 1:] <= (r + snap)[:, None]).sum(axis=1)
+        return np.where(r < t_start - snap, 0, later)
+
+    def segments(self, k: int, closed_form: dict) -> list:
+        """Solution ``k`` as :class:`TaylorSegment` and (``closed_form[(k, j)]``) :class:`BrakingSegment` objects."""
+        return [
+            closed_form[(k, j)]
+            if self.kind[k, j] == _BRAKING
+            else TaylorSegment(self.t_a[k, j], self.t_b[k, j], self.coeffs[k, j], _KINDS[self.kind[k, j]])
+            for j in range(self.n[k])
+        ]
+
+
+class _TaylorBatch:
+    """The method of steps of K cut-ins in Taylor form, stepped together.
+
+    Every case keeps its own time and segments; each pass solves the next
+    segment of every case still running with array operations over the cases
+    (the delayed series, its shift, the scripted vehicle, the recursion, the
+    tail and stop checks). Only events are handled case by case: a stop's
+    root, the wait for a positive demand and a max-braking segment. See
+    :func:`solve_taylor` for the parameters.
+    """
+
+    def __init__(self, steps: Sequence, *, t_end, max_braking, snap, scan_step, refine, reverse_tol):
+        first = steps[0]
+        self.steps = steps
+        self.t_start, self.theta = first.t_start, first.theta
+        self.switch_time, self.mode = first.switch_time, first.mode
+        if any((s.t_start, s.theta, s.switch_time, s.mode) != (self.t_start, self.theta, self.switch_time, self.mode) for s in steps):
+            raise ValueError("cases solved together must share t_start, delay, switch_time and mode")
+        self.t_end, self.max_braking, self.snap = t_end, max_braking, snap
+        self.scan_step, self.refine, self.reverse_tol = scan_step, refine, reverse_tol
+        self.lag = np.array([1.0 / s.b[2] for s in steps])
+        self.scale = _lag_scale(self.lag)
+        self.k_f = np.array([s.k_f for s in steps])
+        self.w_row = np.array([s.w_row for s in steps])
+        self.leaders = TrackBank.from_tracks([s.leader for s in steps])
+        self.cutins = TrackBank.from_tracks([s.cutin for s in steps])
+        n_cases = len(steps)
+        v0 = np.array([float(s.history.z_a[1]) for s in steps])
+        self.t = np.full(n_cases, float(self.t_start))
+        self.y = np.column_stack([np.zeros(n_cases), v0, np.zeros(n_cases)])
+        self.unfit = np.zeros(n_cases, dtype=bool)
+        self.closed_form: dict[tuple[int, int], BrakingSegment] = {}
+        self.store = _SegmentStore(n_cases)
+        history = np.zeros((n_cases, 3, DEGREE + 1))
+        history[:, 0, 1] = history[:, 1, 0] = v0  # p = v0 (t - t_start), v = v0
+        rows = np.arange(n_cases)
+        self.store.append(rows, self.t_start, self.t_start, history, self._series(rows, history), _HISTORY)
+
+    def switched(self, t):
+        """Whether the controller acts on the cut-in vehicle at ``t`` (s; within ``snap`` of the switch)."""
+        return t >= self.switch_time - self.snap
+
+    def braking(self, t):
+        """Whether the follower demands its braking bound at ``t`` (``max-braking``, switched)."""
+        return (self.mode == "max-braking") & self.switched(t)
+
+    def _series(self, rows: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
+        """``k_f·y`` of ``rows`` on segments with coefficients ``coeffs`` ``(K, 3, DEGREE + 1)``."""
+        return np.einsum("ki,kij->kj", self.k_f[rows], coeffs)
+
+    def run(self) -> list:
+        """Solve every case to ``t_end``: its segments, history first, or None where a series was unfit."""
+        while True:
+            live = np.flatnonzero((self.t < self.t_end - self.snap) & ~self.unfit)
+            if live.size == 0:
+                break
+            braking = self.braking(self.t[live])
+            for k in live[braking]:
+                self._brake(int(k))
+            if not braking.all():
+                self._step(live[~braking])
+        return [None if self.unfit[k] else self.store.segments(k, self.closed_form) for k in range(self.t.size)]
+
+    def _step(self, rows: np.ndarray) -> None:
+        """The next feedback segment of each of ``rows``: appended, or cut at a stop."""
+        t, y = self.t[rows], self.y[rows]
+        r = t - self.theta
+        held = self.store.holding(rows, r, self.t_start, self.snap)
+        switched = self.switched(t)
+        p, v, a, exo_break = self._scripted(rows, r, switched)
+        delayed_end = self.store.t_b[rows, held]
+        ends = np.column_stack(
+            [
+                np.full(rows.size, self.t_end),
+                np.where(switched, np.inf, self.switch_time),
+                np.where(delayed_end > r + self.snap, delayed_end + self.theta, np.inf),
+                exo_break + self.theta,
+            ]
+        )
+        t_b = np.where(ends > (t + self.snap)[:, None], ends, np.inf).min(axis=1)
+        u = _shifted(self.store.series[rows, held], r - self.store.t_a[rows, held])
+        w = self.w_row[rows]
+        u[:, 0] += w[:, 0] * p + w[:, 1] * v + w[:, 3]
+        u[:, 1] += w[:, 0] * v + w[:, 1] * a
+        u[:, 2] += w[:, 0] * 0.5 * a
+        coeffs = _feedback_coefficients(y, u, self.scale[rows])
+        powers = _powers(t_b - t)
+        fits = _tail_fits(coeffs, powers)
+        self.unfit[rows[~fits]] = True
+        t_stop = np.full(rows.size, np.nan)
+        may = np.flatnonzero(fits & _may_stop(coeffs[:, 1], powers, self.reverse_tol))
+        if may.size:
+            t_stop[may] = self._stop_times(t[may], t_b[may], coeffs[may, 1])
+        moving = fits & np.isnan(t_stop)
+        if moving.any():
+            rows_m, coeffs_m = rows[moving], coeffs[moving]
+            self.store.append(rows_m, t[moving], t_b[moving], coeffs_m, self._series(rows_m, coeffs_m), _FEEDBACK)
+            self.t[rows_m] = t_b[moving]
+            self.y[rows_m] = np.einsum("kij,kj->ki", coeffs_m, powers[moving])
+        for j in np.flatnonzero(~np.isnan(t_stop)):
+            self._stop_in_segment(int(rows[j]), t[j], t_stop[j], coeffs[j])
+
+    def _scripted(self, rows: np.ndarray, r: np.ndarray, switched: np.ndarray):
+        """The acted-on vehicle's position (m), speed (m/s), acceleration (m/s²) at ``r`` and its next breakpoint (s)."""
+        out = np.empty((4, rows.size))
+        for bank, sel in ((self.leaders, ~switched), (self.cutins, switched)):
+            if sel.any():
+                out[:3, sel] = bank.state_of(r[sel], rows[sel], snap=self.snap)
+                out[3, sel] = bank.next_breakpoint_of(r[sel], rows[sel], snap=self.snap)
+        return out
+
+    def _stop_times(self, t_a: np.ndarray, t_b: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """When the speed series ``speed`` ``(K, DEGREE + 1)`` on ``[t_a, t_b]`` falls to 0 (NaN: it does not)."""
+
+        def speed_on(times: np.ndarray) -> np.ndarray:
+            return np.einsum("kj,knj->kn", speed, _powers(times - t_a[:, None]))
+
+        t_lo, t_hi, found = _first_reversing(t_a, t_b, speed_on, self.scan_step, self.reverse_tol)
+        out = np.full(t_a.size, np.nan)
+        for j in np.flatnonzero(found):
+            series, origin = speed[j], t_a[j]
+            out[j] = self._root(lambda s: float(series @ _powers(s - origin)), t_lo[j], t_hi[j])
+        return out
+
+    def _root(self, speed, t_lo: float, t_hi: float) -> float:
+        """The stop in ``[t_lo, t_hi]``: ``t_lo`` if the speed is not positive there, else the root of ``speed``."""
+        return float(t_lo) if speed(t_lo) <= 0.0 else self.refine(speed, float(t_lo), float(t_hi))
+
+    def _stop_in_segment(self, k: int, t_a: float, t_stop: float, coeffs: np.ndarray) -> None:
+        """Case ``k``'s feedback segment from ``t_a`` with ``coeffs``, cut at its stop, then the stop."""
+        rows = np.array([k])
+        self.store.append(rows, t_a, t_stop, coeffs[None], self._series(rows, coeffs[None]), _FEEDBACK)
+        self._stop(k, t_stop, float(coeffs[0] @ _powers(t_stop - t_a)))
+
+    def _stop(self, k: int, t_stop: float, position: float) -> None:
+        """Case ``k`` stops at ``t_stop`` at ``position`` (m) and waits for a positive demand (or the end)."""
+        rows = np.array([k])
+        stopped = np.zeros((1, 3, DEGREE + 1))
+        stopped[0, 0, 0] = position
+        # the demand reads the stopped state from the delay line while it waits
+        self.store.append(rows, t_stop, self.t_end, stopped, self._series(rows, stopped), _STOPPED)
+        t_restart = self.t_end if self.braking(t_stop) else self._first_positive(k, t_stop)
+        self.store.t_b[k, self.store.n[k] - 1] = t_restart
+        self.t[k], self.y[k] = t_restart, (position, 0.0, 0.0)
+
+    def _brake(self, k: int) -> None:
+        """Case ``k`` from the switch on under ``max-braking``: closed form to the end, or to its stop."""
+        t, y = float(self.t[k]), self.y[k].copy()
+        seg = BrakingSegment(t, self.t_end, y, self.max_braking, self.lag[k])
+        t_lo, t_hi, found = _first_reversing(
+            np.array([t]), np.array([self.t_end]), seg.speed_at, self.scan_step, self.reverse_tol
+        )
+        if not found[0]:
+            self._append_braking(k, seg)
+            self.t[k] = self.t_end
+            return
+        t_stop = self._root(seg.speed, t_lo[0], t_hi[0])
+        self._append_braking(k, BrakingSegment(t, t_stop, y, self.max_braking, self.lag[k]))
+        self._stop(k, t_stop, float(seg.follower(t_stop)[0]))
+
+    def _append_braking(self, k: int, seg: BrakingSegment) -> None:
+        self.closed_form[(k, int(self.store.n[k]))] = seg
+        nothing = np.zeros((1, 3, DEGREE + 1))
+        self.store.append(np.array([k]), seg.t_a, seg.t_b, nothing, np.nan, _BRAKING)
+
+    def _demand_on(self, k: int, times: np.ndarray) -> np.ndarray:
+        """Case ``k``'s demand (m/s²) at ``times`` from its solution so far."""
+        r = times - self.theta
+        held = self.store.holding(k, r, self.t_start, self.snap)
+        feedback = np.einsum("nj,nj->n", self.store.series[k, held], _powers(r - self.store.t_a[k, held]))
+        switched = self.switched(times)
         out = np.empty(times.size)
-        r = times - theta
-        switched = times >= steps.switch_time - snap
-        idx = np.searchsorted(starts, r + snap, side="right")
-        idx[r < steps.t_start - snap] = 0
-        y = np.empty((times.size, 3))
-        for i in np.unique(idx):
-            sel = idx == i
-            y[sel] = segments[i].follower_at(r[sel])
-        for flag, track in ((False, steps.leader), (True, steps.cutin)):
+        for flag, track in ((False, self.steps[k].leader), (True, self.steps[k].cutin)):
             sel = switched == flag
             if sel.any():
                 p, v, _ = track.state(r[sel], side=1)
-                out[sel] = y[sel] @ k_f + w_row[0] * p + w_row[1] * v + w_row[3]
-        if steps.mode == "max-braking":
-            out[switched] = max_braking
+                out[sel] = self._law(k, feedback[sel], p, v)
+        out[self.braking(times)] = self.max_braking
         return out
 
-    def first_positive(t_a: float) -> float:
-        n = max(1, int(np.ceil((t_end - t_a) / scan_step)))
-        times = np.linspace(t_a, t_end, n + 1)
-        positive = np.flatnonzero(demand_on(times[1:]) > 0.0)
+    def _demand_at(self, k: int, t: float) -> float:
+        """:meth:`_demand_on` at one time ``t`` (s)."""
+        if self.braking(t):
+            return self.max_braking
+        r = t - self.theta
+        held = int(self.store.holding(k, r, self.t_start, self.snap))
+        feedback = float(self.store.series[k, held] @ _powers(r - self.store.t_a[k, held]))
+        p, v, _ = (self.steps[k].cutin if self.switched(t) else self.steps[k].leader).state_at(r)
+        return self._law(k, feedback, p, v)
+
+    def _law(self, k: int, feedback, p, v):
+        """The linear law ``k_f·y + w·[p, v, 0, 1]`` of case ``k`` from its feedback term."""
+        w = self.w_row[k]
+        return feedback + w[0] * p + w[1] * v + w[3]
+
+    def _first_positive(self, k: int, t_a: float) -> float:
+        """First time after ``t_a`` at which case ``k``'s demand is positive (else ``t_end``): scanned, then refined."""
+        n = max(1, int(np.ceil((self.t_end - t_a) / self.scan_step)))
+        times = np.linspace(t_a, self.t_end, n + 1)
+        positive = np.flatnonzero(self._demand_on(k, times[1:]) > 0.0)
         if positive.size == 0:
-            return t_end
-        k = int(positive[0]) + 1
-        if demand_on(times[k - 1 : k])[0] > 0.0:
-            return float(times[k - 1])
+            return self.t_end
+        j = int(positive[0]) + 1
 
-        def scalar(t: float) -> float:
-            return float(demand_on(np.array([t]))[0])
+        def demand(t: float) -> float:
+            return self._demand_at(k, t)
 
-        return refine(scalar, float(times[k - 1]), float(times[k]))
+        if demand(float(times[j - 1])) > 0.0:
+            return float(times[j - 1])
+        return self.refine(demand, float(times[j - 1]), float(times[j]))
 
-    def stop_time(seg, t_a: float, t_b: float) -> float | None:
-        if isinstance(seg, TaylorSegment):  # no stop where the speed's series cannot reach 0
-            c = seg.coeffs[1]
-            if c[0] - float(np.abs(c[1:]) @ np.cumprod(np.full(c.size - 1, t_b - t_a))) > reverse_tol:
-                return None
-        n = max(1, int(np.ceil((t_b - t_a) / scan_step)))
-        h = (t_b - t_a) / n
-        speeds = seg.follower_at(t_a + h * np.arange(n + 1))[:, 1]
-        below = np.flatnonzero(speeds[1:] < -reverse_tol)
-        if below.size == 0:
-            return None
-        k = int(below[0]) + 1
-        t_lo, t_hi = t_a + (k - 1) * h, t_a + k * h
-        if seg.follower(t_lo)[1] <= 0.0:
-            return t_lo
-        return refine(lambda t: float(seg.follower(t)[1]), t_lo, t_hi)
 
-    def append(seg) -> None:
-        segments.append(seg)
-        starts.append(seg.t_a)
+def solve_taylor(
+    steps: Sequence, *, t_end: float, max_braking: float, snap: float, scan_step: float, refine, reverse_tol
+) -> list:
+    """Run the method of steps of several cases (each a :class:`analysis.engine.chain.MethodOfSteps`) to ``t_end``.
 
-    t = steps.t_start
-    y = np.array([0.0, v0, 0.0])
-    while t < t_end - snap:
-        if steps.braking(t):
-            seg = BrakingSegment(t, t_end, y, max_braking, lag)
-            t_stop = stop_time(seg, t, t_end)
-            if t_stop is None:
-                append(seg)
-                break
-            append(BrakingSegment(t, t_stop, y, max_braking, lag))
-            y = np.array([seg.follower(t_stop)[0], 0.0, 0.0])
-            append(TaylorSegment(t_stop, t_end, y[:, None].copy(), "stopped"))
-            break
-        track: Track = steps.track_for(t)
-        ends = [t_end] + ([] if steps.switched(t) else [steps.switch_time])
-        r = t - theta
-        delayed = lookup(r)
-        delayed_end = delayed.t_b if delayed.kind != "history" else steps.t_start
-        if delayed_end > r + snap:
-            ends.append(delayed_end + theta)
-        ends.append(_next_exo_break(track, r) + theta)
-        t_b = min(e for e in ends if e > t + snap)
-        q = delayed.shifted(r - delayed.t_a)
-        u = k_f @ q
-        pe, ve, ae, _ = _exo_state(track, r)
-        u[0] += w_row[0] * pe + w_row[1] * ve + w_row[3]
-        u[1] += w_row[0] * ve + w_row[1] * ae
-        u[2] += w_row[0] * 0.5 * ae
-        coeffs = _feedback_coefficients(y, u, lag)
-        _check_tail(coeffs, t_b - t)
-        seg = TaylorSegment(t, t_b, coeffs, "feedback")
-        t_stop = stop_time(seg, t, t_b)
-        if t_stop is None:
-            append(seg)
-            y = seg.follower(t_b)
-            t = t_b
-            continue
-        append(TaylorSegment(t, t_stop, coeffs, "feedback"))
-        y = np.array([seg.follower(t_stop)[0], 0.0, 0.0])
-        stopped = TaylorSegment(t_stop, t_end, y[:, None].copy(), "stopped")
-        append(stopped)
-        t_restart = t_end if steps.braking(t_stop) else first_positive(t_stop)
-        segments[-1] = TaylorSegment(t_stop, t_restart, stopped.coeffs, "stopped")
-        t = t_restart
-    return segments
+    The cases share ``t_start``, θ, the switch time and the response mode and
+    are stepped together (:class:`_TaylorBatch`). Returns, per case, the
+    segments (history first) as :class:`TaylorSegment` and
+    :class:`BrakingSegment` objects, or None where a segment's series does not
+    reach round-off at :data:`DEGREE` (solve that case in the stacked form).
+    ``refine(f, lo, hi)`` locates a sign change; ``snap`` (s), ``scan_step``
+    (s) and ``reverse_tol`` (m/s) are those of :mod:`analysis.engine.chain`.
+    """
+    return _TaylorBatch(
+        steps,
+        t_end=t_end,
+        max_braking=max_braking,
+        snap=snap,
+        scan_step=scan_step,
+        refine=refine,
+        reverse_tol=reverse_tol,
+    ).run()

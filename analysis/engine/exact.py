@@ -37,7 +37,8 @@ from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.validation import ParameterError
 from analysis.engine.blas import single_blas_thread
 from analysis.engine.bounded import UNBOUNDED, require_demand_bounds, solve_bounded
-from analysis.engine.chain import ChainSolution, solve_chain
+from analysis.engine.chain import ChainSolution, solve_chain, solve_chains
+from analysis.engine.chain_taylor import TaylorBank
 from analysis.engine.kernel import KernelTable, build_kernel
 from analysis.engine.model import feedback_rows
 from analysis.engine.outcome import CutInOutcome
@@ -293,23 +294,30 @@ def _scan_times(t_from: float, t_to: float) -> np.ndarray:
 class _ChainEvaluator:
     """:class:`ChainSolution` objects behind the evaluation interface of a group (M = 1, G = their number).
 
-    All share the horizon; element ``g`` is ``solutions[g]``.
+    All share the horizon; element ``g`` is ``solutions[g]``. Solutions in
+    Taylor form are evaluated together (one :class:`TaylorBank`).
     """
 
     def __init__(self, *solutions: ChainSolution):
         self.solutions = solutions
         self.solution = solutions[0]
         self.superposition_end = self.solution.t_end
+        in_taylor_form = all(s.in_taylor_form for s in solutions)
+        self.bank = TaylorBank([s.segments for s in solutions]) if in_taylor_form else None
 
     def scan(self) -> tuple[np.ndarray, np.ndarray]:
         times = _scan_times(self.solution.t_start, self.solution.t_end)
         return times, self.follower_shared(times)
 
     def follower_shared(self, times: np.ndarray) -> np.ndarray:
+        if self.bank is not None:
+            return self.bank.follower_on(times)[None]
         return np.stack([s.follower_on(times) for s in self.solutions])[None]
 
     def follower_flat(self, times: np.ndarray, m: np.ndarray, g: np.ndarray) -> np.ndarray:
         times = np.asarray(times, dtype=float)
+        if self.bank is not None:
+            return self.bank.follower_at(times, g)
         out = np.empty((times.size, 3))
         for k in np.unique(g):
             sel = g == k
@@ -445,6 +453,29 @@ def _gap_measures(
     return tuple(a.reshape(shape) for a in (collision, ttc, g_min, t_min, reverses))
 
 
+def _event_case(params: ParameterCatalogue, group: CaseGroup, g: int) -> tuple:
+    """Case ``g`` of ``group`` for one parameter set: ``(params, v_f, leader, cutin)`` with absolute positions."""
+    v0 = group.follower_speed[g]
+    c = params
+    s_l = group.leader_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
+    leader = replace(group.leader[g], positions=group.leader[g].positions + s_l)
+    s_c = group.cutin_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
+    cutin = replace(group.cutin[g], positions=group.cutin[g].positions + s_c)
+    return params, v0, leader, cutin
+
+
+def _timing(group: CaseGroup) -> dict:
+    """The event solvers' timing and response keywords of ``group``."""
+    return {
+        "t_start": group.t_start,
+        "t_end": group.t_end,
+        "delay": group.delay,
+        "switch_time": group.switch_time,
+        "mode": group.mode,
+        "max_braking": group.max_braking,
+    }
+
+
 def _solve_event_case(
     params: ParameterCatalogue,
     base: Scenario,
@@ -457,23 +488,19 @@ def _solve_event_case(
     :func:`analysis.engine.chain.solve_chain`, or with ``bounds`` (``(low, high)``,
     m/s²) :func:`analysis.engine.bounded.solve_bounded` under those demand bounds.
     """
-    v0 = group.follower_speed[g]
-    c = params
-    s_l = group.leader_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
-    leader = replace(group.leader[g], positions=group.leader[g].positions + s_l)
-    s_c = group.cutin_spacing_deviation[g] + v0 * c.time_gap[0] + c.standstill[0]
-    cutin = replace(group.cutin[g], positions=group.cutin[g].positions + s_c)
-    timing = {
-        "t_start": group.t_start,
-        "t_end": group.t_end,
-        "delay": group.delay,
-        "switch_time": group.switch_time,
-        "mode": group.mode,
-        "max_braking": group.max_braking,
-    }
+    case = _event_case(params, group, g)
     if bounds is None:
-        return solve_chain(params, v0, leader, cutin, **timing)
-    return solve_bounded(params, v0, leader, cutin, **timing, demand_bounds=bounds)
+        return solve_chain(*case, **_timing(group))
+    return solve_bounded(*case, **_timing(group), demand_bounds=bounds)
+
+
+def _solve_event_cases(catalogue: ParameterCatalogue, cases: list[tuple[CaseGroup, int, int]]) -> list[ChainSolution]:
+    """Cases ``(group, m, g)`` (groups of one scenario: the same timing) by the event solver, together.
+
+    :func:`analysis.engine.chain.solve_chains` on parameter set ``m`` and case ``g`` of ``group`` each.
+    """
+    inputs = [_event_case(catalogue.subset(np.array([m])), group, g) for group, m, g in cases]
+    return solve_chains(inputs, **_timing(cases[0][0]))
 
 
 # --------------------------------------------------------------------------- public API
@@ -540,6 +567,7 @@ def evaluate_catalogue(
     min_gap = np.zeros((n_sets, n_cases))
     t_min_gap = np.zeros((n_sets, n_cases))
     used_events = np.zeros((n_sets, n_cases), dtype=bool)
+    event_cases, event_columns, event_spacing = [], [], []
     for idx, group in _group_cases(base, conditions):
         solution = solve_group(catalogue, kernel, group)
         bank = TrackBank.from_tracks(group.cutin)
@@ -549,16 +577,20 @@ def evaluate_catalogue(
             + catalogue.standstill[:, None]
         )
         c, t, m, tm, events = _gap_measures(solution, bank, spacing, group.length)
-        mi, gi = np.nonzero(events)
-        if mi.size:  # the event cases, measured together
-            chains = [
-                _solve_event_case(catalogue.subset(np.array([a])), base, group, b) for a, b in zip(mi, gi)
-            ]
-            sub_bank = TrackBank.from_tracks([group.cutin[b] for b in gi])
-            out = _gap_measures(_ChainEvaluator(*chains), sub_bank, spacing[mi, gi][None], group.length)
-            c[mi, gi], t[mi, gi], m[mi, gi], tm[mi, gi] = (o[0] for o in out[:4])
         collision[:, idx], ttc[:, idx], min_gap[:, idx], t_min_gap[:, idx] = c, t, m, tm
         used_events[:, idx] = events
+        for a, b in zip(*np.nonzero(events)):
+            event_cases.append((group, a, b))
+            event_columns.append(idx[b])
+            event_spacing.append(spacing[a, b])
+    if event_cases:  # the event cases of all groups, solved and measured together
+        chains = _solve_event_cases(catalogue, event_cases)
+        sub_bank = TrackBank.from_tracks([group.cutin[b] for group, _, b in event_cases])
+        length = event_cases[0][0].length
+        out = _gap_measures(_ChainEvaluator(*chains), sub_bank, np.array(event_spacing)[None], length)
+        rows, columns = np.array([a for _, a, _ in event_cases]), np.array(event_columns)
+        for array, values in zip((collision, ttc, min_gap, t_min_gap), out[:4]):
+            array[rows, columns] = values[0]
     return CatalogueOutcomes(collision, ttc, min_gap, t_min_gap, used_events)
 
 

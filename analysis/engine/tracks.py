@@ -10,6 +10,7 @@ its start time, position, speed and acceleration.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,8 +60,15 @@ class Track:
         """Position (m), speed (m/s) and acceleration (m/s²) at times ``t`` (see :meth:`piece`)."""
         t = np.asarray(t, dtype=float)
         i = self.piece(t, side, snap)
-        t0 = np.where(i == 0, self.t_ref, self.starts[i])
-        dt = t - t0
+        return self._on_piece(i, t - np.where(i == 0, self.t_ref, self.starts[i]))
+
+    def state_at(self, t: float, snap: float = 0.0) -> tuple[float, float, float]:
+        """:meth:`state` at one time ``t`` (s), the later piece at a breakpoint: the scalar fast path."""
+        i = bisect_right(self.starts, t + snap) - 1
+        return self._on_piece(i, t - (self.t_ref if i == 0 else self.starts[i]))
+
+    def _on_piece(self, i, dt) -> tuple:
+        """Position, speed and acceleration ``dt`` (s) after the reference of piece(s) ``i``."""
         a = self.accels[i]
         return (
             self.positions[i] + self.speeds[i] * dt + 0.5 * a * dt**2,
@@ -187,15 +195,25 @@ class TrackBank:
         a = self.accels[g, i]
         return self.positions[g, i] + self.speeds[g, i] * dt + 0.5 * a * dt**2, self.speeds[g, i] + a * dt, a
 
-    def state_of(self, t: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Position, speed and acceleration of tracks ``g`` at times ``t`` (both ``(K,)``)."""
+    def state_of(
+        self, t: np.ndarray, g: np.ndarray, snap: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, speed and acceleration of tracks ``g`` at times ``t`` (both ``(K,)``).
+
+        At a breakpoint the later piece; a time within ``snap`` (s) before one counts as on it.
+        """
         t = np.asarray(t, dtype=float)
         starts = self.starts[g]
-        i = np.maximum(np.sum(starts <= t[:, None], axis=-1) - 1, 0)
+        i = np.maximum(np.sum(starts <= (t + snap)[:, None], axis=-1) - 1, 0)
         t0 = np.where(i == 0, self.t_ref, starts[np.arange(t.size), i])
         dt = t - t0
         a = self.accels[g, i]
         return self.positions[g, i] + self.speeds[g, i] * dt + 0.5 * a * dt**2, self.speeds[g, i] + a * dt, a
+
+    def next_breakpoint_of(self, t: np.ndarray, g: np.ndarray, snap: float = 0.0) -> np.ndarray:
+        """The first breakpoint of track ``g[k]`` later than ``t[k] + snap`` (s; ``inf``: none), shape ``(K,)``."""
+        starts = self.starts[g]
+        return np.where(starts > (np.asarray(t, dtype=float) + snap)[:, None], starts, np.inf).min(axis=-1)
 
 
 def scenario_tracks(scenario) -> tuple[Track, Track]:
