@@ -23,7 +23,9 @@ segment as its Taylor polynomial instead (:mod:`analysis.engine.chain_taylor`: t
 same segments and events, the exact recursion of the coefficients, the
 dropped tail below round-off; 5-10x faster), and falls back to the stacked
 form for θ = 0, longer delays or a segment whose series does not reach
-round-off. The bounded-law solver :mod:`analysis.engine.bounded` steps with the same
+round-off. :func:`solve_chains` solves many cases that share the timing at
+once: in Taylor form they are stepped together, with array operations over
+the cases. The bounded-law solver :mod:`analysis.engine.bounded` steps with the same
 :class:`MethodOfSteps` (history, solved segments, switch, augmented system)
 and the same event scans, in the stacked form.
 """

@@ -22,30 +22,40 @@ is below round-off (:data:`TAIL_TOLERANCE` relative to the state, about
 representation give the same trajectory; this one costs a few polynomial
 operations per segment instead of matrix exponentials of size up to ~150.
 
-A segment costs a fixed handful of operations on vectors of ``DEGREE + 1``
-coefficients, none of which grows with the number of segments:
+Many cases are solved together (:class:`_TaylorBatch`; the standstill
+cases of a whole catalogue evaluation, or one case). Each keeps its own
+time, state and segments, in arrays padded over the cases; every pass
+solves the next segment of every case still running, with array operations
+over the cases and none that grows with the number of segments:
 
-* each solved segment keeps the series of its feedback term ``k_f·y`` (a
-  vector), so the delayed demand is that vector moved to the new origin: the
-  Taylor shift ``i!·d_i = Σ_k (i + k)!·s_{i+k}·c^k/k!``, one convolution;
-* the recursion is linear in the start state and the demand's coefficients:
-  its matrix (:func:`_feedback_map`, the closed form of
-  :func:`_feedback_coefficients` applied to unit vectors) is formed once per
-  solve, and a segment's coefficients are one matrix-vector product;
-* the powers of the segment's length serve the tail check, the end state and
+* each solved segment keeps the series of its feedback term ``k_f·y`` (in
+  ``t - t_a``), so the delayed demand is that series moved to the new
+  origin ``c = t - θ - t_a``: the Taylor shift
+  ``i!·d_i = Σ_k (i + k)!·s_{i+k}·c^k/k!``, one Hankel product (none where
+  ``c = 0``, the common case: segment ends propagate by θ);
+* the scripted vehicle's quadratic piece at ``t - θ`` and its next
+  breakpoint are read from padded tracks
+  (:class:`~analysis.engine.tracks.TrackBank`);
+* the recursion in closed form (:func:`_feedback_coefficients`), then the
+  powers of each segment's length serve the tail check, the end state and
   a bound ``|v(h) - v_0| <= Σ_j |v_j| L^j`` that rules a stop out without
-  sampling the speed (a segment is scanned only when that bound allows a
-  stop; the scan and its root are those of the stacked solver).
+  sampling the speed.
+
+Only events are handled one case at a time, with the scans and roots of
+the stacked solver: a segment whose bound allows a stop is sampled every
+``scan_step`` (all such segments of a pass at once) and the first
+reversing sample's interval refined; a stopped follower waits for a
+positive demand (scanned, then refined); a max-braking segment.
 
 A stopped follower's demand is read from the stopped state once the delay
 line reaches the stop (``y(t - θ) = [p_s, 0, 0]`` for ``t - θ`` after the
 stop), as in the solve_ivp reference.
 
-The solved segments of one or several solutions are evaluated together by
-:class:`TaylorBank` (coefficients stacked, one gather and one contraction
-per call).
+The solutions are evaluated together by :class:`TaylorBank`
+(coefficients stacked: one gather and one contraction per call).
 
-Used by :func:`analysis.engine.chain.solve_chain` for ``0 < θ <=`` :data:`MAX_DELAY_S`.
+Used by :func:`analysis.engine.chain.solve_chains` (and so
+:func:`~analysis.engine.chain.solve_chain`) for ``0 < θ <=`` :data:`MAX_DELAY_S`.
 """
 
 from __future__ import annotations
@@ -84,6 +94,14 @@ def _powers(h, width: int = DEGREE + 1) -> np.ndarray:
     out[..., 0] = 1.0
     out[..., 1:] = h[..., None]
     return out.cumprod(axis=-1, out=out)
+
+
+def _horner(series: list[float], h: float) -> float:
+    """``Σ_j s_j h^j`` at one ``h`` (Horner's scheme on floats: the fast path of root finding)."""
+    value = 0.0
+    for coefficient in reversed(series):
+        value = value * h + coefficient
+    return value
 
 
 class TaylorSegment:
@@ -350,7 +368,11 @@ class _TaylorBatch:
         self.steps = steps
         self.t_start, self.theta = first.t_start, first.theta
         self.switch_time, self.mode = first.switch_time, first.mode
-        if any((s.t_start, s.theta, s.switch_time, s.mode) != (self.t_start, self.theta, self.switch_time, self.mode) for s in steps):
+        if any(
+            (s.t_start, s.theta, s.switch_time, s.mode)
+            != (self.t_start, self.theta, self.switch_time, self.mode)
+            for s in steps
+        ):
             raise ValueError("cases solved together must share t_start, delay, switch_time and mode")
         self.t_end, self.max_braking, self.snap = t_end, max_braking, snap
         self.scan_step, self.refine, self.reverse_tol = scan_step, refine, reverse_tol
@@ -395,7 +417,9 @@ class _TaylorBatch:
                 self._brake(int(k))
             if not braking.all():
                 self._step(live[~braking])
-        return [None if self.unfit[k] else self.store.segments(k, self.closed_form) for k in range(self.t.size)]
+        return [
+            None if self.unfit[k] else self.store.segments(k, self.closed_form) for k in range(self.t.size)
+        ]
 
     def _step(self, rows: np.ndarray) -> None:
         """The next feedback segment of each of ``rows``: appended, or cut at a stop."""
@@ -430,7 +454,9 @@ class _TaylorBatch:
         moving = fits & np.isnan(t_stop)
         if moving.any():
             rows_m, coeffs_m = rows[moving], coeffs[moving]
-            self.store.append(rows_m, t[moving], t_b[moving], coeffs_m, self._series(rows_m, coeffs_m), _FEEDBACK)
+            self.store.append(
+                rows_m, t[moving], t_b[moving], coeffs_m, self._series(rows_m, coeffs_m), _FEEDBACK
+            )
             self.t[rows_m] = t_b[moving]
             self.y[rows_m] = np.einsum("kij,kj->ki", coeffs_m, powers[moving])
         for j in np.flatnonzero(~np.isnan(t_stop)):
@@ -454,8 +480,12 @@ class _TaylorBatch:
         t_lo, t_hi, found = _first_reversing(t_a, t_b, speed_on, self.scan_step, self.reverse_tol)
         out = np.full(t_a.size, np.nan)
         for j in np.flatnonzero(found):
-            series, origin = speed[j], t_a[j]
-            out[j] = self._root(lambda s: float(series @ _powers(s - origin)), t_lo[j], t_hi[j])
+            series, origin = speed[j].tolist(), t_a[j]
+
+            def speed_at(t: float, series=series, origin=origin) -> float:
+                return _horner(series, t - origin)
+
+            out[j] = self._root(speed_at, t_lo[j], t_hi[j])
         return out
 
     def _root(self, speed, t_lo: float, t_hi: float) -> float:
@@ -520,7 +550,7 @@ class _TaylorBatch:
             return self.max_braking
         r = t - self.theta
         held = int(self.store.holding(k, r, self.t_start, self.snap))
-        feedback = float(self.store.series[k, held] @ _powers(r - self.store.t_a[k, held]))
+        feedback = _horner(self.store.series[k, held].tolist(), r - self.store.t_a[k, held])
         p, v, _ = (self.steps[k].cutin if self.switched(t) else self.steps[k].leader).state_at(r)
         return self._law(k, feedback, p, v)
 

@@ -12,7 +12,8 @@ The solution is exact on every linear piece: the vectorized superposition of
 :mod:`analysis.engine.superposition` for the common case, and the event-handling
 method of steps of :mod:`analysis.engine.chain` where the follower comes to a
 standstill under the linear response (or before the switch under
-``max-braking``). No fixed-step time stepping is involved; the minimum gap and
+``max-braking``); those cases, of all groups of a call, are solved together
+(:func:`analysis.engine.chain.solve_chains`) and measured together. No fixed-step time stepping is involved; the minimum gap and
 the TTC are located by root finding to :data:`analysis.engine.roots.ROOT_XTOL`.
 
 Demand bounds (``demand_bounds=(low, high)``, e.g. ISO 15622's
@@ -494,7 +495,9 @@ def _solve_event_case(
     return solve_bounded(*case, **_timing(group), demand_bounds=bounds)
 
 
-def _solve_event_cases(catalogue: ParameterCatalogue, cases: list[tuple[CaseGroup, int, int]]) -> list[ChainSolution]:
+def _solve_event_cases(
+    catalogue: ParameterCatalogue, cases: list[tuple[CaseGroup, int, int]]
+) -> list[ChainSolution]:
     """Cases ``(group, m, g)`` (groups of one scenario: the same timing) by the event solver, together.
 
     :func:`analysis.engine.chain.solve_chains` on parameter set ``m`` and case ``g`` of ``group`` each.
@@ -851,9 +854,10 @@ def follower_trajectories(
         for idx, group in _group_cases(base, conditions):
             solution = solve_group(chunk, kernel, group)
             block = solution.follower_shared(times)
-            for mi, gi in zip(*np.nonzero(outcomes.used_events[:, idx])):
-                chain = _solve_event_case(chunk.subset(np.array([mi])), base, group, gi)
-                block[mi, gi] = chain.follower_on(times)
+            cases = [(group, mi, gi) for mi, gi in zip(*np.nonzero(outcomes.used_events[:, idx]))]
+            if cases:
+                for (_, mi, gi), chain in zip(cases, _solve_event_cases(chunk, cases)):
+                    block[mi, gi] = chain.follower_on(times)
             out[rows, idx] = block
     return out
 
