@@ -192,15 +192,15 @@ class MethodOfSteps:
         return self.history
 
     def switched(self, t: float) -> bool:
-        """Whether the controller acts on the cut-in vehicle at ``t``."""
+        """Whether the controller acts on the cut-in vehicle at ``t`` (also elementwise)."""
         # Segment starts are sums of θ-steps and carry round-off: a start a hair
         # before the switch is at the switch (else a whole segment of length θ
         # would still act on the original leader).
         return t >= self.switch_time - SNAP
 
     def braking(self, t: float) -> bool:
-        """Whether the follower demands its braking bound at ``t`` (``max-braking``, switched)."""
-        return self.mode == "max-braking" and self.switched(t)
+        """Whether the follower demands its braking bound at ``t`` (``max-braking``, switched; also elementwise)."""
+        return (self.mode == "max-braking") & self.switched(t)
 
     def track_for(self, t: float) -> Track:
         """The scripted vehicle the controller acts on at ``t``."""
@@ -307,9 +307,14 @@ def solve_chain(
     max_braking : float
         u_b (m/s²).
     """
-    timing = {"t_start": t_start, "t_end": t_end, "delay": delay, "switch_time": switch_time}
     (solution,) = solve_chains(
-        [(catalogue, follower_speed, leader, cutin)], **timing, mode=mode, max_braking=max_braking
+        [(catalogue, follower_speed, leader, cutin)],
+        t_start=t_start,
+        t_end=t_end,
+        delay=delay,
+        switch_time=switch_time,
+        mode=mode,
+        max_braking=max_braking,
     )
     return solution
 

@@ -374,6 +374,7 @@ class _TaylorBatch:
             for s in steps
         ):
             raise ValueError("cases solved together must share t_start, delay, switch_time and mode")
+        self.switched, self.braking = first.switched, first.braking  # elementwise over times
         self.t_end, self.max_braking, self.snap = t_end, max_braking, snap
         self.scan_step, self.refine, self.reverse_tol = scan_step, refine, reverse_tol
         self.lag = np.array([1.0 / s.b[2] for s in steps])
@@ -393,14 +394,6 @@ class _TaylorBatch:
         history[:, 0, 1] = history[:, 1, 0] = v0  # p = v0 (t - t_start), v = v0
         rows = np.arange(n_cases)
         self.store.append(rows, self.t_start, self.t_start, history, self._series(rows, history), _HISTORY)
-
-    def switched(self, t):
-        """Whether the controller acts on the cut-in vehicle at ``t`` (s; within ``snap`` of the switch)."""
-        return t >= self.switch_time - self.snap
-
-    def braking(self, t):
-        """Whether the follower demands its braking bound at ``t`` (``max-braking``, switched)."""
-        return (self.mode == "max-braking") & self.switched(t)
 
     def _series(self, rows: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
         """``k_f·y`` of ``rows`` on segments with coefficients ``coeffs`` ``(K, 3, DEGREE + 1)``."""

@@ -502,7 +502,8 @@ def _solve_event_cases(
 
     :func:`analysis.engine.chain.solve_chains` on parameter set ``m`` and case ``g`` of ``group`` each.
     """
-    inputs = [_event_case(catalogue.subset(np.array([m])), group, g) for group, m, g in cases]
+    sets = {m: catalogue.subset(np.array([m])) for m in sorted({m for _, m, _ in cases})}
+    inputs = [_event_case(sets[m], group, g) for group, m, g in cases]
     return solve_chains(inputs, **_timing(cases[0][0]))
 
 
