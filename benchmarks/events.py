@@ -96,7 +96,7 @@ def main() -> None:
         evaluate_catalogue(scenario, catalogue, conditions)
     profiled = time.perf_counter() - t
     stats = pstats.Stats(profiler).stats
-    solver = sum(v[3] for k, v in stats.items() if k[2] == "_solve_event_case")
+    solver = sum(v[3] for k, v in stats.items() if k[2] == "_solve_event_cases")
     total = times["extraction"] + times["replay (a)"] + list(times.values())[-1]
     print(f"{len(events)} events ({copies} copies of {n_base}) from {len(states):,} state rows")
     for name, value in times.items():

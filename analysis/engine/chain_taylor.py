@@ -88,12 +88,22 @@ _SIGN = (-1.0) ** _J
 
 
 def _powers(h, width: int = DEGREE + 1) -> np.ndarray:
-    """``[1, h, h², ...]`` (``width`` terms, successive products) of each ``h``: shape ``h.shape + (width,)``."""
+    """``[1, h, h², ...]`` (``width`` terms) of each ``h``: shape ``h.shape + (width,)``.
+
+    By doubling: the terms ``k .. 2k - 1`` are the first ``k`` times ``h^k``, so
+    ``log2(width)`` products of whole blocks (contiguous along the values, the
+    powers axis moved last at the end).
+    """
     h = np.asarray(h, dtype=float)
-    out = np.empty(h.shape + (width,))
-    out[..., 0] = 1.0
-    out[..., 1:] = h[..., None]
-    return out.cumprod(axis=-1, out=out)
+    out = np.empty((width,) + h.shape)
+    out[0] = 1.0
+    done, step = 1, h  # step = h^done
+    while done < width:
+        block = min(done, width - done)
+        np.multiply(out[:block], step, out=out[done : done + block])
+        done += block
+        step = step * step
+    return out.transpose(tuple(range(1, out.ndim)) + (0,))
 
 
 def _horner(series: list[float], h: float) -> float:
@@ -160,6 +170,17 @@ class BrakingSegment:
         return float(self.follower(t)[1])
 
 
+#: The (zero) coefficient rows a :class:`TaylorBank` keeps for a closed-form segment.
+_NO_COEFFICIENTS = np.zeros((3, DEGREE + 1))
+
+
+def _padded(coeffs: np.ndarray) -> np.ndarray:
+    """``coeffs`` ``(3, n)`` zero-padded to ``(3, DEGREE + 1)``."""
+    if coeffs.shape[1] == DEGREE + 1:
+        return coeffs
+    return np.pad(coeffs, ((0, 0), (0, DEGREE + 1 - coeffs.shape[1])))
+
+
 class TaylorBank:
     """Solutions of :func:`solve_taylor` (segment lists, history first) evaluated together.
 
@@ -179,11 +200,8 @@ class TaylorBank:
         self.first = np.concatenate([[0], np.cumsum(counts)[:-1]])  # each solution's history row
         flat = [seg for segments in solutions for seg in segments]
         self.t_a = np.array([seg.t_a for seg in flat])
-        self.coeffs = np.zeros((len(flat), 3, DEGREE + 1))
         self.closed_form = {k: seg for k, seg in enumerate(flat) if isinstance(seg, BrakingSegment)}
-        for k, seg in enumerate(flat):
-            if k not in self.closed_form:
-                self.coeffs[k, :, : seg.coeffs.shape[1]] = seg.coeffs
+        self.coeffs = np.stack([_padded(getattr(seg, "coeffs", _NO_COEFFICIENTS)) for seg in flat])
         self.is_closed_form = np.zeros(len(flat), dtype=bool)
         self.is_closed_form[list(self.closed_form)] = True
         self.starts = np.full((len(solutions), max(counts.max() - 1, 1)), np.inf)  # t_a after the history
@@ -344,11 +362,13 @@ class _SegmentStore:
 
     def segments(self, k: int, closed_form: dict) -> list:
         """Solution ``k`` as :class:`TaylorSegment` and (``closed_form[(k, j)]``) :class:`BrakingSegment` objects."""
+        n = self.n[k]
+        rows = zip(
+            self.t_a[k, :n].tolist(), self.t_b[k, :n].tolist(), self.coeffs[k, :n], self.kind[k, :n].tolist()
+        )
         return [
-            closed_form[(k, j)]
-            if self.kind[k, j] == _BRAKING
-            else TaylorSegment(self.t_a[k, j], self.t_b[k, j], self.coeffs[k, j], _KINDS[self.kind[k, j]])
-            for j in range(self.n[k])
+            closed_form[(k, j)] if kind == _BRAKING else TaylorSegment(t_a, t_b, coeffs, _KINDS[kind])
+            for j, (t_a, t_b, coeffs, kind) in enumerate(rows)
         ]
 
 
