@@ -358,7 +358,7 @@ def solve_chains(
             max_braking=max_braking,
             snap=SNAP,
             scan_step=EVENT_SCAN_STEP,
-            refine=_refine,
+            xtol=EVENT_XTOL,
             reverse_tol=REVERSE_TOLERANCE,
         )
     return [

@@ -64,6 +64,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from analysis.engine.roots import bracketed_newton
 from analysis.engine.tracks import TrackBank
 
 __all__ = [
@@ -104,14 +105,6 @@ def _powers(h, width: int = DEGREE + 1) -> np.ndarray:
         done += block
         step = step * step
     return out.transpose(tuple(range(1, out.ndim)) + (0,))
-
-
-def _horner(series: list[float], h: float) -> float:
-    """``Σ_j s_j h^j`` at one ``h`` (Horner's scheme on floats: the fast path of root finding)."""
-    value = 0.0
-    for coefficient in reversed(series):
-        value = value * h + coefficient
-    return value
 
 
 class TaylorSegment:
@@ -383,7 +376,7 @@ class _TaylorBatch:
     :func:`solve_taylor` for the parameters.
     """
 
-    def __init__(self, steps: Sequence, *, t_end, max_braking, snap, scan_step, refine, reverse_tol):
+    def __init__(self, steps: Sequence, *, t_end, max_braking, snap, scan_step, xtol, reverse_tol):
         first = steps[0]
         self.steps = steps
         self.t_start, self.theta = first.t_start, first.theta
@@ -396,7 +389,7 @@ class _TaylorBatch:
             raise ValueError("cases solved together must share t_start, delay, switch_time and mode")
         self.switched, self.braking = first.switched, first.braking  # elementwise over times
         self.t_end, self.max_braking, self.snap = t_end, max_braking, snap
-        self.scan_step, self.refine, self.reverse_tol = scan_step, refine, reverse_tol
+        self.scan_step, self.xtol, self.reverse_tol = scan_step, xtol, reverse_tol
         self.lag = np.array([1.0 / s.b[2] for s in steps])
         self.scale = _lag_scale(self.lag)
         self.k_f = np.array([s.k_f for s in steps])
@@ -440,7 +433,8 @@ class _TaylorBatch:
         r = t - self.theta
         held = self.store.holding(rows, r, self.t_start, self.snap)
         switched = self.switched(t)
-        p, v, a, exo_break = self._scripted(rows, r, switched)
+        p, v, a = self._scripted(rows, r, switched, self.snap)
+        exo_break = self._next_breakpoints(rows, r, switched)
         delayed_end = self.store.t_b[rows, held]
         ends = np.column_stack(
             [
@@ -463,7 +457,7 @@ class _TaylorBatch:
         t_stop = np.full(rows.size, np.nan)
         may = np.flatnonzero(fits & _may_stop(coeffs[:, 1], powers, self.reverse_tol))
         if may.size:
-            t_stop[may] = self._stop_times(t[may], t_b[may], coeffs[may, 1])
+            t_stop[may] = self._stop_times(t[may], t_b[may], coeffs[may])
         moving = fits & np.isnan(t_stop)
         if moving.any():
             rows_m, coeffs_m = rows[moving], coeffs[moving]
@@ -472,55 +466,88 @@ class _TaylorBatch:
             )
             self.t[rows_m] = t_b[moving]
             self.y[rows_m] = np.einsum("kij,kj->ki", coeffs_m, powers[moving])
-        for j in np.flatnonzero(~np.isnan(t_stop)):
-            self._stop_in_segment(int(rows[j]), t[j], t_stop[j], coeffs[j])
+        stops = np.flatnonzero(~np.isnan(t_stop))
+        if stops.size:
+            self._stop_in_segments(rows[stops], t[stops], t_stop[stops], coeffs[stops])
 
-    def _scripted(self, rows: np.ndarray, r: np.ndarray, switched: np.ndarray):
-        """The acted-on vehicle's position (m), speed (m/s), acceleration (m/s²) at ``r`` and its next breakpoint (s)."""
-        out = np.empty((4, rows.size))
-        for bank, sel in ((self.leaders, ~switched), (self.cutins, switched)):
+    def _acted_on(self, switched: np.ndarray):
+        """``(bank, selection)`` of the vehicles acted on: the leaders before the switch, the cut-in vehicles after."""
+        return ((self.leaders, ~switched), (self.cutins, switched))
+
+    def _scripted(self, rows: np.ndarray, r: np.ndarray, switched: np.ndarray, snap: float) -> np.ndarray:
+        """Position (m), speed (m/s) and acceleration (m/s²) of the acted-on vehicles at ``r``, ``(3, K)``.
+
+        A time within ``snap`` (s) before a breakpoint counts as on it.
+        """
+        out = np.empty((3, rows.size))
+        for bank, sel in self._acted_on(switched):
             if sel.any():
-                out[:3, sel] = bank.state_of(r[sel], rows[sel], snap=self.snap)
-                out[3, sel] = bank.next_breakpoint_of(r[sel], rows[sel], snap=self.snap)
+                out[:, sel] = bank.state_of(r[sel], rows[sel], snap=snap)
         return out
 
-    def _stop_times(self, t_a: np.ndarray, t_b: np.ndarray, speed: np.ndarray) -> np.ndarray:
-        """When the speed series ``speed`` ``(K, DEGREE + 1)`` on ``[t_a, t_b]`` falls to 0 (NaN: it does not)."""
+    def _next_breakpoints(self, rows: np.ndarray, r: np.ndarray, switched: np.ndarray) -> np.ndarray:
+        """The acted-on vehicles' first breakpoints after ``r`` (s; ``inf``: none)."""
+        out = np.empty(rows.size)
+        for bank, sel in self._acted_on(switched):
+            if sel.any():
+                out[sel] = bank.next_breakpoint_of(r[sel], rows[sel], snap=self.snap)
+        return out
+
+    def _stop_times(self, t_a: np.ndarray, t_b: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
+        """When the follower with ``coeffs`` ``(K, 3, DEGREE + 1)`` on ``[t_a, t_b]`` stops (NaN: it does not)."""
 
         def speed_on(times: np.ndarray) -> np.ndarray:
-            return np.einsum("kj,knj->kn", speed, _powers(times - t_a[:, None]))
+            return np.einsum("kj,knj->kn", coeffs[:, 1], _powers(times - t_a[:, None]))
+
+        def speed_and_accel(times: np.ndarray, idx: np.ndarray) -> np.ndarray:
+            return np.einsum("kij,kj->ik", coeffs[idx, 1:], _powers(times - t_a[idx]))
 
         t_lo, t_hi, found = _first_reversing(t_a, t_b, speed_on, self.scan_step, self.reverse_tol)
         out = np.full(t_a.size, np.nan)
-        for j in np.flatnonzero(found):
-            series, origin = speed[j].tolist(), t_a[j]
-
-            def speed_at(t: float, series=series, origin=origin) -> float:
-                return _horner(series, t - origin)
-
-            out[j] = self._root(speed_at, t_lo[j], t_hi[j])
+        rows = np.flatnonzero(found)
+        if rows.size:
+            out[rows] = self._stop_roots(lambda x, idx: speed_and_accel(x, rows[idx]), t_lo[rows], t_hi[rows])
         return out
 
-    def _root(self, speed, t_lo: float, t_hi: float) -> float:
-        """The stop in ``[t_lo, t_hi]``: ``t_lo`` if the speed is not positive there, else the root of ``speed``."""
-        return float(t_lo) if speed(t_lo) <= 0.0 else self.refine(speed, float(t_lo), float(t_hi))
+    def _stop_roots(self, speed_and_accel, t_lo: np.ndarray, t_hi: np.ndarray) -> np.ndarray:
+        """The stop in each ``[t_lo, t_hi]``: ``t_lo`` where the speed is not positive there, else its root.
 
-    def _stop_in_segment(self, k: int, t_a: float, t_stop: float, coeffs: np.ndarray) -> None:
-        """Case ``k``'s feedback segment from ``t_a`` with ``coeffs``, cut at its stop, then the stop."""
-        rows = np.array([k])
-        self.store.append(rows, t_a, t_stop, coeffs[None], self._series(rows, coeffs[None]), _FEEDBACK)
-        self._stop(k, t_stop, float(coeffs[0] @ _powers(t_stop - t_a)))
+        ``speed_and_accel(times, idx)`` gives the speeds (m/s) and accelerations
+        (m/s²) of the intervals ``idx`` at ``times``, shape ``(2, len(idx))``.
+        """
+        speed_lo = speed_and_accel(t_lo, np.arange(t_lo.size))[0]
+        out = t_lo.copy()
+        moving = np.flatnonzero(speed_lo > 0.0)
+        if moving.size:
+            out[moving] = bracketed_newton(
+                lambda x, idx: speed_and_accel(x, moving[idx]),
+                t_lo[moving],
+                t_hi[moving],
+                xtol=self.xtol,
+                f_lo=speed_lo[moving],
+            )
+        return out
 
-    def _stop(self, k: int, t_stop: float, position: float) -> None:
-        """Case ``k`` stops at ``t_stop`` at ``position`` (m) and waits for a positive demand (or the end)."""
-        rows = np.array([k])
-        stopped = np.zeros((1, 3, DEGREE + 1))
-        stopped[0, 0, 0] = position
-        # the demand reads the stopped state from the delay line while it waits
+    def _stop_in_segments(
+        self, rows: np.ndarray, t_a: np.ndarray, t_stop: np.ndarray, coeffs: np.ndarray
+    ) -> None:
+        """The feedback segments from ``t_a`` with ``coeffs`` of ``rows``, cut at their stops; then the stops."""
+        self.store.append(rows, t_a, t_stop, coeffs, self._series(rows, coeffs), _FEEDBACK)
+        self._stop(rows, t_stop, np.einsum("kj,kj->k", coeffs[:, 0], _powers(t_stop - t_a)))
+
+    def _stop(self, rows: np.ndarray, t_stop: np.ndarray, position: np.ndarray) -> None:
+        """``rows`` stop at ``t_stop`` at ``position`` (m) and wait for a positive demand (or the end)."""
+        stopped = np.zeros((rows.size, 3, DEGREE + 1))
+        stopped[:, 0, 0] = position
+        # the demand reads the stopped state from the delay line while they wait
         self.store.append(rows, t_stop, self.t_end, stopped, self._series(rows, stopped), _STOPPED)
-        t_restart = self.t_end if self.braking(t_stop) else self._first_positive(k, t_stop)
-        self.store.t_b[k, self.store.n[k] - 1] = t_restart
-        self.t[k], self.y[k] = t_restart, (position, 0.0, 0.0)
+        t_restart = np.full(rows.size, float(self.t_end))
+        waits = np.flatnonzero(~self.braking(t_stop))
+        if waits.size:
+            t_restart[waits] = self._first_positive(rows[waits], t_stop[waits])
+        self.store.t_b[rows, self.store.n[rows] - 1] = t_restart
+        self.t[rows] = t_restart
+        self.y[rows] = np.column_stack([position, np.zeros(rows.size), np.zeros(rows.size)])
 
     def _brake(self, k: int) -> None:
         """Case ``k`` from the switch on under ``max-braking``: closed form to the end, or to its stop."""
@@ -533,64 +560,83 @@ class _TaylorBatch:
             self._append_braking(k, seg)
             self.t[k] = self.t_end
             return
-        t_stop = self._root(seg.speed, t_lo[0], t_hi[0])
+        (t_stop,) = self._stop_roots(lambda x, idx: seg.follower_at(x)[:, 1:].T, t_lo, t_hi)
         self._append_braking(k, BrakingSegment(t, t_stop, y, self.max_braking, self.lag[k]))
-        self._stop(k, t_stop, float(seg.follower(t_stop)[0]))
+        self._stop(np.array([k]), np.array([t_stop]), seg.follower_at(np.array([t_stop]))[:, 0])
 
     def _append_braking(self, k: int, seg: BrakingSegment) -> None:
         self.closed_form[(k, int(self.store.n[k]))] = seg
         nothing = np.zeros((1, 3, DEGREE + 1))
         self.store.append(np.array([k]), seg.t_a, seg.t_b, nothing, np.nan, _BRAKING)
 
-    def _demand_on(self, k: int, times: np.ndarray) -> np.ndarray:
-        """Case ``k``'s demand (m/s²) at ``times`` from its solution so far."""
+    def _demand(self, rows: np.ndarray, times: np.ndarray, rate: bool = True) -> np.ndarray:
+        """The demand (m/s²) of case ``rows[i]`` at ``times[i]`` from its solution so far, and its rate (m/s³).
+
+        Shape ``(2, len(rows))`` (``(1, len(rows))`` without ``rate``). The linear
+        law ``k_f·y(t - θ) + w·[p, v, 0, 1](t - θ)`` (the delayed state read from
+        the solved segments), or ``u_b`` when braking.
+        """
         r = times - self.theta
-        held = self.store.holding(k, r, self.t_start, self.snap)
-        feedback = np.einsum("nj,nj->n", self.store.series[k, held], _powers(r - self.store.t_a[k, held]))
-        switched = self.switched(times)
-        out = np.empty(times.size)
-        for flag, track in ((False, self.steps[k].leader), (True, self.steps[k].cutin)):
-            sel = switched == flag
-            if sel.any():
-                p, v, _ = track.state(r[sel], side=1)
-                out[sel] = self._law(k, feedback[sel], p, v)
-        out[self.braking(times)] = self.max_braking
+        held = self.store.holding(rows, r, self.t_start, self.snap)
+        out = np.zeros((1 + rate, rows.size))  # first k_f·y(t - θ) and its rate
+        out[0] = self.store.series[rows, held, 0]
+        moving = np.flatnonzero(self.store.kind[rows, held] != _STOPPED)  # a stopped one's is constant
+        series = self.store.series[rows[moving], held[moving]]
+        powers = _powers(r[moving] - self.store.t_a[rows[moving], held[moving]])
+        out[0, moving] = np.einsum("kj,kj->k", series, powers)
+        p, v, a = self._scripted(rows, r, self.switched(times), 0.0)
+        w = self.w_row[rows]
+        out[0] += w[:, 0] * p + w[:, 1] * v + w[:, 3]
+        if rate:
+            out[1, moving] = np.einsum("kj,kj->k", series[:, 1:] * _J[1:], powers[:, :-1])
+            out[1] += w[:, 0] * v + w[:, 1] * a
+        braking = self.braking(times)
+        out[0, braking] = self.max_braking
+        out[1:, braking] = 0.0
         return out
 
-    def _demand_at(self, k: int, t: float) -> float:
-        """:meth:`_demand_on` at one time ``t`` (s)."""
-        if self.braking(t):
-            return self.max_braking
-        r = t - self.theta
-        held = int(self.store.holding(k, r, self.t_start, self.snap))
-        feedback = _horner(self.store.series[k, held].tolist(), r - self.store.t_a[k, held])
-        p, v, _ = (self.steps[k].cutin if self.switched(t) else self.steps[k].leader).state_at(r)
-        return self._law(k, feedback, p, v)
+    def _first_positive(self, rows: np.ndarray, t_a: np.ndarray) -> np.ndarray:
+        """First time after each ``t_a`` at which case ``rows``' demand is positive (else ``t_end``).
 
-    def _law(self, k: int, feedback, p, v):
-        """The linear law ``k_f·y + w·[p, v, 0, 1]`` of case ``k`` from its feedback term."""
-        w = self.w_row[k]
-        return feedback + w[0] * p + w[1] * v + w[3]
-
-    def _first_positive(self, k: int, t_a: float) -> float:
-        """First time after ``t_a`` at which case ``k``'s demand is positive (else ``t_end``): scanned, then refined."""
-        n = max(1, int(np.ceil((self.t_end - t_a) / self.scan_step)))
-        times = np.linspace(t_a, self.t_end, n + 1)
-        positive = np.flatnonzero(self._demand_on(k, times[1:]) > 0.0)
-        if positive.size == 0:
-            return self.t_end
-        j = int(positive[0]) + 1
-
-        def demand(t: float) -> float:
-            return self._demand_at(k, t)
-
-        if demand(float(times[j - 1])) > 0.0:
-            return float(times[j - 1])
-        return self.refine(demand, float(times[j - 1]), float(times[j]))
+        Each wait is sampled ``n + 1`` times to the end, at most ``scan_step``
+        apart (all waits' samples in one flat array), and the first positive
+        sample's interval refined by bracketed Newton iterations.
+        """
+        n = np.maximum(1, np.ceil((self.t_end - t_a) / self.scan_step).astype(int))
+        wait = np.repeat(np.arange(rows.size), n + 1)
+        first = np.cumsum(n + 1) - (n + 1)  # each wait's first sample
+        k = np.arange(wait.size) - first[wait]
+        times = t_a[wait] + k * ((self.t_end - t_a) / n)[wait]
+        times[first + n] = self.t_end
+        demand = self._demand(rows[wait], times, rate=False)[0]
+        positive = np.flatnonzero((demand > 0.0) & (k > 0))
+        waits, j = np.unique(wait[positive], return_index=True)  # the first positive sample of each wait
+        j = positive[j]
+        out = np.full(rows.size, float(self.t_end))
+        at_start = (j == first[waits] + 1) & (demand[j - 1] > 0.0)
+        out[waits[at_start]] = t_a[waits[at_start]]
+        refine, j = waits[~at_start], j[~at_start]
+        if refine.size:
+            out[refine] = bracketed_newton(
+                lambda x, idx: self._demand(rows[refine[idx]], x),
+                times[j - 1],
+                times[j],
+                xtol=self.xtol,
+                f_lo=demand[j - 1],
+                f_hi=demand[j],
+            )
+        return out
 
 
 def solve_taylor(
-    steps: Sequence, *, t_end: float, max_braking: float, snap: float, scan_step: float, refine, reverse_tol
+    steps: Sequence,
+    *,
+    t_end: float,
+    max_braking: float,
+    snap: float,
+    scan_step: float,
+    xtol: float,
+    reverse_tol,
 ) -> list:
     """Run the method of steps of several cases (each a :class:`analysis.engine.chain.MethodOfSteps`) to ``t_end``.
 
@@ -599,8 +645,8 @@ def solve_taylor(
     segments (history first) as :class:`TaylorSegment` and
     :class:`BrakingSegment` objects, or None where a segment's series does not
     reach round-off at :data:`DEGREE` (solve that case in the stacked form).
-    ``refine(f, lo, hi)`` locates a sign change; ``snap`` (s), ``scan_step``
-    (s) and ``reverse_tol`` (m/s) are those of :mod:`analysis.engine.chain`.
+    ``snap`` (s), ``scan_step`` (s), ``xtol`` (s, events' roots) and
+    ``reverse_tol`` (m/s) are those of :mod:`analysis.engine.chain`.
     """
     return _TaylorBatch(
         steps,
@@ -608,6 +654,6 @@ def solve_taylor(
         max_braking=max_braking,
         snap=snap,
         scan_step=scan_step,
-        refine=refine,
+        xtol=xtol,
         reverse_tol=reverse_tol,
     ).run()

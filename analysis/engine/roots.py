@@ -74,8 +74,10 @@ def bracketed_newton(
         newton = xa - f / np.where(df != 0, df, np.inf)
         inside = (newton > lo_a) & (newton < hi_a) & np.isfinite(newton)
         x_new = np.where(inside, newton, 0.5 * (lo_a + hi_a))
-        converged = (f == 0) | (hi_a - lo_a <= xtol) | (inside & (np.abs(newton - xa) <= 0.5 * xtol))
-        x[active] = np.where(f == 0, xa, x_new)
+        settled = (df != 0) & (newton == xa)  # a Newton step below the float spacing: xa is the root
+        done = (f == 0) | settled
+        converged = done | (hi_a - lo_a <= xtol) | (inside & (np.abs(newton - xa) <= 0.5 * xtol))
+        x[active] = np.where(done, xa, x_new)
         keep = ~converged
         active, sign_lo, lo_a, hi_a = active[keep], sign_lo[keep], lo_a[keep], hi_a[keep]
     return x
