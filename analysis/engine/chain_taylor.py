@@ -41,11 +41,15 @@ over the cases and none that grows with the number of segments:
   a bound ``|v(h) - v_0| <= Σ_j |v_j| L^j`` that rules a stop out without
   sampling the speed.
 
-Only events are handled one case at a time, with the scans and roots of
-the stacked solver: a segment whose bound allows a stop is sampled every
-``scan_step`` (all such segments of a pass at once) and the first
-reversing sample's interval refined; a stopped follower waits for a
-positive demand (scanned, then refined); a max-braking segment.
+The events of a pass are found together too, with the scans of the
+stacked solver: the segments whose bound allows a stop are sampled every
+``scan_step`` (at most) and the first reversing sample's interval refined;
+the followers that stopped wait for a positive demand, sampled from the
+stop to the end and the first positive sample's interval refined. Both
+roots by bracketed Newton iterations over the cases
+(:func:`analysis.engine.roots.bracketed_newton`: speed and acceleration,
+demand and its rate, from the series). Only a max-braking segment (closed
+form, once per case) is taken one case at a time.
 
 A stopped follower's demand is read from the stopped state once the delay
 line reaches the stop (``y(t - θ) = [p_s, 0, 0]`` for ``t - θ`` after the
@@ -371,8 +375,8 @@ class _TaylorBatch:
     Every case keeps its own time and segments; each pass solves the next
     segment of every case still running with array operations over the cases
     (the delayed series, its shift, the scripted vehicle, the recursion, the
-    tail and stop checks). Only events are handled case by case: a stop's
-    root, the wait for a positive demand and a max-braking segment. See
+    tail and stop checks, the stops' roots and the waits for a positive
+    demand); only a max-braking segment is taken case by case. See
     :func:`solve_taylor` for the parameters.
     """
 
@@ -433,24 +437,8 @@ class _TaylorBatch:
         r = t - self.theta
         held = self.store.holding(rows, r, self.t_start, self.snap)
         switched = self.switched(t)
-        p, v, a = self._scripted(rows, r, switched, self.snap)
-        exo_break = self._next_breakpoints(rows, r, switched)
-        delayed_end = self.store.t_b[rows, held]
-        ends = np.column_stack(
-            [
-                np.full(rows.size, self.t_end),
-                np.where(switched, np.inf, self.switch_time),
-                np.where(delayed_end > r + self.snap, delayed_end + self.theta, np.inf),
-                exo_break + self.theta,
-            ]
-        )
-        t_b = np.where(ends > (t + self.snap)[:, None], ends, np.inf).min(axis=1)
-        u = _shifted(self.store.series[rows, held], r - self.store.t_a[rows, held])
-        w = self.w_row[rows]
-        u[:, 0] += w[:, 0] * p + w[:, 1] * v + w[:, 3]
-        u[:, 1] += w[:, 0] * v + w[:, 1] * a
-        u[:, 2] += w[:, 0] * 0.5 * a
-        coeffs = _feedback_coefficients(y, u, self.scale[rows])
+        t_b = self._segment_ends(rows, t, r, held, switched)
+        coeffs = _feedback_coefficients(y, self._delayed_demand(rows, r, held, switched), self.scale[rows])
         powers = _powers(t_b - t)
         fits = _tail_fits(coeffs, powers)
         self.unfit[rows[~fits]] = True
@@ -458,17 +446,49 @@ class _TaylorBatch:
         may = np.flatnonzero(fits & _may_stop(coeffs[:, 1], powers, self.reverse_tol))
         if may.size:
             t_stop[may] = self._stop_times(t[may], t_b[may], coeffs[may])
-        moving = fits & np.isnan(t_stop)
-        if moving.any():
-            rows_m, coeffs_m = rows[moving], coeffs[moving]
-            self.store.append(
-                rows_m, t[moving], t_b[moving], coeffs_m, self._series(rows_m, coeffs_m), _FEEDBACK
-            )
-            self.t[rows_m] = t_b[moving]
-            self.y[rows_m] = np.einsum("kij,kj->ki", coeffs_m, powers[moving])
+        moving = np.flatnonzero(fits & np.isnan(t_stop))
+        if moving.size:
+            self._advance(rows[moving], t[moving], t_b[moving], coeffs[moving], powers[moving])
         stops = np.flatnonzero(~np.isnan(t_stop))
         if stops.size:
             self._stop_in_segments(rows[stops], t[stops], t_stop[stops], coeffs[stops])
+
+    def _segment_ends(self, rows, t, r, held, switched) -> np.ndarray:
+        """Where the segments of ``rows`` from ``t`` end (s): the first change of their right-hand side.
+
+        The end of the horizon, the switch, the end of the delayed segment
+        ``held`` (+θ) or the acted-on vehicle's next breakpoint after ``r = t - θ`` (+θ).
+        """
+        delayed_end = self.store.t_b[rows, held]
+        ends = np.column_stack(
+            [
+                np.full(rows.size, self.t_end),
+                np.where(switched, np.inf, self.switch_time),
+                np.where(delayed_end > r + self.snap, delayed_end + self.theta, np.inf),
+                self._next_breakpoints(rows, r, switched) + self.theta,
+            ]
+        )
+        return np.where(ends > (t + self.snap)[:, None], ends, np.inf).min(axis=1)
+
+    def _delayed_demand(self, rows, r, held, switched) -> np.ndarray:
+        """The demand on the segments of ``rows`` as series in ``t - t_a``, ``(K, DEGREE + 1)``.
+
+        The feedback series of the delayed segments ``held``, moved to ``r = t_a - θ``,
+        plus the acted-on vehicle's quadratic piece at ``r``.
+        """
+        u = _shifted(self.store.series[rows, held], r - self.store.t_a[rows, held])
+        p, v, a = self._scripted(rows, r, switched, self.snap)
+        w = self.w_row[rows]
+        u[:, 0] += w[:, 0] * p + w[:, 1] * v + w[:, 3]
+        u[:, 1] += w[:, 0] * v + w[:, 1] * a
+        u[:, 2] += w[:, 0] * 0.5 * a
+        return u
+
+    def _advance(self, rows, t_a, t_b, coeffs, powers) -> None:
+        """Append the feedback segments ``[t_a, t_b]`` with ``coeffs`` of ``rows``; move them to ``t_b``."""
+        self.store.append(rows, t_a, t_b, coeffs, self._series(rows, coeffs), _FEEDBACK)
+        self.t[rows] = t_b
+        self.y[rows] = np.einsum("kij,kj->ki", coeffs, powers)
 
     def _acted_on(self, switched: np.ndarray):
         """``(bank, selection)`` of the vehicles acted on: the leaders before the switch, the cut-in vehicles after."""
@@ -565,6 +585,7 @@ class _TaylorBatch:
         self._stop(np.array([k]), np.array([t_stop]), seg.follower_at(np.array([t_stop]))[:, 0])
 
     def _append_braking(self, k: int, seg: BrakingSegment) -> None:
+        """Append the closed-form segment ``seg`` to case ``k`` (a zero row in the store)."""
         self.closed_form[(k, int(self.store.n[k]))] = seg
         nothing = np.zeros((1, 3, DEGREE + 1))
         self.store.append(np.array([k]), seg.t_a, seg.t_b, nothing, np.nan, _BRAKING)
@@ -580,15 +601,15 @@ class _TaylorBatch:
         held = self.store.holding(rows, r, self.t_start, self.snap)
         out = np.zeros((1 + rate, rows.size))  # first k_f·y(t - θ) and its rate
         out[0] = self.store.series[rows, held, 0]
-        moving = np.flatnonzero(self.store.kind[rows, held] != _STOPPED)  # a stopped one's is constant
-        series = self.store.series[rows[moving], held[moving]]
-        powers = _powers(r[moving] - self.store.t_a[rows[moving], held[moving]])
-        out[0, moving] = np.einsum("kj,kj->k", series, powers)
+        varying = np.flatnonzero(self.store.kind[rows, held] != _STOPPED)  # a stopped one's is constant
+        series = self.store.series[rows[varying], held[varying]]
+        powers = _powers(r[varying] - self.store.t_a[rows[varying], held[varying]])
+        out[0, varying] = np.einsum("kj,kj->k", series, powers)
         p, v, a = self._scripted(rows, r, self.switched(times), 0.0)
         w = self.w_row[rows]
         out[0] += w[:, 0] * p + w[:, 1] * v + w[:, 3]
         if rate:
-            out[1, moving] = np.einsum("kj,kj->k", series[:, 1:] * _J[1:], powers[:, :-1])
+            out[1, varying] = np.einsum("kj,kj->k", series[:, 1:] * _J[1:], powers[:, :-1])
             out[1] += w[:, 0] * v + w[:, 1] * a
         braking = self.braking(times)
         out[0, braking] = self.max_braking

@@ -44,7 +44,8 @@ def bracketed_newton(
     Returns
     -------
     numpy.ndarray
-        The roots, within ``xtol`` (bisection guarantees it; Newton speeds it).
+        The roots, within ``xtol`` (bisection guarantees it; Newton speeds it),
+        or where a Newton step no longer moves ``x`` (the root to round-off).
     """
     lo = np.array(lo, dtype=float).ravel()
     hi = np.array(hi, dtype=float).ravel()
