@@ -216,7 +216,22 @@ class TaylorBank:
         At a segment boundary the later segment; before the start, the history.
         """
         times = np.asarray(times, dtype=float)
-        row = self.first[which] + (self.starts[which] <= times[:, None]).sum(axis=1)
+        return self._on_segments(
+            times, self.first[which] + (self.starts[which] <= times[:, None]).sum(axis=1)
+        )
+
+    def follower_on(self, times: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` of every solution at the shared ``times``, shape ``(G, n, 3)``."""
+        times = np.asarray(times, dtype=float)
+        return np.stack(
+            [
+                self._on_segments(times, first + np.searchsorted(starts, times, side="right"))
+                for first, starts in zip(self.first, self.starts)
+            ]
+        )
+
+    def _on_segments(self, times: np.ndarray, row: np.ndarray) -> np.ndarray:
+        """``[p_f, v_f, a_f]`` at each of ``times`` on the segments ``row`` (of all solutions), ``(n, 3)``."""
         y = np.einsum("nij,nj->ni", self.coeffs[row], _powers(times - self.t_a[row]))
         closed = self.is_closed_form[row]
         if closed.any():
@@ -224,11 +239,6 @@ class TaylorBank:
                 sel = row == k
                 y[sel] = self.closed_form[int(k)].follower_at(times[sel])
         return y
-
-    def follower_on(self, times: np.ndarray) -> np.ndarray:
-        """``[p_f, v_f, a_f]`` of every solution at the shared ``times``, shape ``(G, n, 3)``."""
-        times = np.asarray(times, dtype=float)
-        return np.stack([self.follower_at(times, np.full(times.size, g)) for g in range(self.first.size)])
 
 
 def _feedback_coefficients(y: np.ndarray, u: np.ndarray, scale: np.ndarray) -> np.ndarray:
