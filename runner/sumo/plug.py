@@ -50,6 +50,7 @@ STATE_COLUMNS = (
     "set_speed_mps",
     "law",
     "road_set",
+    "yielding",
 )
 #: What set a recorded speed (column ``law``): the gap law, speed control, collision avoidance,
 #: a demand bound or jerk limit; ``road_set`` names the hand-over zone whose SUMO safe speed
@@ -78,6 +79,7 @@ _STATE_DTYPES = {
     "cutins": np.int64,
     "law": object,
     "road_set": object,
+    "yielding": bool,
 }
 
 
@@ -117,7 +119,9 @@ class PlugResult:
         its speed (m/s), the sensor's running count of cut-in events; then what
         the controller made of it: the demand (m/s², from the readings θ
         earlier), the speed commanded for the next step (m/s), the set speed
-        (m/s, ``inf`` for none), which law set the demand and ``road_set``.
+        (m/s, ``inf`` for none), which law set the demand and ``road_set``;
+        ``yielding``: the sensed vehicle is a merging vehicle the ACC yields to,
+        still in the adjacent lane (network profile), not SUMO's leader.
     collisions : pandas.DataFrame
         SUMO's collisions (:data:`COLLISION_COLUMNS`), each once: the first step
         a pair (collider, victim) is reported, with that step's time (s, as
@@ -135,6 +139,9 @@ class PlugResult:
         ``mean_travel_time_s`` / ``mean_travel_time_controlled_s`` /
         ``mean_travel_time_uncontrolled_s`` of the arrived vehicles,
         ``stuck`` / ``stuck_controlled`` (vehicles whose SUMO waiting time passed 60 s),
+        ``stuck_at_road`` / ``stuck_at_road_controlled`` (of those, the ones the road itself held
+        then: at a stop line, a red light or a lane end with no vehicle ahead, not in a queue),
+        ``mean_vehicles_in_network`` (sampled with the waiting times, every 5 s at step 0.1 s),
         ``max_stopped_s`` (longest SUMO waiting time of a controlled vehicle, sampled every 5 s), and with a network profile ``vehicle_steps``,
         ``zone_vehicle_steps``, ``road_vehicle_steps`` (by zone kind),
         ``road_steps`` and ``acc_law_share``.
@@ -267,6 +274,8 @@ def run_plugged(
     travel: dict[str, float] = {}
     stopped_max: dict[str, float] = {}
     stuck: set[str] = set()
+    stuck_at_road: set[str] = set()
+    in_network: list[int] = []  # vehicles in the network at each waiting-time sample
     native = None
     scratch = None
     recorder = None
@@ -340,10 +349,14 @@ def run_plugged(
             traffic["emergency_stops"] += len(sim.getEmergencyStoppingVehiclesIDList())
             if step % _WAIT_SAMPLE_STEPS == 0:
                 get_wait = conn.vehicle.getWaitingTime
-                for v in conn.vehicle.getIDList():
+                present = conn.vehicle.getIDList()
+                in_network.append(len(present))
+                for v in present:
                     wait = get_wait(v)
                     if wait > STUCK_AFTER_S:
                         stuck.add(v)
+                        if v not in stuck_at_road and _held_by_road(conn, v):
+                            stuck_at_road.add(v)
                     if wait > 0 and v in controlled:
                         stopped_max[v] = max(stopped_max.get(v, 0.0), wait)
             if plugin is None:
@@ -404,6 +417,7 @@ def run_plugged(
                 columns["set_speed_mps"].append(plugin.controller.desired_speed.copy())
                 columns["law"].append(_law_names(plugin.controller))
                 columns["road_set"].append(_road_names(plugin, n))
+                columns["yielding"].append(plugin.yielding.copy())
                 if recorder is not None:
                     recorder.record(conn.vehicle, ids, state_time)
             if progress is not None and step % 100 == 0:
@@ -436,6 +450,9 @@ def run_plugged(
         max_stopped_s=max(stopped_max.values(), default=0.0),
         stuck=len(stuck),
         stuck_controlled=len(stuck & set(controlled)),
+        stuck_at_road=len(stuck_at_road),
+        stuck_at_road_controlled=len(stuck_at_road & set(controlled)),
+        mean_vehicles_in_network=float(np.mean(in_network)) if in_network else 0.0,
     )
     states = pd.DataFrame(
         {
@@ -464,6 +481,20 @@ DRIVERS = ("plugin", "sumo", "sumo-acc")
 #: (s) counts as stuck; sampled every :data:`_WAIT_SAMPLE_STEPS` steps for every vehicle.
 STUCK_AFTER_S = 60.0
 _WAIT_SAMPLE_STEPS = 50
+#: A stuck vehicle within this distance (m) of its lane's end and with no vehicle this close ahead
+#: waits at the road itself (a yield or stop line, a red light, a lane end), not in a queue.
+HEAD_DISTANCE_M = 10.0
+
+
+def _held_by_road(conn, vehicle_id: str) -> bool:
+    """Whether the road itself holds ``vehicle_id``: it stands at its lane's end (a stop line, a
+    lane end) or inside a junction with no vehicle within :data:`HEAD_DISTANCE_M` ahead (not a
+    vehicle waiting in a queue behind others)."""
+    vehicle = conn.vehicle
+    lane = vehicle.getLaneID(vehicle_id)
+    if not lane.startswith(":") and conn.lane.getLength(lane) - vehicle.getLanePosition(vehicle_id) > HEAD_DISTANCE_M:
+        return False
+    return not vehicle.getLeader(vehicle_id, HEAD_DISTANCE_M)
 
 
 def _law_names(controller) -> np.ndarray:
