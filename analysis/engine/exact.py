@@ -13,8 +13,9 @@ The solution is exact on every linear piece: the vectorized superposition of
 method of steps of :mod:`analysis.engine.chain` where the follower comes to a
 standstill under the linear response (or before the switch under
 ``max-braking``); those cases, of all groups of a call, are solved together
-(:func:`analysis.engine.chain.solve_chains`) and measured together. No fixed-step time stepping is involved; the minimum gap and
-the TTC are located by root finding to :data:`analysis.engine.roots.ROOT_XTOL`.
+(:func:`analysis.engine.chain.solve_chains`) and measured together. No
+fixed-step time stepping is involved; the minimum gap and the TTC are
+located by root finding to :data:`analysis.engine.roots.ROOT_XTOL`.
 
 Demand bounds (``demand_bounds=(low, high)``, e.g. ISO 15622's
 ``(-3.5, 2.0)`` m/s²): the demand is ``clip(K·x(t - θ), low, high)`` (and
