@@ -70,6 +70,9 @@ SCAN_STEP = 0.01
 #: Parameter sets per kernel table: larger catalogues are processed in chunks,
 #: which bounds memory (~0.5 MB of Taylor tables per set and second of horizon).
 SETS_PER_CHUNK = 64
+#: Standstill cases solved and measured together (:func:`evaluate_catalogue`): more are taken
+#: in chunks, which bounds memory (about 0.3 MB per case: its segments, twice, and its scan).
+EVENT_CASES_PER_CHUNK = 512
 #: A follower speed below this (m/s) means the linear model would reverse.
 REVERSE_TOLERANCE = 1e-9
 #: With demand bounds, an element whose sampled unbounded demand comes this close (m/s²) to a
@@ -588,15 +591,27 @@ def evaluate_catalogue(
             event_cases.append((group, a, b))
             event_columns.append(idx[b])
             event_spacing.append(spacing[a, b])
-    if event_cases:  # the event cases of all groups, solved and measured together
-        chains = _solve_event_cases(catalogue, event_cases)
-        sub_bank = TrackBank.from_tracks([group.cutin[b] for group, _, b in event_cases])
-        length = event_cases[0][0].length
-        out = _gap_measures(_ChainEvaluator(*chains), sub_bank, np.array(event_spacing)[None], length)
-        rows, columns = np.array([a for _, a, _ in event_cases]), np.array(event_columns)
-        for array, values in zip((collision, ttc, min_gap, t_min_gap), out[:4]):
-            array[rows, columns] = values[0]
+    for start in range(0, len(event_cases), EVENT_CASES_PER_CHUNK):  # the groups' event cases together
+        chunk = slice(start, start + EVENT_CASES_PER_CHUNK)
+        out = _event_measures(catalogue, event_cases[chunk], np.array(event_spacing[chunk]))
+        rows, columns = np.array([a for _, a, _ in event_cases[chunk]]), np.array(event_columns[chunk])
+        for array, values in zip((collision, ttc, min_gap, t_min_gap), out):
+            array[rows, columns] = values
     return CatalogueOutcomes(collision, ttc, min_gap, t_min_gap, used_events)
+
+
+def _event_measures(
+    catalogue: ParameterCatalogue, cases: list[tuple[CaseGroup, int, int]], spacing: np.ndarray
+):
+    """Collision, TTC, minimum gap and its time of event cases ``(group, m, g)``, each ``(len(cases),)``.
+
+    Solved together by :func:`_solve_event_cases` and measured together;
+    ``spacing`` is each case's initial front-to-front spacing to the cut-in vehicle (m).
+    """
+    chains = _solve_event_cases(catalogue, cases)
+    bank = TrackBank.from_tracks([group.cutin[g] for group, _, g in cases])
+    out = _gap_measures(_ChainEvaluator(*chains), bank, spacing[None], cases[0][0].length)
+    return tuple(values[0] for values in out[:4])
 
 
 def _bounded_base(base: Scenario, bounds: tuple[float, float]) -> Scenario:
