@@ -140,8 +140,9 @@ class PlugResult:
         ``mean_travel_time_uncontrolled_s`` of the arrived vehicles,
         ``stuck`` / ``stuck_controlled`` (vehicles whose SUMO waiting time passed 60 s),
         ``stuck_at_road`` / ``stuck_at_road_controlled`` (of those, the ones the road itself held
-        then: at a stop line, a red light or a lane end with no vehicle ahead, not in a queue),
-        ``mean_vehicles_in_network`` (sampled with the waiting times, every 5 s at step 0.1 s),
+        at the sample where they passed 60 s: at a stop line, a red light or a lane end with no
+        vehicle within 10 m ahead, not in a queue), ``mean_vehicles_in_network`` (sampled with
+        the waiting times, every 5 s at step 0.1 s; NaN without a sample),
         ``max_stopped_s`` (longest SUMO waiting time of a controlled vehicle, sampled every 5 s), and with a network profile ``vehicle_steps``,
         ``zone_vehicle_steps``, ``road_vehicle_steps`` (by zone kind),
         ``road_steps`` and ``acc_law_share``.
