@@ -39,7 +39,7 @@ from analysis.engine import exact as _exact
 from analysis.engine import superposition as _sup
 from analysis.engine.blas import single_blas_thread
 from analysis.engine.exact import InitialConditions
-from analysis.engine.kernel import KernelTable, build_kernel
+from analysis.engine.kernel import INV_FACTORIAL, KernelTable, build_kernel, derivative_windows, taylor_sum
 from analysis.engine.tracks import TrackBank
 from sumo_scenarios.scenario import Scenario
 
@@ -97,16 +97,9 @@ class _Evaluator:
         coef = f.leader_solution.coefficients[m, 0] + f.delta_coefficients[m] * self.after[k][..., None]
         coef = np.concatenate([coef, self.d[k][:, None, :]], axis=1)  # (K, B + 1, 6)
         # Ŷ(s)·coef as KernelTable.evaluate sums it, with the columns contracted before the series
-        table = f.kernel
-        a = np.clip(np.floor(s / table.step + 1e-9).astype(int), 0, table.coef.shape[1] - 1)
-        delta = np.where(s >= 0, s - a * table.step, 0.0)
-        c = table.coef[m[:, None], a]  # (K, B + 1, n+1, 3, 6)
-        series = (c.reshape(c.shape[:2] + (-1, 6)) @ coef[..., None]).reshape(
-            c.shape[:-1]
-        )  # (K, B + 1, n+1, 3)
-        out = series[:, :, -1]
-        for n in range(series.shape[2] - 2, -1, -1):
-            out = out * delta[..., None] + series[:, :, n]
+        a, delta = f.kernel.anchor_of(s)
+        sequence = f.kernel.sequence[m[:, None], a] @ coef[..., None]  # (K, B + 1, n+3, 1)
+        out = taylor_sum(derivative_windows(sequence)[..., 0, :], delta[..., None])  # (K, B + 1, 3)
         return np.where((s >= 0)[..., None], out, 0.0).sum(axis=1)
 
     def _braking_flat(self, times: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -242,7 +235,8 @@ class AnticipationFamily:
             suffix[:, -1] = self.leader_scan
             for i in range(len(shifted) - 1, -1, -1):
                 suffix[:, i] = suffix[:, i + 1] + shifted[i]
-            switch_coef = np.ascontiguousarray(self.kernel.coef[:, :, :, :2, 3:].transpose(0, 1, 3, 4, 2))
+            switch_coef = np.ascontiguousarray(derivative_windows(self.kernel.sequence[:, :, :, 3:])[:, :, :2])
+            switch_coef *= INV_FACTORIAL  # the series' 1/n!
             self._linear_parts.update(tables=(suffix, switch_coef))
         return self._linear_parts["tables"]
 

@@ -68,7 +68,7 @@ __all__ = [
 #: Scan step (s) bracketing minima, crossings and stops before root finding.
 SCAN_STEP = 0.01
 #: Parameter sets per kernel table: larger catalogues are processed in chunks,
-#: which bounds memory (~0.5 MB of Taylor tables per set and second of horizon).
+#: which bounds memory (about 0.06 MB of kernel tables per set and second of horizon).
 SETS_PER_CHUNK = 64
 #: Standstill cases solved and measured together (:func:`evaluate_catalogue`): more are taken
 #: in chunks, which bounds memory (about 0.3 MB per case: its segments, twice, and its scan).

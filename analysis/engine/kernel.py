@@ -20,8 +20,8 @@ block lower-triangular Toeplitz with blocks ``Φ_m(h)``, computed exactly as
 the first block column of one matrix exponential. ``‖Φ_m(h)‖`` falls like
 ``(‖N̂‖h)^m/m!``, so blocks beyond :data:`CHAIN_BLOCKS` are below round-off
 and are not formed. The table stores, at every anchor ``s_a = a·h`` (the
-anchors include every multiple of θ, where ``Ŷ`` has kinks), the Taylor
-coefficients ``Ŷ^(n)(s_a)/n!`` obtained exactly from the delay equation
+anchors include every multiple of θ, where ``Ŷ`` has kinks), the derivatives
+``Ŷ^(n)(s_a)`` of the Taylor series obtained exactly from the delay equation
 ``ŷ^(n)(s) = M̂ ŷ^(n-1)(s) + N̂ ŷ^(n-1)(s-θ)``; evaluation between anchors sums
 the series, whose truncation error is below round-off for ``h <=``
 :data:`MAX_SUBSTEP` (docs/design.md §5.2: one matrix exponential per interval).
@@ -40,6 +40,9 @@ from analysis.engine.model import feedback_rows, follower_matrices
 
 __all__ = [
     "KernelTable",
+    "INV_FACTORIAL",
+    "derivative_windows",
+    "taylor_sum",
     "build_kernel",
     "tabulate_fundamental",
     "MAX_SUBSTEP",
@@ -58,6 +61,9 @@ TAYLOR_ORDER = 10
 #: ``(‖N̂‖h)^m/m!`` is already below 1e-17, see ``_blocks_needed``).
 CHAIN_BLOCKS = 24
 
+#: ``1/n!`` for ``n = 0..TAYLOR_ORDER``: the tables hold derivatives, the series divides.
+INV_FACTORIAL = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
+
 _J = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
@@ -65,10 +71,16 @@ _J = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 class KernelTable:
     """Taylor tables of ``Ŷ(s)`` for ``M`` parameter sets at one delay.
 
+    The follower's rows of ``Ŷ`` are the position row and its derivatives
+    (``v = p'``, ``a = p''``), so the table stores the derivative sequence of
+    the position row, ``D_k = p^(k)``: the speed and acceleration rows of order
+    ``n`` are ``D_{n+1}`` and ``D_{n+2}`` (:func:`derivative_windows`), a third
+    of the numbers of the three rows' series.
+
     Attributes
     ----------
-    coef : numpy.ndarray
-        Shape ``(M, A, TAYLOR_ORDER + 1, 3, 6)``: ``Ŷ^(n)(a·h)/n!``, follower rows only.
+    sequence : numpy.ndarray
+        Shape ``(M, A, TAYLOR_ORDER + 3, 6)``: ``D_k(a·h)``, ``k = 0..TAYLOR_ORDER + 2``.
     step : float
         Anchor spacing h (s).
     delay : float
@@ -77,14 +89,20 @@ class KernelTable:
         Largest ``s`` (s) the table covers.
     """
 
-    coef: np.ndarray
+    sequence: np.ndarray
     step: float
     delay: float
     horizon: float
 
     @property
     def n_sets(self) -> int:
-        return self.coef.shape[0]
+        return self.sequence.shape[0]
+
+    def anchor_of(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Anchor index ``a`` and offset ``s - a·h`` (s) of times ``s`` (offset 0 for ``s < 0``)."""
+        n_anchor = self.sequence.shape[1]
+        a = np.clip(np.floor(s / self.step + 1e-9).astype(int), 0, n_anchor - 1)
+        return a, np.where(s >= 0, s - a * self.step, 0.0)
 
     def evaluate(
         self, s: np.ndarray, set_index: np.ndarray | None = None, rows: slice = slice(0, 3)
@@ -106,37 +124,67 @@ class KernelTable:
         if set_index is None:
             set_index = np.arange(self.n_sets).reshape((-1,) + (1,) * (s.ndim - 1))
             set_index = np.broadcast_to(set_index, s.shape)
-        n_anchor = self.coef.shape[1]
-        a = np.clip(np.floor(s / self.step + 1e-9).astype(int), 0, n_anchor - 1)
-        delta = np.where(s >= 0, s - a * self.step, 0.0)
-        c = self.coef[set_index, a, :, rows]  # (..., n+1, r, 6)
-        out = c[..., -1, :, :]
-        for n in range(c.shape[-3] - 2, -1, -1):
-            out = out * delta[..., None, None] + c[..., n, :, :]
+        a, delta = self.anchor_of(s)
+        windows = derivative_windows(self.sequence[set_index, a])[..., rows, :, :]
+        out = taylor_sum(windows, delta[..., None, None])
         return np.where((s >= 0)[..., None, None], out, 0.0)
 
     def at_offset(self, fraction: float) -> np.ndarray:
         """``Ŷ((a + fraction)·h)[:3]`` at every anchor a, shape ``(M, A, 3, 6)``; ``0 <= fraction < 1``."""
         if fraction == 0.0:
-            return self.coef[:, :, 0]
+            return self.sequence[:, :, :3]
+        windows = derivative_windows(self.sequence)
         delta = fraction * self.step
-        out = self.coef[:, :, -1].copy()
-        for n in range(self.coef.shape[2] - 2, -1, -1):
-            out *= delta
-            out += self.coef[:, :, n]
+        out = windows[..., -1].copy()
+        for n in range(windows.shape[-1] - 2, -1, -1):
+            out *= delta / (n + 1)
+            out += windows[..., n]
         return out
 
     def evaluate_shared(self, s: np.ndarray) -> np.ndarray:
         """``Ŷ(s)[:3]`` at the same ``s`` (shape ``(n,)``) for every set: ``(M, n, 3, 6)``."""
         s = np.asarray(s, dtype=float)
-        n_anchor = self.coef.shape[1]
-        a = np.clip(np.floor(s / self.step + 1e-9).astype(int), 0, n_anchor - 1)
-        delta = np.where(s >= 0, s - a * self.step, 0.0)
-        c = self.coef[:, a]  # (M, n, order+1, 3, 6)
-        out = c[:, :, -1]
-        for n in range(c.shape[2] - 2, -1, -1):
-            out = out * delta[None, :, None, None] + c[:, :, n]
+        a, delta = self.anchor_of(s)
+        out = taylor_sum(derivative_windows(self.sequence[:, a]), delta[None, :, None, None])
         return np.where((s >= 0)[None, :, None, None], out, 0.0)
+
+
+def derivative_windows(sequence: np.ndarray) -> np.ndarray:
+    """The three follower rows' derivatives from the position row's sequence, as a view.
+
+    Parameters
+    ----------
+    sequence : numpy.ndarray
+        ``D_k``, ``k = 0..TAYLOR_ORDER + 2`` on axis -2, shape ``(..., TAYLOR_ORDER + 3, c)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(..., 3, c, TAYLOR_ORDER + 1)``: element ``[..., i, j, n]`` is
+        ``D_{n+i}[..., j]``, the n-th derivative of row i (position, speed, acceleration).
+    """
+    return np.lib.stride_tricks.sliding_window_view(sequence, TAYLOR_ORDER + 1, axis=-2)
+
+
+def taylor_sum(derivatives: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """``Σ_n derivatives[..., n]·δ^n/n!`` by Horner's rule.
+
+    Parameters
+    ----------
+    derivatives : numpy.ndarray
+        The derivatives ``f^(n)`` at the expansion point, order ``n`` on the last axis.
+    delta : numpy.ndarray
+        Offsets δ (s), broadcastable to ``derivatives[..., 0]``.
+
+    Examples
+    --------
+    >>> bool(np.isclose(taylor_sum(np.ones(30), np.array(0.5)), np.exp(0.5)))
+    True
+    """
+    out = derivatives[..., -1]
+    for n in range(derivatives.shape[-1] - 2, -1, -1):
+        out = out * (delta / (n + 1)) + derivatives[..., n]
+    return out
 
 
 def _augmented(catalogue: ParameterCatalogue) -> tuple[np.ndarray, np.ndarray]:
@@ -167,19 +215,20 @@ def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) ->
     m_hat, n_hat = _augmented(catalogue)
     values, h, n_sub = _anchor_values(m_hat, n_hat, delay, horizon)
     k_f, _ = feedback_rows(catalogue)
-    coef = _follower_taylor(values, catalogue.lag, k_f, h, n_sub if delay > 0 else 0)
-    return KernelTable(coef=coef, step=h, delay=float(delay), horizon=float(horizon))
+    sequence = _follower_sequence(values, catalogue.lag, k_f, h, n_sub if delay > 0 else 0)
+    return KernelTable(sequence=sequence, step=h, delay=float(delay), horizon=float(horizon))
 
 
-def _follower_taylor(
+def _follower_sequence(
     values: np.ndarray, lag: np.ndarray, k_f: np.ndarray, h: float, shift: int
 ) -> np.ndarray:
-    """Taylor coefficients of the follower rows of ``Ŷ`` from the structure of ``M̂`` and ``N̂``.
+    """The position row's derivatives ``D_k(a·h)`` from the structure of ``M̂`` and ``N̂``.
 
     Rows 3-5 of ``Ŷ`` are the generator's known polynomials (``q2 = s²/2, s, 1``
     in columns 3, 4, 5), so the delay equation for the follower rows reads
     ``p' = v, v' = a, a' = (q2 - a + k_f·y(s - θ))/T_L``: each derivative order
     is a few element-wise operations (``shift`` = anchors per delay, 0 for θ = 0).
+    Returns :attr:`KernelTable.sequence`.
     """
     n_sets, n_anchor = values.shape[:2]
     order, width = TAYLOR_ORDER, n_anchor * 6
@@ -203,18 +252,7 @@ def _follower_taylor(
         np.subtract(q2[n - 1][None], flat[:, n + 1], out=jerk)
         jerk[:, 6 * shift :] += (gains @ flat[:, n - 1 : n + 2, :cut])[:, 0]
         jerk *= inv_lag
-    # coef[m, a, n, i] = D_{n+i}[m, a] / n!: one pass through a strided view of the sequence
-    st = seq.strides
-    view = np.lib.stride_tricks.as_strided(
-        seq,
-        shape=(n_sets, n_anchor, order + 1, 3, 6),
-        strides=(st[0], st[2], st[1], st[1], st[3]),
-        writeable=False,
-    )
-    inv_factorial = np.array([1.0 / factorial(n) for n in range(order + 1)])
-    coef = np.empty((n_sets, n_anchor, order + 1, 3, 6))
-    np.multiply(view, inv_factorial[None, None, :, None, None], out=coef)
-    return coef
+    return np.ascontiguousarray(seq.transpose(0, 2, 1, 3))  # anchor-major: gathers read one block
 
 
 def tabulate_fundamental(
@@ -235,8 +273,8 @@ def tabulate_fundamental(
 
     Returns
     -------
-    coef : numpy.ndarray
-        ``X^(n)(a·h)/n!``, shape ``(M, A, TAYLOR_ORDER + 1, rows, d)``.
+    derivatives : numpy.ndarray
+        ``X^(n)(a·h)`` (not divided by ``n!``), shape ``(M, A, TAYLOR_ORDER + 1, rows, d)``.
     step : float
         Anchor spacing h (s); θ is a whole number of steps.
     """
@@ -256,9 +294,7 @@ def tabulate_fundamental(
             current = m_plus_n @ current
         orders.append(current)
     derivs = np.stack(orders, axis=1).reshape(n_sets, TAYLOR_ORDER + 1, d, n_anchor, d)
-    scale = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
-    coef = derivs[:, :, rows].transpose(0, 3, 1, 2, 4) * scale[None, None, :, None, None]
-    return np.ascontiguousarray(coef), h
+    return np.ascontiguousarray(derivs[:, :, rows].transpose(0, 3, 1, 2, 4)), h
 
 
 def _anchor_values(

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from acc_controller.catalogue import ParameterCatalogue
-from analysis.engine.kernel import KernelTable
+from analysis.engine.kernel import INV_FACTORIAL, KernelTable, derivative_windows
 from analysis.engine.roots import bracketed_newton
 from analysis.engine.tracks import Track
 
@@ -236,17 +236,16 @@ class GroupSolution:
             Shape ``(K, TAYLOR_ORDER + 1, 3)``.
         """
         offsets = self.anchor_offsets()
-        coef = self.kernel.coef
-        n_terms = coef.shape[2]
-        out = np.zeros((j.size, n_terms * 3, 1))
+        sequence = self.kernel.sequence
+        out = np.zeros((j.size, sequence.shape[2], 1))  # Σ_i D_k(t_j - β_i)·c_i, k = 0..n+2
         for i, offset in enumerate(offsets):
             anchors = j - offset
             valid = np.flatnonzero(anchors >= 0)
             if valid.size == 0:
                 continue
-            series = coef[m[valid], anchors[valid]].reshape(valid.size, n_terms * 3, 6)
-            out[valid] += series @ self.coefficients[m[valid], g[valid], i][:, :, None]
-        return out.reshape(j.size, n_terms, 3)
+            out[valid] += sequence[m[valid], anchors[valid]] @ self.coefficients[m[valid], g[valid], i][:, :, None]
+        derivatives = derivative_windows(out)[:, :, 0, :]  # (K, 3, n+1): row i's n-th derivative
+        return derivatives.transpose(0, 2, 1) * INV_FACTORIAL[:, None]
 
     # -- max-braking after the switch ---------------------------------------------------
 

@@ -14,7 +14,7 @@ from acc_controller.catalogue import ParameterCatalogue, stable_without_delay
 from acc_controller.parameters import ControllerParams, ResponseParams, SensingParams
 from analysis.engine.chain import solve_chain
 from analysis.engine.exact import InitialConditions, evaluate, evaluate_catalogue, evaluate_many, solve
-from analysis.engine.kernel import KernelTable, tabulate_fundamental
+from analysis.engine.kernel import tabulate_fundamental, taylor_sum
 from analysis.engine.tracks import scenario_tracks, timing_of
 from sumo_scenarios.files import load_catalogue, load_scenario
 from sumo_scenarios.scenario import Manoeuvre, Scenario, TimeGrid
@@ -74,10 +74,10 @@ def test_scalar_delay_equation_matches_method_of_steps_closed_form():
     (round-off of a series whose terms stay below 10).
     """
     a, theta = 1.3, 0.3
-    coef, h = tabulate_fundamental(np.zeros((1, 1, 1)), np.full((1, 1, 1), -a), theta, 3.0)
-    table = KernelTable(coef, h, theta, 3.0)
+    derivatives, h = tabulate_fundamental(np.zeros((1, 1, 1)), np.full((1, 1, 1), -a), theta, 3.0)
     s = np.linspace(0.0, 3.0, 307)
-    numeric = table.evaluate_shared(s)[0, :, 0, 0]
+    anchor = np.minimum(np.floor(s / h + 1e-9).astype(int), derivatives.shape[1] - 1)
+    numeric = taylor_sum(derivatives[0, anchor, :, 0, 0], s - anchor * h)
     exact = [
         sum((-a) ** k * max(x - k * theta, 0.0) ** k / math.factorial(k) for k in range(int(x / theta) + 1))
         for x in s

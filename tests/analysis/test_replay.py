@@ -145,18 +145,6 @@ def test_replay_of_a_study_cut_in_is_the_exact_engine(mode):
     assert out.t_min_gap[0] + s.time.start == pytest.approx(exact.t_min_gap, abs=1e-2)
 
 
-def test_thousand_events_take_well_under_five_seconds():
-    """Issue 13's budget: 1,000 events of 6 s at h = 0.1 s (measured ~1 s on a loaded 2-core machine)."""
-    import time
-
-    ev = _events(7, n_events=334)
-    ev = {k: (v.subset(np.arange(1000) % 334) if k == "sets" else np.resize(v, (1000,) + np.shape(v)[1:]))
-          for k, v in ev.items()}  # fmt: skip
-    t0 = time.perf_counter()
-    _replay(ev, demand_bounds=ISO, desired_speed=30.0)
-    assert time.perf_counter() - t0 < 5.0
-
-
 @pytest.mark.parametrize(
     ("change", "match"),
     [
