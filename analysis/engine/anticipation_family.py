@@ -235,7 +235,9 @@ class AnticipationFamily:
             suffix[:, -1] = self.leader_scan
             for i in range(len(shifted) - 1, -1, -1):
                 suffix[:, i] = suffix[:, i + 1] + shifted[i]
-            switch_coef = np.ascontiguousarray(derivative_windows(self.kernel.sequence[:, :, :, 3:])[:, :, :2])
+            switch_coef = np.ascontiguousarray(
+                derivative_windows(self.kernel.sequence[:, :, :, 3:])[:, :, :2]
+            )
             switch_coef *= INV_FACTORIAL  # the series' 1/n!
             self._linear_parts.update(tables=(suffix, switch_coef))
         return self._linear_parts["tables"]

@@ -243,7 +243,9 @@ class GroupSolution:
             valid = np.flatnonzero(anchors >= 0)
             if valid.size == 0:
                 continue
-            out[valid] += sequence[m[valid], anchors[valid]] @ self.coefficients[m[valid], g[valid], i][:, :, None]
+            out[valid] += (
+                sequence[m[valid], anchors[valid]] @ self.coefficients[m[valid], g[valid], i][:, :, None]
+            )
         derivatives = derivative_windows(out)[:, :, 0, :]  # (K, 3, n+1): row i's n-th derivative
         return derivatives.transpose(0, 2, 1) * INV_FACTORIAL[:, None]
 
