@@ -64,6 +64,9 @@ CHAIN_BLOCKS = 24
 #: ``1/n!`` for ``n = 0..TAYLOR_ORDER``: the tables hold derivatives, the series divides.
 INV_FACTORIAL = np.array([1.0 / factorial(n) for n in range(TAYLOR_ORDER + 1)])
 
+#: Anchors per level of the stepping when θ = 0 (no lower blocks: any grouping is exact).
+ANCHORS_PER_LEVEL_WITHOUT_DELAY = 15
+
 _J = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
@@ -213,9 +216,9 @@ def build_kernel(catalogue: ParameterCatalogue, delay: float, horizon: float) ->
         Largest ``s`` needed (s): ``t_end - t_start``.
     """
     m_hat, n_hat = _augmented(catalogue)
-    values, h, n_sub = _anchor_values(m_hat, n_hat, delay, horizon)
+    values, h, shift = _follower_anchor_values(m_hat, n_hat, delay, horizon)
     k_f, _ = feedback_rows(catalogue)
-    sequence = _follower_sequence(values, catalogue.lag, k_f, h, n_sub if delay > 0 else 0)
+    sequence = _follower_sequence(values, catalogue.lag, k_f, h, shift)
     return KernelTable(sequence=sequence, step=h, delay=float(delay), horizon=float(horizon))
 
 
@@ -297,59 +300,127 @@ def tabulate_fundamental(
     return np.ascontiguousarray(derivs[:, :, rows].transpose(0, 3, 1, 2, 4)), h
 
 
+def _anchor_grid(delay: float, horizon: float) -> tuple[float, int, int]:
+    """Anchor spacing h (s), anchors per level (θ = n·h; a fixed count when θ = 0) and anchor count."""
+    if delay > 0:
+        per_level = int(np.ceil(delay / MAX_SUBSTEP - 1e-9))
+        h = delay / per_level
+    else:
+        per_level, h = ANCHORS_PER_LEVEL_WITHOUT_DELAY, MAX_SUBSTEP
+    return h, per_level, int(np.ceil(horizon / h - 1e-9)) + 2
+
+
+def _step_blocks(m_hat: np.ndarray, n_hat: np.ndarray, delay: float, h: float, n_anchor: int) -> np.ndarray:
+    """``Φ_m(h)``, ``(M, blocks, d, d)``: the exact step of the chain (one block, of ``M̂ + N̂``, when θ = 0)."""
+    if delay > 0:
+        n_blocks = min(_blocks_needed(n_hat, h), n_anchor // int(round(delay / h)) + 2)
+        return toeplitz_exponential(m_hat * h, n_hat * h, n_blocks)
+    return toeplitz_exponential((m_hat + n_hat) * h, np.zeros_like(n_hat), 1)
+
+
+def _chain_levels(
+    start: np.ndarray, phi: np.ndarray, forcing: np.ndarray | None, per_level: int, n_anchor: int
+) -> np.ndarray:
+    """``x`` at the anchors of ``x((a+1)h) = Φ_0 x(a·h) + Σ_{m>=1} Φ_m x((a - m·n)h) + f(a·h)``.
+
+    ``x`` is zero before 0, ``n`` = ``per_level`` anchors per delay. Level by
+    level (``n`` anchors each): with ``F(i) = Σ_{m>=1} Φ_m x(first + i - m·n) + f(first + i)``
+    known from lower levels, ``x(first + j) = P_j x(first) + Σ_{i<j} P_{j-1-i} F(i)``,
+    ``P_j = Φ_0^j``: two matrix products per level.
+
+    Parameters
+    ----------
+    start : numpy.ndarray
+        ``x(0)``, shape ``(M, r, c)``.
+    phi : numpy.ndarray
+        ``Φ_m`` acting on ``x``, shape ``(M, blocks, r, r)``.
+    forcing : numpy.ndarray or None
+        ``f(a·h)``, shape ``(M, A', r, c)`` with ``A' >= n_anchor - 1``; None for none.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``x(a·h)``, shape ``(M, n_anchor, r, c)``.
+    """
+    n_sets, r, c = start.shape
+    n_blocks = phi.shape[1]
+    values = np.empty((n_sets, n_anchor, r, c))
+    values[:, 0] = start
+    eye = np.broadcast_to(np.eye(r), (n_sets, r, r))
+    powers = [eye]
+    for _ in range(per_level):
+        powers.append(phi[:, 0] @ powers[-1])
+    p_stack = np.concatenate(powers[1:], axis=1)  # (M, n·r, r): P_1..P_n
+    conv = np.zeros((n_sets, per_level * r, per_level * r))
+    for j in range(1, per_level + 1):
+        for i in range(j):
+            conv[:, (j - 1) * r : j * r, i * r : (i + 1) * r] = powers[j - 1 - i]
+    phi_lower = phi[:, 1:].transpose(0, 2, 1, 3).reshape(n_sets, r, r * (n_blocks - 1))
+    n_levels = int(np.ceil((n_anchor - 1) / per_level))
+    # the levels x_l(i h), i < n, as (row, i, col) blocks in reverse order of l, so that
+    # levels k-1, k-2, ..., k-depth are one contiguous slice: reversed_levels[:, n_levels - l] = x_l
+    reversed_levels = np.empty((n_sets, n_levels + 1, r, per_level, c)) if n_blocks > 1 else None
+    for k in range(n_levels):
+        first = k * per_level
+        last = min(first + per_level, n_anchor - 1)
+        known = np.zeros((n_sets, per_level, r, c))
+        if forcing is not None:
+            known[:, : last - first] = forcing[:, first:last]
+        depth = min(k, n_blocks - 1)
+        if depth:
+            # stacked[:, (m-1, row), (i, col)] = x_{k-m}(i h), m = 1..depth
+            lower = reversed_levels[:, n_levels - k + 1 : n_levels - k + 1 + depth]
+            stacked = lower.reshape(n_sets, depth * r, per_level * c)
+            known += (
+                (phi_lower[:, :, : depth * r] @ stacked)
+                .reshape(n_sets, r, per_level, c)
+                .transpose(0, 2, 1, 3)
+            )
+        level = p_stack @ values[:, first] + conv @ known.reshape(n_sets, per_level * r, c)
+        values[:, first + 1 : last + 1] = level.reshape(n_sets, per_level, r, c)[:, : last - first]
+        if reversed_levels is not None and last == first + per_level:  # level k complete
+            reversed_levels[:, n_levels - k] = values[:, first:last].transpose(0, 2, 1, 3)
+    return values
+
+
 def _anchor_values(
     m_hat: np.ndarray, n_hat: np.ndarray, delay: float, horizon: float
 ) -> tuple[np.ndarray, float, int]:
     """The fundamental matrix at the anchors ``a·h``: ``(values (M, A, d, d), h, anchors per delay)``."""
-    n_sets, d = m_hat.shape[0], m_hat.shape[-1]
-    if delay > 0:
-        n_sub = int(np.ceil(delay / MAX_SUBSTEP - 1e-9))
-        h = delay / n_sub
-    else:
-        n_sub = 1
-        h = MAX_SUBSTEP
-    n_anchor = int(np.ceil(horizon / h - 1e-9)) + 2
-    values = np.empty((n_sets, n_anchor, d, d))
-    eye = np.broadcast_to(np.eye(d), (n_sets, d, d))
-    values[:, 0] = eye
-    if delay > 0:
-        n_blocks = min(_blocks_needed(n_hat, h), n_anchor // n_sub + 2)
-        phi = toeplitz_exponential(m_hat * h, n_hat * h, n_blocks)  # Φ_m(h), (M, blocks, d, d)
-        # Level by level: with F_k(i) = Σ_{m>=1} Φ_m(h) z_{k-m}(i h) known from lower levels,
-        # z_k(j h) = P_j z_k(0) + Σ_{i<j} P_{j-1-i} F_k(i), P_j = Φ_0(h)^j: two products per level.
-        powers = [eye]
-        for _ in range(n_sub):
-            powers.append(phi[:, 0] @ powers[-1])
-        p_stack = np.concatenate(powers[1:], axis=1)  # (M, n_sub·d, d): P_1..P_n
-        conv = np.zeros((n_sets, n_sub * d, n_sub * d))
-        for j in range(1, n_sub + 1):
-            for i in range(j):
-                conv[:, (j - 1) * d : j * d, i * d : (i + 1) * d] = powers[j - 1 - i]
-        phi_lower = phi[:, 1:].transpose(0, 2, 1, 3).reshape(n_sets, d, d * (n_blocks - 1))
-        n_levels = int(np.ceil((n_anchor - 1) / n_sub))
-        # the levels z_l(i h), i < n_sub, as (row, i, col) blocks in reverse order of l, so that
-        # levels k-1, k-2, ..., k-depth are one contiguous slice: reversed[:, n_levels - l] = z_l
-        reversed_levels = np.empty((n_sets, n_levels + 1, d, n_sub, d))
-        for k in range(n_levels):
-            first = k * n_sub
-            depth = min(k, n_blocks - 1)
-            forcing = np.zeros((n_sets, n_sub, d, d))
-            if depth:
-                # stacked[:, (m-1, row), (i, col)] = z_{k-m}(i h), m = 1..depth
-                lower = reversed_levels[:, n_levels - k + 1 : n_levels - k + 1 + depth]
-                stacked = lower.reshape(n_sets, depth * d, n_sub * d)
-                forcing = (phi_lower[:, :, : depth * d] @ stacked).reshape(n_sets, d, n_sub, d)
-                forcing = forcing.transpose(0, 2, 1, 3)
-            level = p_stack @ values[:, first] + conv @ forcing.reshape(n_sets, n_sub * d, d)
-            last = min(first + n_sub, n_anchor - 1)
-            values[:, first + 1 : last + 1] = level.reshape(n_sets, n_sub, d, d)[:, : last - first]
-            if last == first + n_sub:  # level k complete
-                reversed_levels[:, n_levels - k] = values[:, first:last].transpose(0, 2, 1, 3)
-    else:
-        step = toeplitz_exponential((m_hat + n_hat) * h, np.zeros_like(n_hat), 1)[:, 0]
-        for a in range(1, n_anchor):
-            values[:, a] = step @ values[:, a - 1]
-    return values, h, n_sub
+    h, per_level, n_anchor = _anchor_grid(delay, horizon)
+    phi = _step_blocks(m_hat, n_hat, delay, h, n_anchor)
+    start = np.broadcast_to(np.eye(m_hat.shape[-1]), m_hat.shape)
+    return _chain_levels(start, phi, None, per_level, n_anchor), h, per_level if delay > 0 else 0
+
+
+def _follower_anchor_values(
+    m_hat: np.ndarray, n_hat: np.ndarray, delay: float, horizon: float
+) -> tuple[np.ndarray, float, int]:
+    """The follower rows of ``Ŷ`` at the anchors: ``(values (M, A, 3, 6), h, anchors per delay)``.
+
+    Rows 3-5 of ``Ŷ`` are the generator's ``[0 | E(s)]``, ``E(s) = exp(J s)``, and
+    every lower block ``Φ_m`` (m >= 1) is zero in rows 3-5, so the chain for
+    rows 0-2 is three-dimensional with the known forcing
+    ``f(s) = Σ_m Φ_m[:3, 3:] E(s - mθ)`` (``E = 0`` before 0): a quarter of the
+    products of the six-dimensional chain.
+    """
+    h, per_level, n_anchor = _anchor_grid(delay, horizon)
+    phi = _step_blocks(m_hat, n_hat, delay, h, n_anchor)  # (M, B, 6, 6)
+    n_sets, n_blocks = phi.shape[:2]
+    # E(t) = I + t J + t²/2 J²: f(a h) = Σ_{m, p} [t >= 0] t^p/p! · Φ_m[:3, 3:] J^p, t = (a - m n) h
+    shift = per_level if delay > 0 else 0
+    t = h * (np.arange(n_anchor)[:, None] - shift * np.arange(n_blocks)[None, :])  # (A, B)
+    weights = np.where(t[..., None] >= 0, t[..., None] ** np.arange(3) / np.array([1.0, 1.0, 2.0]), 0.0)
+    j_powers = np.stack([np.eye(3), _J, _J @ _J])  # (3, 3, 3)
+    products = np.einsum("mbik,pkj->mbpij", phi[:, :, :3, 3:], j_powers)  # (M, B, 3, 3, 3)
+    forcing = np.zeros((n_sets, n_anchor, 3, 6))
+    forcing[..., 3:] = (weights.reshape(n_anchor, -1) @ products.reshape(n_sets, n_blocks * 3, 9)).reshape(
+        n_sets, n_anchor, 3, 3
+    )
+    start = np.zeros((n_sets, 3, 6))
+    start[:, :, :3] = np.eye(3)
+    values = _chain_levels(start, np.ascontiguousarray(phi[:, :, :3, :3]), forcing, per_level, n_anchor)
+    return values, h, shift
 
 
 def toeplitz_exponential(diagonal: np.ndarray, lower: np.ndarray, n_blocks: int) -> np.ndarray:
