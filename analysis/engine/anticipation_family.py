@@ -226,8 +226,8 @@ class AnticipationFamily:
         ``scan_after_breakpoint[m, i]`` is the follower on the scan grid with the
         leader's coefficients at every breakpoint and the cut-in's from breakpoint
         ``i`` on, ``(M, B + 1, n, 3)``; ``switch_coef`` holds the position and speed
-        rows of the ``R_2, R_1, R_0`` columns (what the switch's jump weights),
-        ``(M, A, 2, 3, n + 1)``.
+        rows of the ``R_2, R_1, R_0`` columns (what the switch's jump weights)
+        divided by ``n!``, ``(M, 3, n + 1, A, 2)`` (column, order, anchor, row).
         """
         if not self._linear_parts:
             shifted = self._delta_on_scan
@@ -235,10 +235,9 @@ class AnticipationFamily:
             suffix[:, -1] = self.leader_scan
             for i in range(len(shifted) - 1, -1, -1):
                 suffix[:, i] = suffix[:, i + 1] + shifted[i]
-            switch_coef = np.ascontiguousarray(
-                derivative_windows(self.kernel.sequence[:, :, :, 3:])[:, :, :2]
-            )
-            switch_coef *= INV_FACTORIAL  # the series' 1/n!
+            windows = derivative_windows(self.kernel.sequence[:, :, :, 3:])[:, :, :2]  # (M, A, 2, 3, n+1)
+            switch_coef = np.ascontiguousarray(windows.transpose(0, 3, 4, 1, 2))
+            switch_coef *= INV_FACTORIAL[:, None, None]  # the series' 1/n!
             self._linear_parts.update(tables=(suffix, switch_coef))
         return self._linear_parts["tables"]
 
@@ -319,32 +318,36 @@ class AnticipationFamily:
         base = np.floor(u + 1e-7).astype(int)
         frac = u - base
         frac = np.where(np.abs(frac) < 1e-7, 0.0, np.maximum(frac, 0.0))
-        powers = (frac * h)[:, None] ** np.arange(self.switch_coef.shape[-1])[None, :]  # (K, n+1)
-        weights = d[:, 3:, None] * powers[:, None, :]  # (K, 3, n+1): d_c·δ^n
-        n_anchor = self.switch_coef.shape[1]
-        # the anchors' values between n_grid zeros on either side (Ŷ = 0 before 0, and past the table)
-        table = np.zeros((rows.size, n_grid + n_anchor + n_grid, 2))
+        n_terms, n_anchor = self.switch_coef.shape[2], self.switch_coef.shape[3]
+        powers = (frac * h)[:, None] ** np.arange(n_terms)[None, :]  # (K, n+1)
+        weights = (d[:, 3:, None] * powers[:, None, :]).reshape(rows.size, -1)  # (K, 3·(n+1)): d_c·δ^n
+        coef = self.switch_coef.reshape(self.switch_coef.shape[0], 3 * n_terms, n_anchor * 2)
+        # the anchors' values Σ_{c,n} switch_coef[c, n, a]·d_c·δ^n per pair, between zeros (Ŷ = 0
+        # before 0 and past the table): n_grid before, as many after as the latest window needs
+        after = max(0, int(base.max(initial=0)) + n_grid - n_anchor)
+        table = np.empty((rows.size, n_grid + n_anchor + after, 2))
+        table[:, :n_grid] = 0.0
+        table[:, n_grid + n_anchor :] = 0.0
+        inner = table[:, n_grid : n_grid + n_anchor]
         sets, counts = np.unique(rows, return_counts=True)
         if counts.min() == counts.max():  # every set with as many pairs: one batched product
             order = np.argsort(rows, kind="stable")
-            per_set = counts[0]
-            coef = self.switch_coef if sets.size == self.switch_coef.shape[0] else self.switch_coef[sets]
-            w = weights[order].reshape(sets.size, per_set, -1).transpose(0, 2, 1)  # (U, 3·(n+1), c)
-            product = coef.reshape(sets.size, n_anchor * 2, -1) @ w  # (U, A·2, c)
-            values = product.reshape(sets.size, n_anchor, 2, per_set).transpose(0, 3, 1, 2)
-            table[order, n_grid : n_grid + n_anchor] = values.reshape(rows.size, n_anchor, 2)
+            w = weights[order].reshape(sets.size, counts[0], -1)  # (U, c, 3·(n+1))
+            product = (w @ (coef if sets.size == coef.shape[0] else coef[sets])).reshape(
+                rows.size, n_anchor, 2
+            )
+            if np.array_equal(order, np.arange(rows.size)):
+                inner[...] = product
+            else:
+                inner[order] = product
         else:
-            for m in sets:  # one matrix product per set: Σ_{c,n} coef[a, r, c, n]·d_c·δ^n
+            for m in sets:  # one matrix product per set
                 sel = np.flatnonzero(rows == m)
-                product = self.switch_coef[m].reshape(n_anchor * 2, -1) @ weights[sel].reshape(sel.size, -1).T
-                table[sel, n_grid : n_grid + n_anchor] = product.reshape(n_anchor, 2, sel.size).transpose(
-                    2, 0, 1
-                )
+                inner[sel] = (weights[sel] @ coef[m]).reshape(sel.size, n_anchor, 2)
         # pair k reads anchors base_k, ..., base_k + n_grid - 1: one window of the padded table each
         windows = np.lib.stride_tricks.sliding_window_view(table, n_grid, axis=1)  # (K, ·, 2, n_grid)
-        start = n_grid + np.clip(base, -n_grid, n_anchor)
         out = np.zeros((rows.size, times.size, 2))
-        out[:, :n_grid] = windows[np.arange(rows.size), start].transpose(0, 2, 1)
+        out[:, :n_grid] = windows[np.arange(rows.size), n_grid + np.maximum(base, -n_grid)].transpose(0, 2, 1)
         if times.size > n_grid:  # the horizon's end, off the anchor grid
             s = times[None, n_grid:] - t_switch[:, None]
             kern = self.kernel.evaluate(s, np.broadcast_to(rows[:, None], s.shape))[..., :2, :]
