@@ -291,14 +291,11 @@ class AnticipationFamily:
         base = int(np.floor(u + 1e-7))
         frac = u - base
         frac = 0.0 if abs(frac) < 1e-7 else max(frac, 0.0)
-        table = self.kernel.at_offset(frac)  # (M, A, 3, 6)
+        table = self.kernel.at_offset(frac, coefficients)  # (M, A, 3, q)
         anchors = np.arange(n_grid) + base
         valid = (anchors >= 0) & (anchors < table.shape[1])
         out = np.zeros((n_sets, times.size, 3, q))
-        part = table[:, anchors[valid]]  # (M, n', 3, 6)
-        out[:, :n_grid][:, valid] = (part.reshape(n_sets, -1, 6) @ coefficients).reshape(
-            part.shape[:3] + (q,)
-        )
+        out[:, :n_grid][:, valid] = table[:, anchors[valid]]
         if times.size > n_grid:
             end = self.kernel.evaluate_shared(times[n_grid:] - beta)  # (M, n'', 3, 6)
             out[:, n_grid:] = (end.reshape(n_sets, -1, 6) @ coefficients).reshape(end.shape[:3] + (q,))

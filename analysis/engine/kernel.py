@@ -132,11 +132,21 @@ class KernelTable:
         out = taylor_sum(windows, delta[..., None, None])
         return np.where((s >= 0)[..., None, None], out, 0.0)
 
-    def at_offset(self, fraction: float) -> np.ndarray:
-        """``Ŷ((a + fraction)·h)[:3]`` at every anchor a, shape ``(M, A, 3, 6)``; ``0 <= fraction < 1``."""
+    def at_offset(self, fraction: float, columns: np.ndarray | None = None) -> np.ndarray:
+        """``Ŷ((a + fraction)·h)[:3]`` at every anchor a, shape ``(M, A, 3, 6)``; ``0 <= fraction < 1``.
+
+        With ``columns`` (shape ``(M, 6, q)``) the product ``Ŷ[:3]·columns``,
+        ``(M, A, 3, q)``: contracted before the series is summed.
+        """
+        sequence = self.sequence
+        if columns is not None:
+            n_sets, n_anchor, n_orders, _ = sequence.shape
+            sequence = (sequence.reshape(n_sets, n_anchor * n_orders, 6) @ columns).reshape(
+                n_sets, n_anchor, n_orders, -1
+            )
         if fraction == 0.0:
-            return self.sequence[:, :, :3]
-        windows = derivative_windows(self.sequence)
+            return sequence[:, :, :3]
+        windows = derivative_windows(sequence)
         delta = fraction * self.step
         out = windows[..., -1].copy()
         for n in range(windows.shape[-1] - 2, -1, -1):
