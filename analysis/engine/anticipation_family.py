@@ -39,7 +39,14 @@ from analysis.engine import exact as _exact
 from analysis.engine import superposition as _sup
 from analysis.engine.blas import single_blas_thread
 from analysis.engine.exact import InitialConditions
-from analysis.engine.kernel import INV_FACTORIAL, KernelTable, build_kernel, derivative_windows, taylor_sum
+from analysis.engine.kernel import (
+    INV_FACTORIAL,
+    TAYLOR_ORDER,
+    KernelTable,
+    build_kernel,
+    derivative_windows,
+    taylor_sum,
+)
 from analysis.engine.tracks import TrackBank
 from sumo_scenarios.scenario import Scenario
 
@@ -227,7 +234,7 @@ class AnticipationFamily:
         leader's coefficients at every breakpoint and the cut-in's from breakpoint
         ``i`` on, ``(M, B + 1, n, 3)``; ``switch_coef`` holds the position and speed
         rows of the ``R_2, R_1, R_0`` columns (what the switch's jump weights)
-        divided by ``n!``, ``(M, 3, n + 1, A, 2)`` (column, order, anchor, row).
+        divided by ``n!``, ``(M, 3, n + 1, 2, A)`` (column, order, row, anchor).
         """
         if not self._linear_parts:
             shifted = self._delta_on_scan
@@ -235,8 +242,10 @@ class AnticipationFamily:
             suffix[:, -1] = self.leader_scan
             for i in range(len(shifted) - 1, -1, -1):
                 suffix[:, i] = suffix[:, i + 1] + shifted[i]
-            windows = derivative_windows(self.kernel.sequence[:, :, :, 3:])[:, :, :2]  # (M, A, 2, 3, n+1)
-            switch_coef = np.ascontiguousarray(windows.transpose(0, 3, 4, 1, 2))
+            sequence = self.kernel.sequence  # (M, A, n+3, 6)
+            switch_coef = np.empty((len(self.catalogue), 3, TAYLOR_ORDER + 1, 2, sequence.shape[1]))
+            for r in range(2):  # row r's n-th derivative is D_{n+r}
+                switch_coef[:, :, :, r] = sequence[:, :, r : r + TAYLOR_ORDER + 1, 3:].transpose(0, 3, 2, 1)
             switch_coef *= INV_FACTORIAL[:, None, None]  # the series' 1/n!
             self._linear_parts.update(tables=(suffix, switch_coef))
         return self._linear_parts["tables"]
@@ -315,23 +324,23 @@ class AnticipationFamily:
         base = np.floor(u + 1e-7).astype(int)
         frac = u - base
         frac = np.where(np.abs(frac) < 1e-7, 0.0, np.maximum(frac, 0.0))
-        n_terms, n_anchor = self.switch_coef.shape[2], self.switch_coef.shape[3]
+        n_terms, n_anchor = self.switch_coef.shape[2], self.switch_coef.shape[4]
         powers = (frac * h)[:, None] ** np.arange(n_terms)[None, :]  # (K, n+1)
         weights = (d[:, 3:, None] * powers[:, None, :]).reshape(rows.size, -1)  # (K, 3·(n+1)): d_c·δ^n
         coef = self.switch_coef.reshape(self.switch_coef.shape[0], 3 * n_terms, n_anchor * 2)
-        # the anchors' values Σ_{c,n} switch_coef[c, n, a]·d_c·δ^n per pair, between zeros (Ŷ = 0
+        # the anchors' values Σ_{c,n} switch_coef[c, n, r, a]·d_c·δ^n per pair, between zeros (Ŷ = 0
         # before 0 and past the table): n_grid before, as many after as the latest window needs
         after = max(0, int(base.max(initial=0)) + n_grid - n_anchor)
-        table = np.empty((rows.size, n_grid + n_anchor + after, 2))
-        table[:, :n_grid] = 0.0
-        table[:, n_grid + n_anchor :] = 0.0
-        inner = table[:, n_grid : n_grid + n_anchor]
+        table = np.empty((rows.size, 2, n_grid + n_anchor + after))
+        table[:, :, :n_grid] = 0.0
+        table[:, :, n_grid + n_anchor :] = 0.0
+        inner = table[:, :, n_grid : n_grid + n_anchor]
         sets, counts = np.unique(rows, return_counts=True)
         if counts.min() == counts.max():  # every set with as many pairs: one batched product
             order = np.argsort(rows, kind="stable")
             w = weights[order].reshape(sets.size, counts[0], -1)  # (U, c, 3·(n+1))
             product = (w @ (coef if sets.size == coef.shape[0] else coef[sets])).reshape(
-                rows.size, n_anchor, 2
+                rows.size, 2, n_anchor
             )
             if np.array_equal(order, np.arange(rows.size)):
                 inner[...] = product
@@ -340,11 +349,12 @@ class AnticipationFamily:
         else:
             for m in sets:  # one matrix product per set
                 sel = np.flatnonzero(rows == m)
-                inner[sel] = (weights[sel] @ coef[m]).reshape(sel.size, n_anchor, 2)
+                inner[sel] = (weights[sel] @ coef[m]).reshape(sel.size, 2, n_anchor)
         # pair k reads anchors base_k, ..., base_k + n_grid - 1: one window of the padded table each
-        windows = np.lib.stride_tricks.sliding_window_view(table, n_grid, axis=1)  # (K, ·, 2, n_grid)
+        windows = np.lib.stride_tricks.sliding_window_view(table, n_grid, axis=2)  # (K, 2, ·, n_grid)
         out = np.zeros((rows.size, times.size, 2))
-        out[:, :n_grid] = windows[np.arange(rows.size), n_grid + np.maximum(base, -n_grid)].transpose(0, 2, 1)
+        start = n_grid + np.maximum(base, -n_grid)
+        out[:, :n_grid] = windows[np.arange(rows.size), :, start].transpose(0, 2, 1)
         if times.size > n_grid:  # the horizon's end, off the anchor grid
             s = times[None, n_grid:] - t_switch[:, None]
             kern = self.kernel.evaluate(s, np.broadcast_to(rows[:, None], s.shape))[..., :2, :]

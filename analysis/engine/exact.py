@@ -382,6 +382,8 @@ def _gap_measures(
     times_all, y_all = evaluator.scan()
     y_all = y_all.reshape((-1,) + y_all.shape[2:])  # (K, n, 3)
     moving = times_all <= evaluator.superposition_end + 1e-12
+    n_moving = int(np.count_nonzero(moving))
+    moving = slice(0, n_moving) if moving[:n_moving].all() else moving  # the scan is in time order
     reverses = (y_all[:, moving, 1] < -REVERSE_TOLERANCE).any(axis=-1)
     zero = np.flatnonzero(np.abs(times_all) < 1e-9)
     if zero.size:  # t = 0 is a scan point: scan intervals are anchor intervals
