@@ -98,6 +98,31 @@ CASES = [
 ]
 
 
+@pytest.mark.parametrize("delay", [0.0, 0.05, 0.3])
+def test_follower_rows_stepped_alone_equal_the_full_six_by_six_chain(delay):
+    """The kernel steps only rows 0-2 of Ŷ, with rows 3-5 (the generator) as known forcing.
+
+    Reference: the full 6×6 chain (:func:`analysis.engine.kernel.tabulate_fundamental`'s
+    route, itself held to the scalar closed form above) on the same anchors; 1e-13 relative.
+    """
+    from analysis.engine.kernel import _anchor_values, _augmented, _follower_anchor_values
+
+    sets = load_catalogue().subset(np.arange(0, 334, 41))
+    m_hat, n_hat = _augmented(sets)
+    full, h, _ = _anchor_values(m_hat, n_hat, delay, 4.0)
+    top, h_top, _ = _follower_anchor_values(m_hat, n_hat, delay, 4.0)
+    assert h_top == h
+    np.testing.assert_allclose(top, full[:, :, :3], rtol=0, atol=1e-13 * np.abs(full[:, :, :3]).max())
+    np.testing.assert_allclose(
+        full[:, :, 3:, 3:],
+        np.broadcast_to(
+            expm(np.arange(full.shape[1])[:, None, None] * h * np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])),
+            full[:, :, 3:, 3:].shape,
+        ),
+        atol=1e-12,
+    )
+
+
 @pytest.mark.parametrize("mode", ["linear", "max-braking"])
 @pytest.mark.parametrize(("delay", "anticipation"), CASES)
 @pytest.mark.parametrize("seed", [1, 2])
