@@ -34,6 +34,7 @@ minimum gap decides, so the roots are where the minimum gap is 0.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
@@ -71,10 +72,11 @@ __all__ = [
 #: Default width (s, or m for the safe boundary) of the final bracket of every root:
 #: ten times below the 1e-4 s the values are reported to.
 XTOL = 1e-5
-#: Sets whose φ* are found together by :func:`critical_anticipation` (bounds memory: about 60 MB
-#: of tables per chunk and delay); twice :data:`analysis.engine.exact.SETS_PER_CHUNK`, measured
-#: 6 % faster over the catalogue (``benchmarks/envelope.py``), results identical.
-ENVELOPE_SETS_PER_CHUNK = 2 * SETS_PER_CHUNK
+#: Most sets whose φ* are found together by :func:`critical_anticipation` (bounds memory: about
+#: 100 MB of tables per chunk and delay); a catalogue is split into equal chunks of at most this
+#: many (334 sets: two of 167, measured about 10 % faster than 128 + 128 + 78 or one of 334 in
+#: ``benchmarks/envelope.py``, results identical).
+ENVELOPE_SETS_PER_CHUNK = 3 * SETS_PER_CHUNK
 #: The study's reading of its sweeps: (delay θ (s), anticipation φ (s) it calls necessary).
 STUDY_POINTS: tuple[tuple[float, float], ...] = ((0.1, 0.4), (0.2, 0.6))
 
@@ -309,7 +311,7 @@ def critical_anticipation(
     xtol : float
         Width (s) of every final bracket, ``> 0``.
     chunk_size : int
-        Sets solved together (bounds memory: :data:`ENVELOPE_SETS_PER_CHUNK`).
+        Most sets solved together, in equal chunks (bounds memory: :data:`ENVELOPE_SETS_PER_CHUNK`).
     kernel_cache : dict, optional
         A dict owned by the caller, filled with the tabulated fundamental
         solutions (:func:`analysis.engine.kernel.build_kernel`) per chunk and delay, and
@@ -341,6 +343,8 @@ def critical_anticipation(
     grid = _scan_grid(largest, scan_step)
     plain = replace(base, sensing=SensingParams(delay=delay))
     values, parts = [], []
+    n_chunks = max(1, math.ceil(len(catalogue) / chunk_size))
+    chunk_size = max(1, math.ceil(len(catalogue) / n_chunks))  # equal chunks: no small remainder
     for start in range(0, len(catalogue), chunk_size):
         chunk = catalogue.subset(slice(start, start + chunk_size))
         kernel = None
