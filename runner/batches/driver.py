@@ -196,7 +196,18 @@ class _LocalPool:
         return self.jobs
 
     def submit(self, task: Callable, requests: list[RunRequest], name: str) -> cf.Future:
-        return self._executor.submit(task, requests)
+        """Submit one chunk; on a pool a dying worker has just broken, a future holding that error.
+
+        The chunk then goes the way of the chunks that were running (:meth:`result` raises
+        :class:`_WorkerLost`, the pool is replaced, the runs are retried) instead of the
+        breakage escaping from the submission.
+        """
+        try:
+            return self._executor.submit(task, requests)
+        except cf.process.BrokenProcessPool as exc:
+            future: cf.Future = cf.Future()
+            future.set_exception(exc)
+            return future
 
     def wait(self, futures: Iterable, timeout: float) -> set:
         done, _ = cf.wait(list(futures), timeout=timeout, return_when=cf.FIRST_COMPLETED)

@@ -164,6 +164,28 @@ def test_injected_failures_on_dask_are_recorded_too(cluster, tmp_path):
     assert summary.n_failed == 4 and summary.n_ok == 12
 
 
+def test_a_submission_to_a_pool_a_dying_worker_just_broke_fails_like_the_running_chunks():
+    """The race behind a once-flaky batch: the next chunk is submitted after the pool broke.
+
+    ``ProcessPoolExecutor.submit`` then raises; the driver must see the chunk fail as a lost
+    worker (and retry it on a new pool), not get the exception from the submission.
+    """
+    import concurrent.futures as cf
+
+    from runner.batches.driver import _LocalPool, _WorkerLost
+
+    killer = RunRequest("k", "analytic", {"sensing": {"delay": FAILING_DELAY}}, False)
+    pool = _LocalPool(1)
+    try:
+        cf.wait([pool.submit(partial(run_each, dying_run), [killer], "first")])
+        late = pool.submit(partial(run_each, dying_run), [killer], "second")
+        assert late.done()
+        with pytest.raises(_WorkerLost, match="worker process died"):
+            pool.result(late)
+    finally:
+        pool.close()
+
+
 def test_a_run_that_kills_its_worker_is_failed_and_the_rest_completes(tmp_path):
     # One parameter set and one anticipation: the single run with delay 0.2 kills its worker.
     spec = load_sweep(write(tmp_path, TOY.format(n_sets=1).replace("[0.0, 0.5]", "[0.0]")))
