@@ -736,7 +736,7 @@ class AccPlugin:
             speed[none] = 0.0
         forced = None
         pending = self._schedules and not all(entry.merged for entry in self._schedules.values())
-        merging = self.road is not None and self.road.merge_side.any()
+        merging = self.road is not None and self.road.merging
         if pending or self.intent is not None or merging:
             # The predictors may override readings: work on a copy of the cached codes.
             code = code.copy()
@@ -779,7 +779,10 @@ class AccPlugin:
         rows, realised = road.overrides(ids, controller.speed)
         if rows.size:
             controller.set_speed(rows, realised)
-        controller.set_desired_speed(road.update(ids, controller.speed))
+        set_speed = road.update(ids, controller.speed)
+        if road.set_speed_changed:  # else the controller holds these set speeds already
+            controller.set_desired_speed(set_speed)
+            road.set_speed_changed = False
 
     def step(self) -> np.ndarray:
         """Read, compute and write every controlled vehicle once; call after each ``simulationStep()``.

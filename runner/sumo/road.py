@@ -45,6 +45,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import compress, count
+from operator import ne
 from typing import Any
 
 import numpy as np
@@ -159,6 +161,9 @@ class RoadWatch:
         self._poi_offset = np.zeros((0, _N_POI))
         self._poi_speed = np.zeros((0, _N_POI))
         self._poi_kind = np.zeros((0, _N_POI), dtype=np.int64)
+        self._refresh_pois()
+        self._handover_time = profile.handover_time
+        self._handover_distance = profile.handover_distance
         self._factor = np.zeros(0)
         self._max_speed = np.zeros(0)
         self.zone = np.zeros(0, dtype=bool)
@@ -168,6 +173,12 @@ class RoadWatch:
         #: Per row, the side of an adjacent lane that ends ahead within the hand-over range
         #: (-1 right, +1 left, 0 none): its vehicles merge in front of this one.
         self.merge_side = np.zeros(0, dtype=np.int64)
+        #: Whether any row has an adjacent lane ending ahead within its hand-over range
+        #: (``merge_side.any()``).
+        self.merging = False
+        #: Whether the set speeds changed since the last :meth:`update` returned them (rows added,
+        #: dropped or on a new lane).
+        self.set_speed_changed = True
         #: Kind code of what set each row's current speed (0: the ACC's own law).
         self.road_set = np.zeros(0, dtype=np.int64)
         self.counts = RoadCounts()
@@ -190,6 +201,7 @@ class RoadWatch:
         self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
         self.merge_side = np.concatenate([self.merge_side, np.zeros(m, dtype=np.int64)])
         self._pos = np.concatenate([self._pos, np.full(m, np.nan)])
+        self._refresh_pois()
 
     def keep(self, rows: np.ndarray) -> None:
         """Keep only ``rows`` (an index array, in that order)."""
@@ -209,7 +221,22 @@ class RoadWatch:
         self.zone_kind = self.zone_kind[rows]
         self.road_set = self.road_set[rows]
         self.merge_side = self.merge_side[rows]
+        self.merging = bool(np.count_nonzero(self.merge_side))
         self._pos = self._pos[rows]
+        self._refresh_pois()
+
+    def _refresh_pois(self) -> None:
+        """Per-row masks of the points of interest, recomputed whenever they change (not per step)."""
+        kinds = self._poi_kind
+        merge = kinds >= _MERGE_RIGHT
+        #: Rows with at least one point of interest ahead (the points are sorted by offset).
+        self._ahead = np.isfinite(self._poi_offset[:, 0])
+        self._any_merge = bool(merge.any())
+        self._not_merge = ~merge
+        self._merge_right = kinds == _MERGE_RIGHT
+        self._merge_left = kinds == _MERGE_LEFT
+        self._row_index = np.arange(kinds.shape[0])
+        self.set_speed_changed = True
 
     # ------------------------------------------------------------ per step
     def count_takeovers(self, taking_over: np.ndarray) -> None:
@@ -234,23 +261,24 @@ class RoadWatch:
         rows : ndarray of int
         speeds : ndarray, shape (len(rows),)
         """
-        self.road_set = np.zeros(len(ids), dtype=np.int64)
-        zone_rows = np.flatnonzero(self.zone)
         n = len(ids)
         self.counts.vehicle_steps += n
+        road_set = self.road_set = np.zeros(n, dtype=np.int64)
+        zone_rows = self.zone.nonzero()[0]
         if not zone_rows.size:
             return zone_rows, np.zeros(0)
         self.counts.zone_vehicle_steps += int(zone_rows.size)
         realised = np.fromiter(
-            map(self._get_speed, [ids[i] for i in zone_rows]), dtype=float, count=zone_rows.size
+            map(self._get_speed, [ids[i] for i in zone_rows.tolist()]), dtype=float, count=zone_rows.size
         )
         lowered = realised < commanded[zone_rows] - _OVERRIDE_TOLERANCE
         rows = zone_rows[lowered]
         if rows.size:
             kinds = self.zone_kind[rows]
-            self.road_set[rows] = kinds
+            road_set[rows] = kinds
+            by_kind = self.counts.road_vehicle_steps
             for k in kinds.tolist():
-                self.counts.road_vehicle_steps[ZONE_KINDS[k]] += 1
+                by_kind[ZONE_KINDS[k]] += 1
             self.counts.road_steps += 1
         return rows, realised[lowered]
 
@@ -260,69 +288,87 @@ class RoadWatch:
         Updates :attr:`zone` and :attr:`zone_kind` and switches speed modes
         where a vehicle enters or leaves a zone.
         """
-        vehicle = self._vehicle
         lanes = list(map(self._get_lane, ids))
         if lanes != self.lanes:
-            moved = np.flatnonzero(np.array(lanes, dtype=object) != np.array(self.lanes, dtype=object))
-            for i in moved.tolist():
-                new = lanes[i]
-                self._look_ahead(i, ids[i], new)
-                self._internal[i] = new[:1] == ":"
-                self._pos[i] = np.nan
-            self.lanes = lanes
+            self._new_lanes(ids, lanes)
+        zone, kind = self._zones(ids, speed)
+        previous = self.zone
+        sticky = self._internal & previous  # on a junction lane entered from a zone
+        sticky &= ~zone
+        if np.count_nonzero(sticky):
+            zone |= sticky
+            entered = self.zone_kind[sticky]
+            kind[sticky] = np.where(entered > 0, entered, _INTERNAL)
+        changed = (zone != previous).nonzero()[0]
+        if changed.size:
+            set_mode = self._vehicle.setSpeedMode
+            for i in changed.tolist():
+                set_mode(ids[i], ZONE_SPEED_MODE if zone[i] else FREE_SPEED_MODE)
+        self.zone, self.zone_kind = zone, kind
         set_speed = self.allowed
         if self.profile.set_speed is not None:
             set_speed = np.minimum(set_speed, self.profile.set_speed)
-        ahead = np.isfinite(self._poi_offset[:, 0])
-        zone = np.zeros(len(ids), dtype=bool)
-        kind = np.zeros(len(ids), dtype=np.int64)
-        rows = np.flatnonzero(ahead)
-        merging = False
-        if self._reckon:
-            self._pos = self._pos + speed * self._step
-        if rows.size:
-            if self._reckon:
-                pos = self._pos[rows]
-                stale = np.flatnonzero(np.isnan(pos) | self.zone[rows])
-                if stale.size:
-                    pos[stale] = np.fromiter(
-                        map(self._get_pos, [ids[rows[j]] for j in stale.tolist()]),
-                        dtype=float,
-                        count=stale.size,
-                    )
-                    self._pos[rows[stale]] = pos[stale]
-            else:
-                pos = np.fromiter(map(self._get_pos, [ids[i] for i in rows]), dtype=float, count=rows.size)
-            v = speed[rows, None]
-            vt = np.minimum(self._poi_speed[rows], v)
-            reach = (
-                (v * v - vt * vt) * self._c2 + v * self.profile.handover_time + self.profile.handover_distance
-            )
-            inside = (self._poi_offset[rows] - pos[:, None]) < reach
-            kinds = self._poi_kind[rows]
-            merge = kinds >= _MERGE_RIGHT
-            if merge.any():
-                right = (inside & (kinds == _MERGE_RIGHT)).any(axis=1)
-                left = (inside & (kinds == _MERGE_LEFT)).any(axis=1)
-                self.merge_side = np.zeros(len(ids), dtype=np.int64)
-                self.merge_side[rows] = np.where(right, -1, np.where(left, 1, 0))
-                merging = True
-                inside &= ~merge
-            hit = inside.any(axis=1)
-            zone[rows] = hit
-            first = np.argmax(inside, axis=1)
-            kind[rows] = np.where(hit, kinds[np.arange(rows.size), first], 0)
-        if not merging and self.merge_side.any():
-            self.merge_side = np.zeros(len(ids), dtype=np.int64)
-        sticky = self._internal & self.zone & ~zone  # on a junction lane entered from a zone
-        zone |= sticky
-        kind[sticky] = np.where(self.zone_kind[sticky] > 0, self.zone_kind[sticky], _INTERNAL)
-        changed = np.flatnonzero(zone != self.zone)
-        set_mode = vehicle.setSpeedMode
-        for i in changed.tolist():
-            set_mode(ids[i], ZONE_SPEED_MODE if zone[i] else FREE_SPEED_MODE)
-        self.zone, self.zone_kind = zone, kind
         return set_speed
+
+    def _new_lanes(self, ids: Sequence[str], lanes: list[str]) -> None:
+        """Look ahead again for the rows whose lane changed (``lanes``: this step's lane ids)."""
+        for i in compress(count(), map(ne, lanes, self.lanes)):
+            new = lanes[i]
+            self._look_ahead(i, ids[i], new)
+            self._internal[i] = new[:1] == ":"
+            self._pos[i] = np.nan
+        self.lanes = lanes
+        self._refresh_pois()
+
+    def _positions(self, ids: Sequence[str], speed: np.ndarray) -> np.ndarray:
+        """Lane positions (m) of the rows with a point of interest ahead (NaN where not needed).
+
+        With the Euler update the position follows from the commanded speed, ``pos += v·h``
+        (the same doubles as SUMO's); it is read from SUMO on a new lane (NaN) and inside zones
+        (SUMO's safe speed may have lowered the command).
+        """
+        if self._reckon:
+            pos = self._pos
+            pos += speed * self._step
+            stale = np.isnan(pos)
+            stale |= self.zone
+            stale &= self._ahead
+        else:
+            pos = np.full(len(ids), np.nan)
+            stale = self._ahead
+        rows = stale.nonzero()[0]
+        if rows.size:
+            pos[rows] = np.fromiter(
+                map(self._get_pos, [ids[i] for i in rows.tolist()]), dtype=float, count=rows.size
+            )
+        return pos
+
+    def _zones(self, ids: Sequence[str], speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Which rows are inside a hand-over zone and its kind; sets :attr:`merge_side`.
+
+        A row is inside the zone of a point of interest when its distance to the point is below
+        :meth:`~acc_controller.network_profile.NetworkProfile.handover_range` at its speed; the
+        zone's kind is that of the nearest such point. Rows without a point ahead (offset
+        ``inf``) are in none.
+        """
+        pos = self._positions(ids, speed)
+        v = speed[:, None]
+        vt = np.minimum(self._poi_speed, v)
+        reach = (v * v - vt * vt) * self._c2 + v * self._handover_time + self._handover_distance
+        inside = (self._poi_offset - pos[:, None]) < reach
+        if self._any_merge:
+            right = (inside & self._merge_right).any(axis=1)
+            left = (inside & self._merge_left).any(axis=1)
+            self.merge_side = np.where(right, -1, np.where(left, 1, 0))
+            self.merging = bool(np.count_nonzero(self.merge_side))
+            inside &= self._not_merge
+        elif self.merging:
+            self.merge_side = np.zeros(len(ids), dtype=np.int64)
+            self.merging = False
+        zone = inside.any(axis=1)
+        kind = self._poi_kind[self._row_index, inside.argmax(axis=1)]
+        kind *= zone
+        return zone, kind
 
     # ------------------------------------------------------------ route look-up
     def _length(self, lane: str) -> float:
