@@ -75,7 +75,7 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 from itertools import repeat
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -155,6 +155,39 @@ class ScheduledCutIn:
     predicted: bool
     started: bool = False
     merged: bool = False
+
+
+class _LeaderMap(NamedTuple):
+    """Who leads whom in one step, mapped to rows (see :meth:`AccPlugin._map_leaders`).
+
+    Attributes
+    ----------
+    lid : tuple of str
+        Leader id per row ('' for none): the key the map is reused for.
+    lrow : ndarray of int64
+        Row of the leader (-1: not controlled, or none).
+    code : ndarray of int64, read-only
+        Target code per row (:data:`NO_TARGET` for none).
+    length : ndarray
+        Leader length (m) per row (0 for none).
+    none : ndarray of intp
+        Rows without a leader.
+    other_rows : ndarray of intp
+        Rows led by a vehicle the plugin does not control.
+    other_ids : tuple of str
+        Those leaders, each once.
+    other_index : ndarray of intp
+        Per entry of ``other_rows``, its leader's position in ``other_ids``.
+    """
+
+    lid: tuple[str, ...]
+    lrow: np.ndarray
+    code: np.ndarray
+    length: np.ndarray
+    none: np.ndarray
+    other_rows: np.ndarray
+    other_ids: tuple[str, ...]
+    other_index: np.ndarray
 
 
 class AccPlugin:
@@ -239,6 +272,7 @@ class AccPlugin:
         self._vehicle = conn.vehicle
         self._sim = conn.simulation
         self._get_leader, self._set_speed, self._raw = _bindings(conn)
+        self._get_speed = fast_call(conn, "vehicle", "getSpeed")
         self._calls = _SimulationCalls(conn)
         if not isinstance(params, (ControllerParams, ParameterCatalogue)):
             raise PluginError(f"params must be ControllerParams or a ParameterCatalogue, got {params!r}")
@@ -283,6 +317,8 @@ class AccPlugin:
         )
         self.seed = seed
         self._ids: list[str] = []
+        #: The same ids as an object array (selections by mask without a Python loop).
+        self._id_array = np.zeros(0, dtype=object)
         self._row: dict[str, int] = {}
         self._min_gap = np.zeros(0)
         self._length = np.zeros(0)
@@ -302,9 +338,8 @@ class AccPlugin:
         self._suspended: set[str] = set()
         self._schedules: dict[str, ScheduledCutIn] = {}
         self._last_time: float | None = None
-        # (leader ids, their rows, codes, lengths, rows without leader, rows led by uncontrolled
-        # vehicles) of the last step; reused while the leader ids do not change.
-        self._leader_cache: tuple | None = None
+        # Who led whom in the last step; reused while the leader ids do not change.
+        self._leader_cache: _LeaderMap | None = None
         self._warned: set[str] = set()
         #: The sensor readings of the last :meth:`step` (row order of :attr:`vehicle_ids`) and
         #: the SUMO time (s) of the state they were taken from (``simulation.getTime()`` minus one step).
@@ -417,6 +452,7 @@ class AccPlugin:
         )
         start = len(self._ids)
         self._ids.extend(ids)
+        self._id_array = np.array(self._ids, dtype=object)
         self._row.update({v: start + k for k, v in enumerate(ids)})
         self._min_gap = np.concatenate([self._min_gap, min_gaps])
         self._length = np.concatenate([self._length, lengths])
@@ -444,6 +480,7 @@ class AccPlugin:
         rows = np.asarray(keep, dtype=np.int64)
         self.controller.keep(rows)
         self._ids = [self._ids[i] for i in keep]
+        self._id_array = self._id_array[rows]
         self._row = {v: i for i, v in enumerate(self._ids)}
         self._min_gap = self._min_gap[rows]
         self._length = self._length[rows]
@@ -646,7 +683,7 @@ class AccPlugin:
         reference = self.profile.reference_length
         yielded = 0
         yielding = np.zeros(len(self._ids), dtype=bool)
-        for i in np.flatnonzero(sides).tolist():
+        for i in sides.nonzero()[0].tolist():
             right = sides[i] < 0
             mode, blinker = (_RIGHT_LEADERS, _BLINKER_LEFT) if right else (_LEFT_LEADERS, _BLINKER_RIGHT)
             for other, dist in vehicle.getNeighbors(self._ids[i], mode):
@@ -663,6 +700,39 @@ class AccPlugin:
         return yielding
 
     # ---------------------------------------------------------------- step
+    def _map_leaders(self, lid: tuple[str, ...]) -> _LeaderMap:
+        """Rows, target codes and lengths of this step's leaders (reused while the leaders stay)."""
+        n = len(lid)
+        lrow_list = list(map(self._row.get, lid, repeat(-1, n)))
+        lrow = np.array(lrow_list, dtype=np.int64)
+        outside = [i for i, r in enumerate(lrow_list) if r < 0]
+        none = [i for i in outside if not lid[i]]
+        others = [i for i in outside if lid[i]]
+        code = self._row_code[lrow]
+        for i in others:
+            code[i] = self.target_code(lid[i])
+        code[none] = NO_TARGET
+        length = self._length[lrow]
+        lengths = self._lengths
+        for i in others:
+            if lid[i] not in lengths:
+                lengths[lid[i]] = self._vehicle.getLength(lid[i])
+            length[i] = lengths[lid[i]]
+        length[none] = 0.0
+        code.flags.writeable = False  # shared by the steps that hit the cache
+        other_ids = tuple(dict.fromkeys(lid[i] for i in others))
+        position = {v: k for k, v in enumerate(other_ids)}
+        return _LeaderMap(
+            lid,
+            lrow,
+            code,
+            length,
+            np.array(none, dtype=np.intp),
+            np.array(others, dtype=np.intp),
+            other_ids,
+            np.array([position[lid[i]] for i in others], dtype=np.intp),
+        )
+
     def read(self) -> tuple[SensorReadings, float]:
         """Sense every controlled vehicle's target (one snapshot); returns the readings and the state time."""
         t = float(self._calls.time()) - self.step_length
@@ -695,35 +765,14 @@ class AccPlugin:
         lid, gap = zip(*leaders)
         gap = np.array(gap, dtype=float)
         cache = self._leader_cache
-        if cache is None or cache[0] != lid:
-            # Who leads whom changed (rare): map leaders to rows and codes again.
-            lrow_list = list(map(self._row.get, lid, repeat(-1, n)))
-            lrow = np.array(lrow_list, dtype=np.int64)
-            outside = [i for i, r in enumerate(lrow_list) if r < 0]
-            none = [i for i in outside if not lid[i]]
-            others = [i for i in outside if lid[i]]
-            code = self._row_code[lrow]
-            for i in others:
-                code[i] = self.target_code(lid[i])
-            code[none] = NO_TARGET
-            length = self._length[lrow]
-            lengths = self._lengths
-            for i in others:
-                if lid[i] not in lengths:
-                    lengths[lid[i]] = self._vehicle.getLength(lid[i])
-                length[i] = lengths[lid[i]]
-            length[none] = 0.0
-            code.flags.writeable = False  # shared by the steps that hit the cache
-            cache = self._leader_cache = (lid, lrow, code, length, none, others)
-        _, lrow, code, length, none, others = cache
+        if cache is None or cache.lid != lid:
+            cache = self._leader_cache = self._map_leaders(lid)  # who leads whom changed (rare)
+        lrow, code, length, none = cache.lrow, cache.code, cache.length, cache.none
         speed = self.controller.speed[lrow]
-        if others:
-            get_speed, seen = self._vehicle.getSpeed, {}
-            for i in others:
-                x = lid[i]
-                if x not in seen:
-                    seen[x] = get_speed(x)
-                speed[i] = seen[x]
+        if cache.other_ids:
+            # Uncontrolled leaders: one getSpeed per vehicle (a vehicle may lead several rows).
+            read = np.fromiter(map(self._get_speed, cache.other_ids), dtype=float, count=len(cache.other_ids))
+            speed[cache.other_rows] = read[cache.other_index]
         if self.profile is not None:
             # On a network the law acts on the measured gap as the study's front-to-front spacing
             # between vehicles of its reference length l' (see NetworkProfile.reference_length).
@@ -731,7 +780,7 @@ class AccPlugin:
             spacing = self.gap + self.profile.reference_length
         else:
             spacing = gap + self._min_gap + length
-        if none:
+        if none.size:
             spacing[none] = 0.0
             speed[none] = 0.0
         forced = None
@@ -741,9 +790,11 @@ class AccPlugin:
             # The predictors may override readings: work on a copy of the cached codes.
             code = code.copy()
         yielding = np.zeros(n, dtype=bool)
+        overriding = pending or self.intent is not None  # may override what the yielding sensed
         if merging:
             yielding = self._yield_to_mergers(lid, code, spacing, speed)
-            yield_codes = code.copy()
+            if overriding:
+                yield_codes = code.copy()
         if pending:
             forced_rows: list[int] = []
             self._apply_schedules(t, lid, code, spacing, speed, forced_rows)
@@ -752,9 +803,7 @@ class AccPlugin:
                 forced[forced_rows] = True
         if self.intent is not None:
             self._apply_intent(lid, code, spacing, speed)
-        if (
-            merging
-        ):  # rows still sensing the merging vehicle they yield to (a schedule or the intent may override it)
+        if merging and overriding:  # rows still sensing the merging vehicle they yield to
             yielding &= code == yield_codes
         self.yielding = yielding
         last = self._last_target
@@ -803,13 +852,12 @@ class AccPlugin:
         # SUMO keeps a commanded speed until the next setSpeed: only changed ones are sent (a
         # vehicle cruising at its set speed or standing in a queue needs no call).
         changed = speeds != self._sent
-        if changed.all():
+        k = np.count_nonzero(changed)
+        if k == len(self._ids):
             # map() drives the calls from C, consumed by a zero-length deque: no bytecode per vehicle.
             deque(map(self._set_speed, self._ids, speeds.tolist()), 0)
-        elif changed.any():
-            rows = np.flatnonzero(changed).tolist()
-            ids, values = self._ids, speeds.tolist()
-            deque(map(self._set_speed, [ids[i] for i in rows], [values[i] for i in rows]), 0)
+        elif k:
+            deque(map(self._set_speed, self._id_array[changed], speeds[changed].tolist()), 0)
         self._sent = speeds.copy()  # the controller changes its own array in place (overrides)
         return speeds
 
