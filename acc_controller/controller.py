@@ -72,6 +72,7 @@ _TARGET, _CUTINS = range(2)
 # array with an array faster than with a Python scalar (same values, same results).
 _NO_TARGET_ARRAY = np.array([NO_TARGET], dtype=np.int64)
 _ZERO = np.zeros(1)
+_INF = np.array([np.inf])
 
 
 class SensorReadings(NamedTuple):
@@ -466,7 +467,7 @@ class AccController:
     def set_speed(self, rows: np.ndarray, speed: np.ndarray) -> None:
         """Overwrite the speed of some rows (after the simulator moved a vehicle); resets ``a_f`` to 0."""
         speed = np.asarray(speed, dtype=float)
-        if not np.all(speed >= 0):
+        if speed.size and not speed.min() >= 0:  # NaN fails too
             raise ParameterError(f"speed must be >= 0 m/s, got {speed!r}")
         self.speed[rows] = speed
         self.accel[rows] = 0.0
@@ -485,11 +486,17 @@ class AccController:
         if np.any(np.isnan(desired)) or not np.all(desired >= 0):
             raise ParameterError(f"desired_speed must be >= 0 m/s, got {desired!r}")
         self.desired_speed = desired.copy()
-        self._finite_desired = np.isfinite(self.desired_speed)
-        self._any_cruise = bool(self._finite_desired.any())
-        self._cruise_speed = np.where(self._finite_desired, self.desired_speed, 0.0)
+        self._cruise_rows()
 
     # ------------------------------------------------------------------ law
+    def _cruise_rows(self) -> None:
+        """Which rows have a set speed (finite :attr:`desired_speed`), after it changed."""
+        self._finite_desired = np.isfinite(self.desired_speed)
+        n_cruise = int(np.count_nonzero(self._finite_desired))
+        self._any_cruise = n_cruise > 0
+        self._all_cruise = n_cruise == self._finite_desired.shape[0]
+        self._cruise_speed = np.where(self._finite_desired, self.desired_speed, 0.0)
+
     def _refresh(self) -> None:
         """Precompute the law's row weights after rows changed."""
         p = self._p
@@ -505,12 +512,10 @@ class AccController:
         self._offset = offset[:1].copy() if self._shared else offset
         self._hg = self.step_length - self._g
         self._max_braking_demand = np.array([self.response.max_braking], dtype=float)
-        self._finite_desired = np.isfinite(self.desired_speed)
-        self._any_cruise = bool(self._finite_desired.any())
-        self._cruise_speed = np.where(self._finite_desired, self.desired_speed, 0.0)
+        self._cruise_rows()
 
-    def _law(self, delayed: np.ndarray, delayed_held: np.ndarray) -> np.ndarray:
-        no_target = delayed_held[:, _TARGET] == _NO_TARGET_ARRAY
+    def _law(self, delayed: np.ndarray, no_target: np.ndarray) -> np.ndarray:
+        """The gap law, capped by the cruise law where a set speed is given (rows without a target: cruise)."""
         if self._shared:
             follow = delayed @ self._weights
         else:
@@ -519,6 +524,15 @@ class AccController:
         if not self._any_cruise:
             np.copyto(follow, _ZERO, where=no_target)
             return follow
+        if self._all_cruise:
+            # Every row has a set speed: without a target the gap law is out (inf) and the cruise
+            # law alone acts, min(inf, cruise) = cruise exactly.
+            cruise = self._p["kv"] * (self._cruise_speed - delayed[:, _SPEED])
+            np.copyto(follow, _INF, where=no_target)
+            if self._track_law:
+                self.cruising = cruise < follow
+                self.cruising |= no_target
+            return np.minimum(follow, cruise)
         cruise = np.where(
             self._finite_desired, self._p["kv"] * (self._cruise_speed - delayed[:, _SPEED]), np.inf
         )
@@ -558,32 +572,12 @@ class AccController:
             self._primed[rows] = True
             self._all_primed = True
         delayed, delayed_held = line.read()
-        u = self._law(delayed, delayed_held)
+        target = delayed_held[:, _TARGET]
+        no_target = target == _NO_TARGET_ARRAY
+        u = self._law(delayed, no_target)
         avoid = None
         if self.avoidance_spacing is not None:
-            target = delayed_held[:, _TARGET]
-            last = self._last_delayed
-            accel = np.zeros(n)
-            if last is not None:
-                same = (target == last[1]) & (target != NO_TARGET)
-                accel = np.where(same, (delayed[:, _TARGET_SPEED] - last[0]) / self.step_length, 0.0)
-            self._last_delayed = (delayed[:, _TARGET_SPEED].copy(), target.copy())
-            avoid = np.full(n, np.inf)
-            # Only rows closing in on, or behind a braking, sensed vehicle can need it.
-            rows = np.flatnonzero(
-                (target != NO_TARGET) & ((delayed[:, _SPEED] > delayed[:, _TARGET_SPEED]) | (accel < 0))
-            )
-            if rows.size:
-                need = avoidance_demand(
-                    delayed[rows, _SPACING] - self.avoidance_spacing,
-                    delayed[rows, _SPEED],
-                    delayed[rows, _TARGET_SPEED],
-                    accel[rows],
-                    self._p["lag"][rows],
-                )
-                # Only a deceleration the law would not reach on its own sets the demand: a
-                # small requirement (a slowly braking leader far ahead) leaves the law alone.
-                avoid[rows] = np.where(need > -self.avoidance_onset, np.inf, need)
+            avoid = self._avoidance(delayed, target, no_target)
             self.avoiding = avoid < u
             u = np.minimum(u, avoid)
         if self._max_braking:
@@ -606,6 +600,41 @@ class AccController:
             u = self._take_over(u, avoid)
         return self._advance(u)
 
+    def _avoidance(self, delayed: np.ndarray, target: np.ndarray, no_target: np.ndarray) -> np.ndarray:
+        """The collision-avoidance demand per row (``inf`` where it does not act), from the delayed readings.
+
+        The sensed vehicle's acceleration is the change of its delayed speed over one step while the
+        target stays the same (else 0); only rows closing in on, or behind a braking, sensed vehicle
+        are evaluated (:func:`avoidance_demand`), and only a deceleration stronger than
+        ``avoidance_onset`` acts.
+        """
+        target_speed = delayed[:, _TARGET_SPEED]
+        last = self._last_delayed
+        if last is None:
+            accel = np.zeros(target.shape[0])
+        else:
+            same = target == last[1]
+            same &= ~no_target
+            accel = np.where(same, (target_speed - last[0]) / self.step_length, 0.0)
+        self._last_delayed = (target_speed.copy(), target.copy())
+        avoid = np.full(target.shape[0], np.inf)
+        candidate = delayed[:, _SPEED] > target_speed
+        candidate |= accel < 0
+        candidate &= ~no_target
+        rows = candidate.nonzero()[0]
+        if rows.size:
+            need = avoidance_demand(
+                delayed[rows, _SPACING] - self.avoidance_spacing,
+                delayed[rows, _SPEED],
+                target_speed[rows],
+                accel[rows],
+                self._p["lag"][rows],
+            )
+            # Only a deceleration the law would not reach on its own sets the demand: a
+            # small requirement (a slowly braking leader far ahead) leaves the law alone.
+            avoid[rows] = np.where(need > -self.avoidance_onset, np.inf, need)
+        return avoid
+
     def _take_over(self, u: np.ndarray, avoid: np.ndarray) -> np.ndarray:
         """Brake beyond the lower demand bound where the collision avoidance needs more than it.
 
@@ -623,7 +652,7 @@ class AccController:
         # The lag's state still beyond the bound (a take-over demand being realised): the step's
         # realised deceleration may exceed the bound although its demand does not.
         realising = self.accel < lo
-        if not (take.any() or realising.any()):
+        if not (np.count_nonzero(take) or np.count_nonzero(realising)):
             self.taking_over = take
             return u
         braking = np.maximum(avoid, -self._takeover_decel)
@@ -646,7 +675,7 @@ class AccController:
             # Never above the set speed: a speed that would pass it is held at it, and the lag's
             # state follows (no acceleration left to realise).
             over = v_next > self.desired_speed
-            if over.any():
+            if np.count_nonzero(over):
                 v_next[over] = self.desired_speed[over]
                 a_next[over] = np.minimum(a_next[over], 0.0)
         self.speed = v_next
