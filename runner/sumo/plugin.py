@@ -75,6 +75,7 @@ from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 from itertools import repeat
+from operator import itemgetter
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -103,6 +104,8 @@ _LEFT_LEADERS, _RIGHT_LEADERS = 0b010, 0b011
 _BLINKER_RIGHT, _BLINKER_LEFT = 1, 2
 _UNKNOWN = -2  # "no previous reading" (never counts as a cut-in)
 _NO_LEADER = ("", -1.0)
+#: The two fields of a ``getLeader`` result (leader id, gap in m).
+_LEADER_ID, _LEADER_GAP = itemgetter(0), itemgetter(1)
 
 
 class PluginError(ParameterError):
@@ -762,8 +765,8 @@ class AccPlugin:
         leaders = list(map(get_leader, ids, repeat(sensor_range, n)))  # map: no bytecode per call
         if not self._raw:
             leaders = [ld or _NO_LEADER for ld in leaders]
-        lid, gap = zip(*leaders)
-        gap = np.array(gap, dtype=float)
+        lid = tuple(map(_LEADER_ID, leaders))
+        gap = np.fromiter(map(_LEADER_GAP, leaders), dtype=float, count=n)
         cache = self._leader_cache
         if cache is None or cache.lid != lid:
             cache = self._leader_cache = self._map_leaders(lid)  # who leads whom changed (rare)

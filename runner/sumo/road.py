@@ -232,6 +232,8 @@ class RoadWatch:
         #: Rows with at least one point of interest ahead (the points are sorted by offset).
         self._ahead = np.isfinite(self._poi_offset[:, 0])
         self._any_merge = bool(merge.any())
+        #: Whether a point has a target speed above 0 (a lower speed limit ahead).
+        self._any_limit = bool(np.count_nonzero(self._poi_speed))
         self._not_merge = ~merge
         self._merge_right = kinds == _MERGE_RIGHT
         self._merge_left = kinds == _MERGE_LEFT
@@ -353,8 +355,11 @@ class RoadWatch:
         """
         pos = self._positions(ids, speed)
         v = speed[:, None]
-        vt = np.minimum(self._poi_speed, v)
-        reach = (v * v - vt * vt) * self._c2 + v * self._handover_time + self._handover_distance
+        if self._any_limit:
+            vt = np.minimum(self._poi_speed, v)
+            reach = (v * v - vt * vt) * self._c2 + v * self._handover_time + self._handover_distance
+        else:  # every target speed is 0: v² - 0² = v² exactly, one reach per row
+            reach = (v * v) * self._c2 + v * self._handover_time + self._handover_distance
         inside = (self._poi_offset - pos[:, None]) < reach
         if self._any_merge:
             right = (inside & self._merge_right).any(axis=1)
