@@ -336,6 +336,7 @@ class AccPlugin:
         self.yielding = np.zeros(0, dtype=bool)
         self._codes: dict[str, int] = {"": NO_TARGET}
         self._names: list[str] = []
+        self._name_array = np.array([""], dtype=object)  # _names and "" (sensed_ids' lookup)
         self._lengths: dict[str, float] = {}
         self._pending: set[str] = set()
         self._suspended: set[str] = set()
@@ -866,7 +867,9 @@ class AccPlugin:
 
     def sensed_ids(self) -> np.ndarray:
         """Ids of the vehicles the sensors currently report, in row order ('' for none), object array ``(n,)``."""
-        names = np.array([*self._names, ""], dtype=object)
+        names = self._name_array
+        if names.shape[0] != len(self._names) + 1:  # codes were added since: rebuild the lookup
+            names = self._name_array = np.array([*self._names, ""], dtype=object)
         codes = self._last_target  # negative: no target, or no reading yet
         return names[np.where(codes >= 0, codes, len(self._names))]
 
