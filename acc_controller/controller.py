@@ -188,15 +188,16 @@ def avoidance_demand(
     lead_accel = np.minimum(np.asarray(target_accel, dtype=float), 0.0)
     closing = np.maximum(speed - target_speed, 0.0)
     braking = lead_accel < 0
+    closing_in = closing > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         # (a) down to the leader's speed within the room while it keeps braking: only when closing in.
         match_room = room - closing * lag
-        match = np.where(closing > 0, lead_accel - closing**2 / (2.0 * match_room), 0.0)
+        match = np.where(closing_in, lead_accel - closing**2 / (2.0 * match_room), 0.0)
         match = np.where(match_room > 0, match, -np.inf)
         # (b) the leader stops first (before the speeds would match, at 2·room/closing): stop
-        # within the room plus its stopping distance.
-        stop_time = np.where(braking, target_speed / np.where(braking, -lead_accel, 1.0), np.inf)
-        match_time = np.where(closing > 0, 2.0 * room / closing, np.inf)
+        # within the room plus its stopping distance (divisions by 0 only in the rows masked out).
+        stop_time = np.where(braking, target_speed / -lead_accel, np.inf)
+        match_time = np.where(closing_in, 2.0 * room / closing, np.inf)
         stop_room = room + np.where(braking, target_speed * stop_time / 2.0, 0.0) - speed * lag
         stop = np.where(stop_room > 0, -(speed**2) / (2.0 * stop_room), -np.inf)
     demand = np.where(braking & (stop_time < match_time), stop, match)

@@ -263,7 +263,7 @@ class DelayLine:
             c = self.target_channel
             target = held[:, c]
             switched = (self._held[newer, :, c] != target) | (self._held[older, :, c] != target)
-            if switched.any():
+            if np.count_nonzero(switched):
                 continuous[switched] = self._continuous[held_slot][switched]
         return continuous, held
 
