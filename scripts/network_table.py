@@ -4,11 +4,13 @@ SUMO's shipped ``ramp.sumocfg`` and ``fkk_in.sumocfg``, a configuration written 
 shipped ``highway/`` network and routes, and the generated corridor. For each configuration: SUMO alone, then the network ACC at penetration 0.3 and 1.0 and
 θ = 0 and 0.3 s (the example controller, step 0.1 s, collisions as physical overlap).
 
-    python scripts/network_table.py
+    python scripts/network_table.py              # all four networks (about 30 minutes)
+    python scripts/network_table.py ramp highway # only the networks whose label contains a word
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 from pathlib import Path
@@ -27,6 +29,11 @@ STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.a
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "only", nargs="*", help="run only the networks whose label contains one of these words"
+    )
+    only = parser.parse_args().only
     with tempfile.TemporaryDirectory() as tmp:
         highway = Path(tmp) / "highway.sumocfg"
         highway.write_text(
@@ -47,6 +54,8 @@ def main() -> None:
               "yield vehicle-steps | max speed over set (m/s) |")  # fmt: skip
         print("|" + "---|" * 12)
         for label, (config, end) in configs.items():
+            if only and not any(word in label for word in only):
+                continue
             runs = [("SUMO alone", None, 0.0)] + [
                 (f"P={p:g}, θ={d:g}", p, d) for p in (0.3, 1.0) for d in (0.0, 0.3)
             ]

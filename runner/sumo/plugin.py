@@ -273,6 +273,7 @@ class AccPlugin:
                 raise PluginError(f"conn must be libsumo, traci or a traci connection, got {conn!r}")
         self.conn = conn
         self._vehicle = conn.vehicle
+        self._lane_domain = conn.lane
         self._sim = conn.simulation
         self._get_leader, self._set_speed, self._raw = _bindings(conn)
         self._get_speed = fast_call(conn, "vehicle", "getSpeed")
@@ -665,16 +666,37 @@ class AccPlugin:
                 speed[i] = cand_speed[j]
                 code[i] = self.target_code(cand[j])
 
+    def _hand_over_to_foes(self, ids: list[str], lid: tuple[str, ...], negative: np.ndarray) -> None:
+        """Network profile: rows whose leader is a foe inside a junction go to SUMO's safe speed.
+
+        SUMO's ``getLeader`` names a vehicle on a junction lane that merges with the row's path
+        with a negative gap (it is beside, not ahead): no car-following gap. A negative gap on the
+        row's own lane (an overlap after a collision) stays the ACC's. One ``getLaneID`` per
+        such row's uncontrolled leader.
+        """
+        lanes = self.road.lanes
+        foes = []
+        for i in np.flatnonzero(negative).tolist():
+            leader = lid[i]
+            row = self._row.get(leader)
+            leader_lane = lanes[row] if row is not None else self._vehicle.getLaneID(leader)
+            if leader_lane != lanes[i]:
+                foes.append(i)
+        if foes:
+            self.road.hand_over_to_foes(ids, np.asarray(foes, dtype=np.int64))
+
     def _yield_to_mergers(self, lid, code: np.ndarray, spacing: np.ndarray, speed: np.ndarray) -> np.ndarray:
         """Network profile: let in the vehicles that merge from an ending adjacent lane.
 
-        Where an adjacent lane ends ahead (:attr:`runner.sumo.road.RoadWatch.merge_side`), the
-        adjacent-lane leader on that side (SUMO's ``getNeighbors``), when its back is ahead of this
-        vehicle's front and its turn signal points into this lane, is sensed as the target if it
-        is closer than the current one: the ACC follows it and so opens the gap it needs, as
-        SUMO's cooperative drivers do (their speed requests do not reach the command of a
-        controlled vehicle in any speed mode). Per such vehicle and step one ``getNeighbors``, and
-        ``getSignals`` (``getSpeed`` for the one followed) of its candidate.
+        Where an adjacent lane ends ahead (:attr:`runner.sumo.road.RoadWatch.merge_side`, on this
+        edge or, for an acceleration lane, on an edge ahead), the nearest vehicle on that ending
+        lane whose back is at least this vehicle's minGap ahead of its front and whose turn signal
+        points toward this lane is sensed as the target if it is closer than the current one: the
+        ACC follows it and so opens the gap it needs, as SUMO's cooperative drivers do (their
+        speed requests do not reach the command of a controlled vehicle in any speed mode). Per
+        ending lane and step one ``getLastStepVehicleIDs`` and per vehicle on it
+        ``getLanePosition``; per merging row ``getSignals`` of the vehicles ahead of it there up to
+        the first that signals, ``getSpeed`` of the one followed.
 
         Returns
         -------
@@ -684,22 +706,48 @@ class AccPlugin:
         """
         vehicle, road = self._vehicle, self.road
         sides = road.merge_side
+        rows = sides.nonzero()[0]
+        lanes = road.merge_lane[rows]
+        # Per ending lane: its vehicles as (front position (m), back position (m), id), in lane order.
+        on_lane: dict[int, list[tuple[float, float, str]]] = {}
+        lengths = self._lengths
+        for index in set(lanes.tolist()):
+            found = on_lane[index] = []
+            for other in self._lane_domain.getLastStepVehicleIDs(road.merge_lanes[index]):
+                if other not in lengths:
+                    lengths[other] = vehicle.getLength(other)
+                front = vehicle.getLanePosition(other)
+                found.append((front, front - lengths[other], other))
+            found.sort()
         reference = self.profile.reference_length
+        lane_start = road.merge_start[rows] - road.position[rows]  # the ending lane's start - own front (m)
         yielded = 0
         yielding = np.zeros(len(self._ids), dtype=bool)
-        for i in sides.nonzero()[0].tolist():
-            right = sides[i] < 0
-            mode, blinker = (_RIGHT_LEADERS, _BLINKER_LEFT) if right else (_LEFT_LEADERS, _BLINKER_RIGHT)
-            for other, dist in vehicle.getNeighbors(self._ids[i], mode):
-                if dist < 0 or other == lid[i] or not vehicle.getSignals(other) & blinker:
-                    continue
-                merger_spacing = dist + self._min_gap[i] + reference
-                if code[i] == NO_TARGET or merger_spacing < spacing[i]:
-                    spacing[i] = merger_spacing
-                    speed[i] = vehicle.getSpeed(other)
-                    code[i] = self.target_code(other)
-                    yielding[i] = True
-                    yielded += 1
+        for i, index, offset in zip(rows.tolist(), lanes.tolist(), lane_start.tolist()):
+            # The nearest vehicle on that lane, at least minGap ahead, signalling toward this lane.
+            blinker = _BLINKER_LEFT if sides[i] < 0 else _BLINKER_RIGHT
+            min_gap, own_leader = self._min_gap[i], lid[i]
+            merger = next(
+                (
+                    (back, other)
+                    for _, back, other in on_lane[index]
+                    if offset + back >= min_gap
+                    and other != own_leader
+                    and vehicle.getSignals(other) & blinker
+                ),
+                None,
+            )
+            if merger is None:
+                continue
+            back, other = merger
+            gap = offset + back  # own front to its back
+            merger_spacing = gap + reference
+            if code[i] == NO_TARGET or merger_spacing < spacing[i]:
+                spacing[i] = merger_spacing
+                speed[i] = vehicle.getSpeed(other)
+                code[i] = self.target_code(other)
+                yielding[i] = True
+                yielded += 1
         road.counts.yield_vehicle_steps += yielded
         return yielding
 
@@ -782,6 +830,11 @@ class AccPlugin:
             # between vehicles of its reference length l' (see NetworkProfile.reference_length).
             self.gap = gap + self._min_gap
             spacing = self.gap + self.profile.reference_length
+            if self.road is not None:
+                negative = gap < 0.0
+                negative[none] = False  # ("", -1): no leader
+                if negative.any():
+                    self._hand_over_to_foes(ids, lid, negative)
         else:
             spacing = gap + self._min_gap + length
         if none.size:

@@ -23,6 +23,12 @@ driver starts to react to it:
 * ``speed_limit``: a lane or junction lane ahead whose allowed speed is
   lower than the current one (target: that speed).
 
+A row is also handed over, whatever its zones, while SUMO reports its leader
+with a negative gap on another lane (:meth:`RoadWatch.hand_over_to_foes`):
+that is how ``getLeader`` names a foe already inside a junction whose lanes
+merge with the row's; the gap is then not a car-following gap the ACC can
+act on, and SUMO's safe speed, which knows the junction's geometry, decides.
+
 Inside a zone, and on a junction's internal lane entered from one, SUMO's
 vSafe caps the ACC's command; every step in which it did (the speed SUMO
 realised is below the command) is counted per vehicle with the zone's kind,
@@ -32,7 +38,13 @@ ACC's command is realised exactly.
 Where an adjacent lane ends ahead (an acceleration lane, a lane drop), the
 ACC itself lets its vehicles in (:attr:`RoadWatch.merge_side`, used by
 :class:`runner.sumo.plugin.AccPlugin`): SUMO's cooperative speed requests never
-reach a commanded speed.
+reach a commanded speed. Such a *merge point* is announced from as far
+upstream as the other points: an adjacent lane of the vehicle's own edge
+whose lane sequence cannot continue the route (``getBestLanes``), and an
+adjacent lane of an edge ahead on the route that has no outgoing link (an
+acceleration lane that begins where an on-ramp joins). An on-ramp's merging
+vehicles are then followed before the vehicle is beside them, early enough to
+stop behind one waiting at the lane's end within the comfort bound.
 
 Cost: per vehicle and step one call (``getLaneID``); the lane position is
 read only on a new lane and inside zones (elsewhere it follows from the
@@ -161,6 +173,15 @@ class RoadWatch:
         self._poi_offset = np.zeros((0, _N_POI))
         self._poi_speed = np.zeros((0, _N_POI))
         self._poi_kind = np.zeros((0, _N_POI), dtype=np.int64)
+        # Merge points: the ending lane (an index into merge_lanes, -1 elsewhere) and the offset
+        # of its start from the start of the row's lane.
+        self._poi_lane = np.zeros((0, _N_POI), dtype=np.int64)
+        self._poi_start = np.zeros((0, _N_POI))
+        #: Ids of the ending lanes of the merge points seen so far (indexed by :attr:`merge_lane`).
+        self.merge_lanes: list[str] = []
+        self._merge_index: dict[str, int] = {}
+        self._ending: dict[str, tuple[tuple[int, str], ...]] = {}
+        self._lane_ids: frozenset[str] | None = None
         self._refresh_pois()
         self._handover_time = profile.handover_time
         self._handover_distance = profile.handover_distance
@@ -168,6 +189,8 @@ class RoadWatch:
         self._max_speed = np.zeros(0)
         self.zone = np.zeros(0, dtype=bool)
         self._internal = np.zeros(0, dtype=bool)
+        # Rows handed over in the last step because of a foe inside a junction (kept one step).
+        self._foe = np.zeros(0, dtype=bool)
         #: Kind code (:data:`ZONE_KINDS`) of the zone each row is in (0: none).
         self.zone_kind = np.zeros(0, dtype=np.int64)
         #: Per row, the side of an adjacent lane that ends ahead within the hand-over range
@@ -176,6 +199,14 @@ class RoadWatch:
         #: Whether any row has an adjacent lane ending ahead within its hand-over range
         #: (``merge_side.any()``).
         self.merging = False
+        #: Per merging row (:attr:`merge_side` ≠ 0), the ending lane (index into :attr:`merge_lanes`)
+        #: of its nearest merge point, and the offset (m) of that lane's start from the row's lane
+        #: start; the row's own lane position is :attr:`position`.
+        self.merge_lane = np.zeros(0, dtype=np.int64)
+        self.merge_start = np.zeros(0)
+        #: Lane positions (m) of this step of the rows with a point of interest ahead (else NaN
+        #: or stale).
+        self.position = np.zeros(0)
         #: Whether the set speeds changed since the last :meth:`update` returned them (rows added,
         #: dropped or on a new lane).
         self.set_speed_changed = True
@@ -193,10 +224,13 @@ class RoadWatch:
         self._poi_offset = np.concatenate([self._poi_offset, np.full((m, _N_POI), np.inf)])
         self._poi_speed = np.concatenate([self._poi_speed, np.zeros((m, _N_POI))])
         self._poi_kind = np.concatenate([self._poi_kind, np.zeros((m, _N_POI), dtype=np.int64)])
+        self._poi_lane = np.concatenate([self._poi_lane, np.full((m, _N_POI), -1, dtype=np.int64)])
+        self._poi_start = np.concatenate([self._poi_start, np.zeros((m, _N_POI))])
         self._factor = np.concatenate([self._factor, [vehicle.getSpeedFactor(v) for v in ids]])
         self._max_speed = np.concatenate([self._max_speed, [vehicle.getMaxSpeed(v) for v in ids]])
         self.zone = np.concatenate([self.zone, np.zeros(m, dtype=bool)])
         self._internal = np.concatenate([self._internal, np.zeros(m, dtype=bool)])
+        self._foe = np.concatenate([self._foe, np.zeros(m, dtype=bool)])
         self.zone_kind = np.concatenate([self.zone_kind, np.zeros(m, dtype=np.int64)])
         self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
         self.merge_side = np.concatenate([self.merge_side, np.zeros(m, dtype=np.int64)])
@@ -211,10 +245,13 @@ class RoadWatch:
             "_poi_offset",
             "_poi_speed",
             "_poi_kind",
+            "_poi_lane",
+            "_poi_start",
             "_factor",
             "_max_speed",
             "zone",
             "_internal",
+            "_foe",
         )
         for name in names:
             setattr(self, name, getattr(self, name)[rows])
@@ -296,6 +333,7 @@ class RoadWatch:
         zone, kind = self._zones(ids, speed)
         previous = self.zone
         sticky = self._internal & previous  # on a junction lane entered from a zone
+        sticky |= self._foe  # handed over to SUMO for a junction foe in the last step
         sticky &= ~zone
         if np.count_nonzero(sticky):
             zone |= sticky
@@ -307,10 +345,29 @@ class RoadWatch:
             for i in changed.tolist():
                 set_mode(ids[i], ZONE_SPEED_MODE if zone[i] else FREE_SPEED_MODE)
         self.zone, self.zone_kind = zone, kind
+        if self._foe.any():
+            self._foe = np.zeros(len(ids), dtype=bool)
         set_speed = self.allowed
         if self.profile.set_speed is not None:
             set_speed = np.minimum(set_speed, self.profile.set_speed)
         return set_speed
+
+    def hand_over_to_foes(self, ids: Sequence[str], rows: np.ndarray) -> None:
+        """Hand ``rows`` over to SUMO's safe speed now, for a foe inside a junction.
+
+        Called with the rows whose leader SUMO reports with a negative gap on another lane (a
+        vehicle on a merging junction lane); the rows are inside a ``junction`` zone from this
+        step's command until the step after the foe's gap is no longer negative.
+        """
+        rows = rows[~self.zone[rows]]
+        self._foe[rows] = True
+        if not rows.size:
+            return
+        self.zone[rows] = True
+        self.zone_kind[rows] = _JUNCTION
+        set_mode = self._vehicle.setSpeedMode
+        for i in rows.tolist():
+            set_mode(ids[i], ZONE_SPEED_MODE)
 
     def _new_lanes(self, ids: Sequence[str], lanes: list[str]) -> None:
         """Look ahead again for the rows whose lane changed (``lanes``: this step's lane ids)."""
@@ -353,7 +410,7 @@ class RoadWatch:
         zone's kind is that of the nearest such point. Rows without a point ahead (offset
         ``inf``) are in none.
         """
-        pos = self._positions(ids, speed)
+        pos = self.position = self._positions(ids, speed)
         v = speed[:, None]
         if self._any_limit:
             vt = np.minimum(self._poi_speed, v)
@@ -362,10 +419,16 @@ class RoadWatch:
             reach = (v * v) * self._c2 + v * self._handover_time + self._handover_distance
         inside = (self._poi_offset - pos[:, None]) < reach
         if self._any_merge:
-            right = (inside & self._merge_right).any(axis=1)
-            left = (inside & self._merge_left).any(axis=1)
+            inside_right = inside & self._merge_right
+            inside_left = inside & self._merge_left
+            right = inside_right.any(axis=1)
+            left = inside_left.any(axis=1)
             self.merge_side = np.where(right, -1, np.where(left, 1, 0))
             self.merging = bool(np.count_nonzero(self.merge_side))
+            if self.merging:  # the nearest merge point inside the range (the points are sorted)
+                slot = np.where(right, inside_right.argmax(axis=1), inside_left.argmax(axis=1))
+                self.merge_lane = self._poi_lane[self._row_index, slot]
+                self.merge_start = self._poi_start[self._row_index, slot]
             inside &= self._not_merge
         elif self.merging:
             self.merge_side = np.zeros(len(ids), dtype=np.int64)
@@ -393,17 +456,19 @@ class RoadWatch:
         vehicle = self._vehicle
         allowed = float(vehicle.getAllowedSpeed(vehicle_id))
         self.allowed[i] = allowed
-        pois: list[tuple[float, float, int]] = []
+        # (offset of the point, target speed, kind, ending lane of a merge point or -1, its start)
+        pois: list[tuple[float, float, int, int, float]] = []
         own = _lane_index(lane)
         for best in vehicle.getBestLanes(vehicle_id):
             if best[0] == lane:
                 if best[3] != 0:
-                    pois.append((float(best[1]), 0.0, _LANE_END))
+                    pois.append((float(best[1]), 0.0, _LANE_END, -1, 0.0))
             elif not best[4] and own >= 0 and abs(_lane_index(best[0]) - own) == 1:
                 # The adjacent lane ends beside this one (an acceleration lane, a lane drop): its
                 # vehicles must merge in here (see :attr:`merge_side`).
                 side = _MERGE_RIGHT if _lane_index(best[0]) < own else _MERGE_LEFT
-                pois.append((float(best[1]), MERGE_TARGET_SPEED, side))
+                pois.append((float(best[1]), MERGE_TARGET_SPEED, side, self._merge_lane_index(best[0]), 0.0))
+        merges = {(p[2], p[3]) for p in pois}
         factor, top = self._factor[i], self._max_speed[i]
         offset = self._length(lane)
         for link in vehicle.getNextLinks(vehicle_id):
@@ -411,25 +476,67 @@ class RoadWatch:
                 break
             approached, via, state = link[0], link[4], link[5]
             if state in _TLS_STATES:
-                pois.append((offset, 0.0, _TLS))
+                pois.append((offset, 0.0, _TLS, -1, 0.0))
             elif state != "M":
-                pois.append((offset, 0.0, _JUNCTION))
+                pois.append((offset, 0.0, _JUNCTION, -1, 0.0))
             for next_lane in (via, approached):
                 if not next_lane:
                     continue
                 limit = min(self._limit(next_lane) * factor, top)
                 if limit < allowed - 1e-9:
-                    pois.append((offset, limit, _LIMIT))
+                    pois.append((offset, limit, _LIMIT, -1, 0.0))
                 if next_lane == via:
                     offset += self._length(via)
+            for side, ending in self._ending_neighbours(approached):
+                index = self._merge_lane_index(ending)
+                if (side, index) not in merges:  # an acceleration lane that begins on an edge ahead
+                    merges.add((side, index))
+                    pois.append((offset + self._length(ending), MERGE_TARGET_SPEED, side, index, offset))
             offset += self._length(approached)
         pois.sort()
         pois = pois[:_N_POI]
         self._poi_offset[i] = np.inf
         self._poi_speed[i] = 0.0
         self._poi_kind[i] = 0
-        for j, (off, vt, k) in enumerate(pois):
+        self._poi_lane[i] = -1
+        self._poi_start[i] = 0.0
+        for j, (off, vt, k, merge_lane, start) in enumerate(pois):
             self._poi_offset[i, j], self._poi_speed[i, j], self._poi_kind[i, j] = off, vt, k
+            self._poi_lane[i, j], self._poi_start[i, j] = merge_lane, start
+
+    def _merge_lane_index(self, lane: str) -> int:
+        """The index of an ending lane in :attr:`merge_lanes` (added when new)."""
+        index = self._merge_index.get(lane)
+        if index is None:
+            index = self._merge_index[lane] = len(self.merge_lanes)
+            self.merge_lanes.append(lane)
+        return index
+
+    def _ending_neighbours(self, lane: str) -> tuple[tuple[int, str], ...]:
+        """The adjacent lanes of ``lane`` on its edge that end (no outgoing link), as (kind, lane id).
+
+        Kind :data:`_MERGE_RIGHT` or :data:`_MERGE_LEFT`; lanes closed to passenger cars are left
+        out (a sidewalk). Cached per lane.
+        """
+        found = self._ending.get(lane)
+        if found is not None:
+            return found
+        if self._lane_ids is None:
+            self._lane_ids = frozenset(self._lane.getIDList())
+        edge, _, _ = lane.rpartition("_")
+        index = _lane_index(lane)
+        found = ()
+        if index >= 0:
+            sides = ((_MERGE_RIGHT, f"{edge}_{index - 1}"), (_MERGE_LEFT, f"{edge}_{index + 1}"))
+            found = tuple(
+                (kind, other)
+                for kind, other in sides
+                if other in self._lane_ids
+                and not self._lane.getLinks(other)
+                and "passenger" not in self._lane.getDisallowed(other)
+            )
+        self._ending[lane] = found
+        return found
 
 
 def _lane_index(lane: str) -> int:

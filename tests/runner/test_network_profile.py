@@ -19,6 +19,7 @@ from acc_controller.controller import AccController, SensorReadings, avoidance_d
 from acc_controller.network_profile import NetworkProfile
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams
 from acc_controller.validation import ParameterError
+from analysis.traffic.standstill import longest_free_standstill_s
 from runner.sumo.fleet import FleetSelection
 from runner.sumo.plug import run_plugged
 from sumo_scenarios.corridor import corridor_config, corridor_network
@@ -285,3 +286,59 @@ def test_stuck_vehicles_at_the_road_are_the_heads_of_the_queues(tmp_path):
     assert result.traffic["stuck"] >= 5
     assert result.traffic["stuck_at_road"] == 1
     assert 5 <= result.traffic["mean_vehicles_in_network"] <= result.traffic["departed"]
+
+
+def _lane_length(net_xml: str, lane: str) -> float:
+    return float(re.search(rf'<lane id="{re.escape(lane)}"[^>]*length="([0-9.]+)"', net_xml).group(1))
+
+
+def test_the_acceleration_lane_of_an_edge_ahead_is_announced_and_its_vehicles_are_let_in():
+    """Every car controlled on SUMO's ``ramp.sumocfg``: nobody stands at the end of the acceleration lane.
+
+    The on-ramp's acceleration lane ``gneE7_0`` begins on the edge after ``gneE3`` (it has no
+    outgoing link); SUMO's ``getBestLanes`` names it only on ``gneE7``, 110.7 m before its end,
+    where a car at 28 m/s can no longer stop within the comfort bound (112 m). Announced from
+    ``gneE3``, the merging vehicles are followed before the ACC is beside them. Before this
+    (measured, 400 s, seed 1): 5 vehicles waited over 60 s at the lane's end, among them a
+    truck for about 75 s, while controlled cars passed beside it.
+
+    Independent reference for the announced point: the lane lengths of the network file
+    (``gneE3_0`` + the junction lane + ``gneE7_0``).
+    """
+    from runner.sumo.road import RoadWatch
+
+    result = run_plugged(
+        RAMP, vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(),
+        params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),
+        end=400.0, sumo_args=STEP,
+    )  # fmt: skip
+    states = result.states
+    assert len(result.collisions) == 0
+    # The ACC followed a merging vehicle while still on the edge before the acceleration lane.
+    upstream = states[states.yielding & states.lane.str.startswith("gneE3_")]
+    assert len(upstream) > 0
+    assert set(states.target[upstream.index]) & set(states.vehicle[states.lane == "gneE7_0"])
+    # Nobody stands a minute at the lane's end with nothing within 15 m ahead (a queue on the
+    # acceleration lane is traffic, not the road holding a vehicle). Before: 80.1 s; now 28 s.
+    assert longest_free_standstill_s(states, "gneE7_0", step_s=0.1) < 60.0
+
+    # The announced merge point is where the network file puts the lane's end.
+    import libsumo
+
+    net_xml = (RAMP.parent / "ramp" / "ramp.net.xml").read_text()
+    libsumo.start(["sumo", "-c", str(RAMP), "--step-length", "0.1", "--no-step-log", "--no-warnings"])
+    try:
+        watch = RoadWatch(libsumo, NetworkProfile())
+        for _ in range(600):
+            libsumo.simulationStep()
+            on_e3 = [v for v in libsumo.vehicle.getIDList() if libsumo.vehicle.getLaneID(v) == "gneE3_0"]
+            if on_e3:
+                break
+        watch.add(on_e3[:1])
+        watch.update(on_e3[:1], np.array([libsumo.vehicle.getSpeed(on_e3[0])]))
+    finally:
+        libsumo.close()
+    merge = watch._poi_kind[0] == 6  # the right-hand merge point
+    expected = sum(_lane_length(net_xml, lane) for lane in ("gneE3_0", ":gneJ4_1_0", "gneE7_0"))
+    assert watch._poi_offset[0][merge] == pytest.approx([expected], abs=1e-6)
+    assert watch.merge_lanes[watch._poi_lane[0][merge][0]] == "gneE7_0"
