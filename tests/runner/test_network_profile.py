@@ -304,6 +304,11 @@ def test_the_acceleration_lane_of_an_edge_ahead_is_announced_and_its_vehicles_ar
 
     Independent reference for the announced point: the lane lengths of the network file
     (``gneE3_0`` + the junction lane + ``gneE7_0``).
+
+    No collision at θ = 0: with the earlier merges the traffic at ``gneJ14`` changes, and
+    without the hand-over for junction foes (a leader SUMO reports with a negative gap on
+    another lane) a controlled truck on the priority approach ran into a vehicle merging from
+    the yield link at 339 s (measured; SUMO seeds 1-3 had none either way).
     """
     from runner.sumo.road import RoadWatch
 
