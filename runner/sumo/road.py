@@ -359,8 +359,8 @@ class RoadWatch:
         vehicle on a merging junction lane); the rows are inside a ``junction`` zone from this
         step's command until the step after the foe's gap is no longer negative.
         """
-        rows = rows[~self.zone[rows]]
         self._foe[rows] = True
+        rows = rows[~self.zone[rows]]
         if not rows.size:
             return
         self.zone[rows] = True
