@@ -18,16 +18,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import sumo  # noqa: E402
-
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
 from analysis.traffic.standstill import longest_free_standstill_s  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
+from scripts.network_table import GAME, STEP  # noqa: E402  (the same SUMO options as the table)
 
-RAMP = Path(sumo.SUMO_HOME) / "tools" / "game" / "ramp.sumocfg"
-STEP_S = 0.1
-STEP = ["--step-length", str(STEP_S), "--collision.mingap-factor", "0", "--collision.action", "warn"]
+RAMP = GAME / "ramp.sumocfg"
+STEP_S = float(STEP[STEP.index("--step-length") + 1])
 FIGURES = ("arrived", "stuck", "stuck_at_road", "teleported", "collisions")
 
 

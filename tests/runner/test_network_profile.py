@@ -310,7 +310,7 @@ def test_the_acceleration_lane_of_an_edge_ahead_is_announced_and_its_vehicles_ar
     another lane) a controlled truck on the priority approach ran into a vehicle merging from
     the yield link at 339 s (measured; SUMO seeds 1-3 had none either way).
     """
-    from runner.sumo.road import RoadWatch
+    from runner.sumo.road import _MERGE_RIGHT, RoadWatch
 
     result = run_plugged(
         RAMP, vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(),
@@ -343,7 +343,7 @@ def test_the_acceleration_lane_of_an_edge_ahead_is_announced_and_its_vehicles_ar
         watch.update(on_e3[:1], np.array([libsumo.vehicle.getSpeed(on_e3[0])]))
     finally:
         libsumo.close()
-    merge = watch._poi_kind[0] == 6  # the right-hand merge point
+    merge = watch._poi_kind[0] == _MERGE_RIGHT
     expected = sum(_lane_length(net_xml, lane) for lane in ("gneE3_0", ":gneJ4_1_0", "gneE7_0"))
     assert watch._poi_offset[0][merge] == pytest.approx([expected], abs=1e-6)
     assert watch.merge_lanes[watch._poi_lane[0][merge][0]] == "gneE7_0"
