@@ -1,13 +1,17 @@
 """Network profile in traffic: KPIs and wall time of the plugin beside SUMO alone, in one run.
 
 Runs a configuration (default: the generated corridor, :mod:`sumo_scenarios.corridor`, 20 simulated
-minutes at step 0.1 s, 6,000 vehicles/h offered: about 2,000 vehicles) five ways, alternating,
+minutes at step 0.1 s, 6,000 vehicles/h offered: about 2,000 vehicles) six ways, alternating,
 ``--repeats`` times: SUMO alone (its own driver model on every vehicle); SUMO's own ACC model
 (``carFollowModel="ACC"``) and ``cutin-acc``'s network ACC on the same seeded 30 % and on 100 %
-of the passenger cars. Prints per run the KPIs (arrivals, collisions, emergency stops,
+of the passenger cars; and the network ACC on 100 % with the example set's acceleration
+feedback removed (``ka = 0``: string stable at θ = 0, the same time gap), whose traffic is close
+to SUMO's ACC's, so that its ratio measures the plugin's cost at comparable traffic (the example
+set is string unstable; its stop-and-go waves jam the corridor, and SUMO's own step costs more on
+the jammed network). Prints per run the KPIs (arrivals, collisions, emergency stops,
 teleports, vehicles waiting over 60 s and of those the ones the road itself held, mean travel
 time, the share of controlled vehicle-steps the ACC's own law set, the mean number of vehicles in
-the network) and the wall-time ratios (whole ``run_plugged`` calls, medians of the paired
+the network), the wall time and the part of it inside SUMO's steps, and the wall-time ratios (whole ``run_plugged`` calls, medians of the paired
 repeats): to SUMO alone, and the plugin's to SUMO's ACC on the same vehicles (the issue's
 target: <= 2.0), also divided by the ratio of their mean vehicles in the network (the cost per
 vehicle-step, where the plugin's slower traffic holds more vehicles at a time). Not a timed
@@ -19,6 +23,7 @@ test: a shared machine only changes the ratios' spread.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import tempfile
@@ -35,7 +40,14 @@ from sumo_scenarios.corridor import corridor_config  # noqa: E402
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 
 
-def one(config: Path, driver: str, penetration: float, delay: float, end: float | None):
+#: The example set without its acceleration feedback: string stable at θ = 0 (peak |G| = 1,
+#: analysis.spectrum.string_stability), the same time gap and standstill spacing.
+STRING_STABLE = dataclasses.replace(EXAMPLE_CONTROLLER, ka=0.0)
+
+
+def one(
+    config: Path, driver: str, penetration: float, delay: float, end: float | None, params=EXAMPLE_CONTROLLER
+):
     start = time.perf_counter()
     result = run_plugged(
         config,
@@ -43,7 +55,7 @@ def one(config: Path, driver: str, penetration: float, delay: float, end: float 
         penetration=penetration,
         seed=1,
         profile=NetworkProfile(),
-        params=EXAMPLE_CONTROLLER,
+        params=params,
         sensing=SensingParams(delay=delay),
         response=ResponseParams(),
         end=end,
@@ -71,26 +83,30 @@ def main() -> None:
             "plugin 30 %": ("plugin", 0.3),
             "SUMO's ACC 100 %": ("sumo-acc", 1.0),
             "plugin 100 %": ("plugin", 1.0),
+            "plugin 100 %, ka = 0": ("plugin", 1.0),
         }
         walls: dict[str, list[float]] = {k: [] for k in variants}
+        sumo_walls: dict[str, list[float]] = {k: [] for k in variants}
         last = {}
         for _ in range(args.repeats):
             for name, (driver, pen) in variants.items():
-                wall, result = one(config, driver, pen, args.delay, args.end)
+                params = STRING_STABLE if name.endswith("ka = 0") else EXAMPLE_CONTROLLER
+                wall, result = one(config, driver, pen, args.delay, args.end, params)
                 walls[name].append(wall)
+                sumo_walls[name].append(result.sumo_step_time_s)
                 last[name] = result
     base = walls["SUMO alone"]
     print(f"{config if args.config else 'generated corridor'}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
           f"{args.repeats} paired repeats")  # fmt: skip
     head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s (at the road)",
-            "mean travel (s)", "ACC law share", "mean vehicles in the network", "wall (s)", "wall / SUMO alone",
+            "mean travel (s)", "ACC law share", "mean vehicles in the network", "wall (s)", "in SUMO's steps (s)", "wall / SUMO alone",
             "plugin / SUMO's ACC", "plugin / SUMO's ACC per vehicle-step")  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for name, result in last.items():
         t = result.traffic
         ratios = [w / b for w, b in zip(walls[name], base)]
-        twin = name.replace("plugin", "SUMO's ACC")
+        twin = name.replace("plugin", "SUMO's ACC").replace(", ka = 0", "")
         vs_native = per_vehicle = "-"
         if name.startswith("plugin"):
             paired = [w / b for w, b in zip(walls[name], walls[twin])]
@@ -101,7 +117,7 @@ def main() -> None:
         share = t.get("acc_law_share")
         cells = (name, t["departed"], t["arrived"], len(result.collisions), t["emergency_stops"], t["teleported"],
                  f"{t['stuck']} ({t['stuck_at_road']})", f"{t['mean_travel_time_s']:.1f}", "-" if share is None else f"{share:.3f}",
-                 f"{t['mean_vehicles_in_network']:.0f}", f"{statistics.median(walls[name]):.2f}",
+                 f"{t['mean_vehicles_in_network']:.0f}", f"{statistics.median(walls[name]):.2f}", f"{statistics.median(sumo_walls[name]):.2f}",
                  f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})", vs_native, per_vehicle)  # fmt: skip
         print("| " + " | ".join(str(c) for c in cells) + " |")
 

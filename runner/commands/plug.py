@@ -355,6 +355,7 @@ def run(args: argparse.Namespace) -> int:
         "sumo_args": args.sumo_args,
         "controlled_vehicles": len(result.controlled),
         "wall_time_s": result.wall_time_s,
+        "sumo_step_time_s": result.sumo_step_time_s,
         "collisions": len(result.collisions),  # distinct (collider, victim) pairs
         "collisions_by_role": result.collisions.acc_role.value_counts().to_dict()
         if len(result.collisions)
@@ -463,6 +464,7 @@ def _alone_summary(result) -> dict:
         "steps": result.n_steps,
         "controlled_vehicles": len(result.controlled),
         "wall_time_s": result.wall_time_s,
+        "sumo_step_time_s": result.sumo_step_time_s,
         **result.traffic,
     }
 

@@ -148,6 +148,9 @@ class PlugResult:
         ``road_steps`` and ``acc_law_share``.
     wall_time_s : float
         Wall time (s) of the simulation loop (SUMO's start and the tables excluded).
+    sumo_step_time_s : float
+        Of that, the wall time (s) inside SUMO's ``simulationStep`` (the rest: the plugin and
+        the loop's own queries).
     neighbours : pandas.DataFrame or None
         With ``record_neighbours``: every recorded step's adjacent-lane leaders of
         the controlled vehicles (:class:`runner.sumo.events.NeighbourRecorder`), the
@@ -162,6 +165,7 @@ class PlugResult:
     sumo_version: str = ""
     traffic: dict = field(default_factory=dict)
     wall_time_s: float = math.nan
+    sumo_step_time_s: float = math.nan
     neighbours: pd.DataFrame | None = None
 
 
@@ -326,9 +330,13 @@ def run_plugged(
         # the stepping core's step and collision reads (runner.sumo.stepping: the fast path in one place)
         sumo_step = step_function(conn)
         get_collisions = fast_call(conn, "simulation", "getCollisions")
-        started = time.perf_counter()
+        clock = time.perf_counter
+        sumo_time = 0.0
+        started = clock()
         while sim.getMinExpectedNumber() > 0 and sim.getTime() < stop - 1e-9:
+            before = clock()
             sumo_step()
+            sumo_time += clock() - before
             step += 1
             now = round(float(sim.getTime()), 6)
             departed = sim.getDepartedIDList()
@@ -471,6 +479,7 @@ def run_plugged(
         sumo_version=version,
         traffic=traffic,
         wall_time_s=wall,
+        sumo_step_time_s=sumo_time,
         neighbours=recorder.table() if recorder is not None else None,
     )
 

@@ -165,6 +165,8 @@ def test_stops_at_the_configurations_end_time(config, tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert code == 0
     assert summary["end_time"] == pytest.approx(80.0) and summary["steps"] == 800
+    # SUMO's steps are part of the loop's wall time, and not all of it (the plugin runs in between)
+    assert 0.0 < summary["sumo_step_time_s"] < summary["wall_time_s"]
 
 
 def _fcd(path):
