@@ -4,15 +4,19 @@ A single run's waiting and arrival counts move a lot with the traffic's random d
 lanes, speed factors); this prints them per SUMO ``--seed`` and their mean, for SUMO alone and the
 network ACC with every passenger-class vehicle controlled at θ = 0 and 0.3 s (the example
 controller, step 0.1 s, collisions as physical overlap). With ``--lane`` also the longest time a
-vehicle stood on that lane with nothing within 15 m ahead (a wait at a lane's end).
+vehicle stood on that lane with nothing within 15 m ahead (a wait at a lane's end). With ``--ka``
+the controlled vehicles get the example set with that acceleration gain instead (``--ka 0``: string
+stable at θ = 0, :mod:`analysis.spectrum.string_stability`).
 
     python scripts/seed_spread.py                        # SUMO's ramp.sumocfg, seeds 1-6
     python scripts/seed_spread.py CFG --seeds 1,2,3 --lane edge_0
+    python scripts/seed_spread.py --ka 0
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -36,7 +40,9 @@ def main() -> None:
     )
     parser.add_argument("--seeds", default="1,2,3,4,5,6", help="SUMO seeds, comma-separated")
     parser.add_argument("--lane", default="gneE7_0", help="lane of the standstill measure ('' for none)")
+    parser.add_argument("--ka", type=float, help="the example set with this acceleration gain ka (1/s)")
     args = parser.parse_args()
+    params = EXAMPLE_CONTROLLER if args.ka is None else dataclasses.replace(EXAMPLE_CONTROLLER, ka=args.ka)
     seeds = [int(s) for s in args.seeds.split(",")]
     columns = [*FIGURES, *(["free standstill (s)"] if args.lane else [])]
     print(f"| run | SUMO seed | {' | '.join(columns)} |")
@@ -50,7 +56,7 @@ def main() -> None:
         for seed in seeds:
             result = run_plugged(
                 args.config, vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(),
-                params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=delay), response=ResponseParams(),
+                params=params, sensing=SensingParams(delay=delay), response=ResponseParams(),
                 end=None, sumo_args=[*STEP, "--seed", str(seed), "--no-warnings"], driver=driver,
             )  # fmt: skip
             t = result.traffic

@@ -1,4 +1,4 @@
-"""String stability in traffic: the example set and its string-stable variant on the benchmark's corridor.
+"""String stability in traffic: the example set and its ka = 0 variant on the benchmark's corridor.
 
 The example set's acceleration feedback (``ka = -1.31``) and actuation lag make it string
 unstable (peak ``|G(jω)|`` above 1, :mod:`analysis.spectrum.string_stability`); the same set with

@@ -14,8 +14,9 @@ wave at the peak frequency grows by that factor per vehicle, which in dense traf
 stop-and-go waves and a lower discharge rate from queues (docs/network.md, "Why the corridor
 jams"). ``G(0) = 1``: the follower matches a constant leader speed.
 
-The gain is meaningful only for a set that is asymptotically stable at that delay (check with
-:func:`analysis.spectrum.stability.stability`).
+The gain is meaningful only for a set that is asymptotically stable at that delay:
+:func:`string_stability` checks that first (:func:`analysis.spectrum.stability.stability_spectral`)
+and refuses a set that is not.
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from acc_controller.catalogue import ParameterCatalogue
 from acc_controller.parameters import ControllerParams
 from acc_controller.validation import ParameterError, require_delay
+from analysis.spectrum.stability import stability_spectral
 
 __all__ = ["StringStability", "speed_transfer", "string_stability", "PEAK_TOL"]
 
@@ -97,8 +100,10 @@ def speed_transfer(params: ControllerParams, delay: float, omega: np.ndarray | f
 def string_stability(params: ControllerParams, delay: float) -> StringStability:
     """The peak gain of :func:`speed_transfer` over all frequencies, and where it is.
 
-    A logarithmic sweep of ``[1e-4, 50]`` rad/s, refined around its largest value by a bounded
-    scalar search. Above the sweep the gain falls as ``1/ω`` (the lag); below it, it is 1.
+    A logarithmic sweep of ``[1e-4, 50]`` rad/s (grid spacing 0.3 %), refined around its largest
+    value by a bounded scalar search. Above the sweep the gain falls as ``kv/(T_L·ω²)`` (the lag);
+    below it, it is 1. A resonance narrower than the grid (a set close to instability) can be
+    missed.
 
     Parameters
     ----------
@@ -109,7 +114,23 @@ def string_stability(params: ControllerParams, delay: float) -> StringStability:
     Returns
     -------
     StringStability
+
+    Raises
+    ------
+    ParameterError
+        ``params`` is not asymptotically stable at ``delay`` (its rightmost characteristic root
+        is not in the left half-plane): a single follower already diverges, and ``|G(jω)|``
+        says nothing about a platoon.
     """
+    if not isinstance(params, ControllerParams):
+        raise ParameterError(f"params must be ControllerParams, got {params!r}")
+    delay = require_delay(delay)
+    check = stability_spectral(ParameterCatalogue.from_params([params]), delay)
+    if not bool(check.stable[0]):
+        raise ParameterError(
+            f"the set is not asymptotically stable at delay {delay!r} s (rightmost root real part "
+            f"{float(check.rightmost_real[0]):.3g} 1/s): string stability is undefined"
+        )
     omega = np.geomspace(*_OMEGA_RANGE, _N_OMEGA)
     gain = np.abs(speed_transfer(params, delay, omega))
     k = int(np.argmax(gain))

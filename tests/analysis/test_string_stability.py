@@ -38,14 +38,15 @@ def test_the_peak_gain_without_lag_and_delay_equals_the_closed_form(tau):
     assert result.string_stable == (2 * params.kv * tau + params.ks * tau**2 >= 2.0)
 
 
-def _platoon_amplitudes(params, delay: float, omega: float, n_followers: int = 5) -> np.ndarray:
+def _platoon_amplitudes(params, delay: float, omega: float, step: float, n_followers: int = 5) -> np.ndarray:
     """Speed amplitudes at ``omega`` of a leader (index 0) and its followers, simulated in time.
 
     The project's discrete controller (exact zero-order-hold lag, delay line) drives each
     follower behind the previous one; the leader's speed is 20 + 0.2·sin(ω t) m/s. Amplitudes are
-    the Fourier coefficients at ω over the last 8 periods, after the start has died out.
+    the Fourier coefficients at ω over the last 8 periods, after the start has died out (the
+    slowest root of the example set decays at 0.23 1/s). At θ = 0 the controller holds the newest
+    reading over the step, an extra delay of about step/2: hence the finer step there.
     """
-    step = 0.05
     periods = 8
     n_steps = int(round(700.0 / step))
     controller = AccController(step, SensingParams(delay=delay))
@@ -73,29 +74,37 @@ def _platoon_amplitudes(params, delay: float, omega: float, n_followers: int = 5
     return np.abs((speeds - speeds.mean(axis=0)).T @ basis) * 2 / window
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.3])
-def test_a_simulated_platoon_grows_by_the_peak_gain_per_vehicle(delay):
-    # Second method: the time-domain controller, not the transfer function.
+@pytest.mark.parametrize(("delay", "step"), [(0.0, 0.01), (0.3, 0.05)])
+def test_a_simulated_platoon_grows_by_the_peak_gain_per_vehicle(delay, step):
+    # Second method: the time-domain controller, not the transfer function. A model with ka on
+    # the undelayed acceleration would give 1.193 at θ = 0.3 s, one with τ·v_f undelayed 1.177.
     result = string_stability(EXAMPLE_CONTROLLER, delay)
     assert not result.string_stable
-    amplitudes = _platoon_amplitudes(EXAMPLE_CONTROLLER, delay, result.peak_frequency)
+    amplitudes = _platoon_amplitudes(EXAMPLE_CONTROLLER, delay, result.peak_frequency, step)
     ratios = amplitudes[1:] / amplitudes[:-1]
-    assert ratios == pytest.approx(np.full(ratios.size, result.peak_gain), rel=2e-3)
+    assert ratios == pytest.approx(np.full(ratios.size, result.peak_gain), rel=5e-4)
 
 
 def test_a_string_stable_set_does_not_grow_a_wave():
     params = dataclasses.replace(EXAMPLE_CONTROLLER, ka=0.0)
     result = string_stability(params, 0.0)
     assert result.string_stable and result.peak_frequency == 0.0
-    amplitudes = _platoon_amplitudes(params, 0.0, 0.25)
+    amplitudes = _platoon_amplitudes(params, 0.0, 0.25, step=0.01)
     gain = abs(complex(speed_transfer(params, 0.0, 0.25)))
-    assert np.all(amplitudes[1:] / amplitudes[:-1] == pytest.approx(gain, rel=2e-3))
+    assert np.all(amplitudes[1:] / amplitudes[:-1] == pytest.approx(gain, rel=5e-4))
     assert gain < 1.0
 
 
 def test_delay_makes_the_example_set_less_string_stable():
     gains = [string_stability(EXAMPLE_CONTROLLER, delay).peak_gain for delay in (0.0, 0.3, 0.6)]
     assert gains[0] > 1.0 and gains[0] < gains[1] < gains[2]
+
+
+def test_a_set_unstable_at_the_delay_is_refused():
+    # Its delay margin is 0.877 s (analysis.spectrum.stability.delay_margin): at 1 s a single
+    # follower diverges and |G| means nothing.
+    with pytest.raises(ParameterError, match="not asymptotically stable"):
+        string_stability(EXAMPLE_CONTROLLER, 1.0)
 
 
 def test_bad_input_is_named():
