@@ -189,6 +189,9 @@ class RoadWatch:
         self._max_speed = np.zeros(0)
         self.zone = np.zeros(0, dtype=bool)
         self._internal = np.zeros(0, dtype=bool)
+        # Rows on a junction lane that merges with another junction lane into the same lane.
+        self._merging_internal = np.zeros(0, dtype=bool)
+        self._merges: dict[str, bool] = {}
         # Rows handed over in the last step because of a foe inside a junction (kept one step).
         self._foe = np.zeros(0, dtype=bool)
         #: Kind code (:data:`ZONE_KINDS`) of the zone each row is in (0: none).
@@ -230,6 +233,7 @@ class RoadWatch:
         self._max_speed = np.concatenate([self._max_speed, [vehicle.getMaxSpeed(v) for v in ids]])
         self.zone = np.concatenate([self.zone, np.zeros(m, dtype=bool)])
         self._internal = np.concatenate([self._internal, np.zeros(m, dtype=bool)])
+        self._merging_internal = np.concatenate([self._merging_internal, np.zeros(m, dtype=bool)])
         self._foe = np.concatenate([self._foe, np.zeros(m, dtype=bool)])
         self.zone_kind = np.concatenate([self.zone_kind, np.zeros(m, dtype=np.int64)])
         self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
@@ -251,6 +255,7 @@ class RoadWatch:
             "_max_speed",
             "zone",
             "_internal",
+            "_merging_internal",
             "_foe",
         )
         for name in names:
@@ -333,6 +338,7 @@ class RoadWatch:
         zone, kind = self._zones(ids, speed)
         previous = self.zone
         sticky = self._internal & previous  # on a junction lane entered from a zone
+        sticky |= self._merging_internal  # on a junction lane that merges with another one
         sticky |= self._foe  # handed over to SUMO for a junction foe in the last step
         sticky &= ~zone
         if np.count_nonzero(sticky):
@@ -375,6 +381,7 @@ class RoadWatch:
             new = lanes[i]
             self._look_ahead(i, ids[i], new)
             self._internal[i] = new[:1] == ":"
+            self._merging_internal[i] = self._internal[i] and self._merges_inside(new)
             self._pos[i] = np.nan
         self.lanes = lanes
         self._refresh_pois()
@@ -503,6 +510,23 @@ class RoadWatch:
         for j, (off, vt, k, merge_lane, start) in enumerate(pois):
             self._poi_offset[i, j], self._poi_speed[i, j], self._poi_kind[i, j] = off, vt, k
             self._poi_lane[i, j], self._poi_start[i, j] = merge_lane, start
+
+    def _merges_inside(self, lane: str) -> bool:
+        """Whether the junction lane ``lane`` leads into a lane that another junction lane leads into too."""
+        found = self._merges.get(lane)
+        if found is None:
+            if self._lane_ids is None:
+                self._lane_ids = frozenset(self._lane.getIDList())
+            junction = lane[1:].rsplit("_", 2)[0]
+            prefix = f":{junction}_"
+            target = {link[0] for link in self._lane.getLinks(lane)}
+            found = any(
+                other != lane and target & {link[0] for link in self._lane.getLinks(other)}
+                for other in self._lane_ids
+                if other.startswith(prefix)
+            )
+            self._merges[lane] = found
+        return found
 
     def _merge_lane_index(self, lane: str) -> int:
         """The index of an ending lane in :attr:`merge_lanes` (added when new)."""

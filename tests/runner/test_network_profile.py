@@ -347,3 +347,48 @@ def test_the_acceleration_lane_of_an_edge_ahead_is_announced_and_its_vehicles_ar
     expected = sum(_lane_length(net_xml, lane) for lane in ("gneE3_0", ":gneJ4_1_0", "gneE7_0"))
     assert watch._poi_offset[0][merge] == pytest.approx([expected], abs=1e-6)
     assert watch.merge_lanes[watch._poi_lane[0][merge][0]] == "gneE7_0"
+
+
+def test_junction_lanes_that_merge_inside_the_junction_are_handed_over():
+    """Two junction lanes leading into one lane: a controlled vehicle on either is in a ``junction`` zone.
+
+    On ``ramp.sumocfg`` the off-ramp's yield link and the on-ramp's priority link of ``gneJ14`` both
+    end on ``gneE18_0``. Two vehicles crawling through them in a queue both sense the vehicle ahead
+    on ``gneE18_0``, not each other (side by side, neither is the other's leader); in free mode
+    the priority one drove on while the other entered beside it. Found as a collision (every car
+    controlled, the example set with ``ka = 0``, θ = 0.3 s, SUMO seed 2: at 377.7 s, measured
+    on the code before); SUMO's safe speed and right of way inside the zone keep them apart.
+
+    Independent reference for which junction lanes merge: the network file's connections.
+    """
+    import dataclasses
+    import xml.etree.ElementTree as ET
+    from collections import defaultdict
+
+    import libsumo
+
+    from runner.sumo.road import RoadWatch
+
+    into: dict[tuple[str, str], set[str]] = defaultdict(set)
+    for connection in ET.parse(RAMP.parent / "ramp" / "ramp.net.xml").getroot().iter("connection"):
+        origin = connection.get("from")
+        if origin.startswith(":"):
+            into[(connection.get("to"), connection.get("toLane"))].add(
+                f"{origin}_{connection.get('fromLane')}"
+            )
+    merging = {lane for lanes in into.values() if len(lanes) > 1 for lane in lanes}
+    internal = {lane for lanes in into.values() for lane in lanes}
+    assert merging == {":gneJ14_0_0", ":gneJ14_1_0"}
+    libsumo.start(["sumo", "-c", str(RAMP), "--no-step-log", "--no-warnings"])
+    try:
+        watch = RoadWatch(libsumo, NetworkProfile())
+        assert {lane for lane in internal if watch._merges_inside(lane)} == merging
+    finally:
+        libsumo.close()
+
+    result = run_plugged(
+        RAMP, vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(),
+        params=dataclasses.replace(EXAMPLE_CONTROLLER, ka=0.0), sensing=SensingParams(delay=0.3),
+        response=ResponseParams(), end=380.0, sumo_args=[*STEP, "--seed", "2", "--no-warnings"],
+    )  # fmt: skip
+    assert len(result.collisions) == 0
