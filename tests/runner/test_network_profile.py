@@ -350,7 +350,7 @@ def test_the_acceleration_lane_of_an_edge_ahead_is_announced_and_its_vehicles_ar
 
 
 def test_junction_lanes_that_merge_inside_the_junction_are_handed_over():
-    """Two junction lanes leading into one lane: a controlled vehicle on either is in a ``junction`` zone.
+    """Two junction lanes leading into one lane: a controlled vehicle on either is handed over to SUMO.
 
     On ``ramp.sumocfg`` the off-ramp's yield link and the on-ramp's priority link of ``gneJ14`` both
     end on ``gneE18_0``. Two vehicles crawling through them in a queue both sense the vehicle ahead
