@@ -219,7 +219,8 @@ def run_plugged(
     sumo_args : iterable of str
         More SUMO options (they override the configuration's).
     progress : callable, optional
-        Called every 100 steps with the SUMO time (s) and the number of controlled vehicles.
+        Called every 100 steps with the SUMO time (s) and the number of controlled vehicles
+        (with ``driver="sumo-acc"`` the chosen vehicles in the network; 0 with ``"sumo"``).
     vclasses, penetration, seed
         Also control the vehicles of these vClasses; a seeded share
         ``penetration`` of the vType / vClass vehicles (:class:`~runner.sumo.fleet.FleetSelection`;
@@ -381,6 +382,8 @@ def run_plugged(
                         (now - float(sim.getDeltaT()), c.collider, c.victim, c.colliderType, c.victimType, c.type,
                          c.lane, c.pos, role, acc, "", math.nan, math.nan),
                     )  # fmt: skip
+                if progress is not None and step % 100 == 0:  # the chosen vehicles SUMO's ACC drives now
+                    progress(float(sim.getTime()), sum(1 for v in conn.vehicle.getIDList() if v in controlled))
                 continue
             commanded = plugin.step().copy()
             state_time = round(float(plugin.readings_time), 6)  # SUMO's times, without float noise

@@ -209,6 +209,32 @@ def test_generated_corridor_ramp_lane_drop_and_traffic_light(corridor):
     assert traffic["arrived_controlled"] > 0
 
 
+@pytest.mark.parametrize("driver", ["plugin", "sumo-acc", "sumo"])
+def test_progress_is_reported_every_100_steps_for_every_driver(corridor, driver):
+    """``progress`` gets SUMO's time every 100 steps and the vehicles the driver controls then.
+
+    Reference: SUMO's own vehicle list at the same moments, its passenger-class vehicles (every
+    one is chosen; the corridor's trucks are not), and 0 for SUMO alone. Before, the baseline
+    drivers (``plug --baseline``) reported no progress at all.
+    """
+    import libsumo
+
+    def cars_in_network() -> int:
+        return sum(libsumo.vehicle.getVehicleClass(v) == "passenger" for v in libsumo.vehicle.getIDList())
+
+    calls = []
+    run_plugged(
+        corridor, vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(),
+        params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),
+        sumo_args=STEP, end=30.0, driver=driver,
+        progress=lambda t, n: calls.append((t, n, cars_in_network())),
+    )  # fmt: skip
+    assert [t for t, _, _ in calls] == pytest.approx([10.0, 20.0, 30.0])
+    for _, controlled, present in calls:
+        assert present > 0
+        assert controlled == (0 if driver == "sumo" else present)
+
+
 @pytest.mark.parametrize("delay", [0.0, 0.1, 0.3])
 def test_delayed_network_acc_still_collides_where_the_bounded_model_says(delay):
     """On a straight road the profile's set speed, collision avoidance and zones do not rescue the
