@@ -383,7 +383,9 @@ def run_plugged(
                          c.lane, c.pos, role, acc, "", math.nan, math.nan),
                     )  # fmt: skip
                 if progress is not None and step % 100 == 0:  # the chosen vehicles SUMO's ACC drives now
-                    progress(float(sim.getTime()), sum(1 for v in conn.vehicle.getIDList() if v in controlled))
+                    progress(
+                        float(sim.getTime()), sum(1 for v in conn.vehicle.getIDList() if v in controlled)
+                    )
                 continue
             commanded = plugin.step().copy()
             state_time = round(float(plugin.readings_time), 6)  # SUMO's times, without float noise
