@@ -22,7 +22,8 @@ the plugin's numpy temporaries allocate from the same heap every step. Ratios to
 per repeat (the runs of one repeat follow each other, so they share the machine's state; on a shared
 machine a single run's wall time moves by up to 40 %) and given as median (range). Not a timed test.
 
-    python benchmarks/sumo_step_cost.py [--end S] [--repeats N] [--window S] [--with VAR=VALUE ...]
+    python benchmarks/sumo_step_cost.py [--end S] [--repeats N] [--window S] [--runs acc,ka0,example]
+                                         [--with VAR=VALUE ...]
 """
 
 from __future__ import annotations
@@ -46,17 +47,17 @@ from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
 
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
-#: The runs: name -> (driver, the example set's ka or None for the example set itself).
+#: The runs: key -> (label, driver, the example set's ka or None for the example set itself).
 RUNS = {
-    "SUMO's ACC": ("sumo-acc", None),
-    "plugin, ka = 0": ("plugin", 0.0),
-    "plugin, example set": ("plugin", None),
+    "acc": ("SUMO's ACC", "sumo-acc", None),
+    "ka0": ("plugin, ka = 0", "plugin", 0.0),
+    "example": ("plugin, example set", "plugin", None),
 }
 
 
 def one_run(name: str, end: float, window: float, delay: float) -> dict:
     """One run in this process; returns its timings."""
-    driver, ka = RUNS[name]
+    _, driver, ka = RUNS[name]
     params = EXAMPLE_CONTROLLER if ka is None else dataclasses.replace(EXAMPLE_CONTROLLER, ka=ka)
     windows: dict[int, list[float]] = {}  # window -> [wall (s), sum of vehicle counts, samples]
     clock = {"last": None}
@@ -130,6 +131,9 @@ def main() -> None:
         metavar="VAR=VALUE",
         help="also run every driver with this environment variable (repeatable)",
     )
+    parser.add_argument(
+        "--runs", default=",".join(RUNS), help=f"comma-separated runs (default: all of {', '.join(RUNS)})"
+    )
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
@@ -138,11 +142,16 @@ def main() -> None:
     for setting in args.settings:
         if "=" not in setting:
             parser.error(f"--with {setting!r}: expected VAR=VALUE")
+    names = [name.strip() for name in args.runs.split(",")]
+    for name in names:
+        if name not in RUNS:
+            parser.error(f"--runs: unknown run {name!r} (one of {', '.join(RUNS)})")
+    names = ["acc", *(name for name in dict.fromkeys(names) if name != "acc")]  # acc: every ratio's reference
     settings: list[str | None] = [None, *args.settings]
     runs: dict[tuple[str, str | None], list[dict]] = {}
     for _ in range(args.repeats):
         for setting in settings:
-            for name in RUNS:
+            for name in names:
                 runs.setdefault((name, setting), []).append(spawn(name, args, setting))
                 print(".", end="", flush=True, file=sys.stderr)
     print(file=sys.stderr)
@@ -157,11 +166,11 @@ def main() -> None:
         return f"{statistics.median(values):.{digits}f} ({min(values):.{digits}f}-{max(values):.{digits}f})"
 
     for (name, setting), rows in runs.items():
-        base = runs[("SUMO's ACC", setting)]
+        base = runs[("acc", setting)]
         own = [r["wall_s"] - r["sumo_step_s"] for r in rows]
         wall_ratio = [r["wall_s"] / b["wall_s"] for r, b in zip(rows, base)]
         sumo_ratio = [r["sumo_step_s"] / b["sumo_step_s"] for r, b in zip(rows, base)]
-        cells = (name, setting or "-", rows[-1]["arrived"], f"{rows[-1]['mean_vehicles']:.0f}",
+        cells = (RUNS[name][0], setting or "-", rows[-1]["arrived"], f"{rows[-1]['mean_vehicles']:.0f}",
                  spread([r["wall_s"] for r in rows]), spread([r["sumo_step_s"] for r in rows]), spread(own),
                  spread([r["us_per_vehicle_step"] for r in rows], 2),
                  spread(wall_ratio, 2), spread(sumo_ratio, 2))  # fmt: skip
@@ -174,7 +183,7 @@ def main() -> None:
         for k in sorted(rows[0]["windows"], key=int):
             walls = [r["windows"][k][0] for r in rows if k in r["windows"]]
             cells.append(f"{statistics.median(walls):.1f} [{rows[0]['windows'][k][1]:.0f}]")
-        print(f"  {name} ({setting or 'default'}): " + "  ".join(cells))
+        print(f"  {RUNS[name][0]} ({setting or 'default'}): " + "  ".join(cells))
 
 
 if __name__ == "__main__":
