@@ -17,13 +17,19 @@ target: <= 2.0), also divided by the ratio of their mean vehicles in the network
 vehicle-step, where the plugin's slower traffic holds more vehicles at a time). Not a timed
 test: a shared machine only changes the ratios' spread.
 
-    python benchmarks/traffic.py [--config CFG] [--end S] [--delay S] [--repeats N]
+``--with VAR=VALUE`` runs the whole benchmark with that environment variable (the script restarts
+itself with it), e.g. ``--with LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2``: with glibc's
+``malloc`` SUMO's own step costs about 1.5× more per vehicle in the plugin's run than in SUMO's ACC
+run, with jemalloc about the same (``benchmarks/sumo_step_cost.py``).
+
+    python benchmarks/traffic.py [--config CFG] [--end S] [--delay S] [--repeats N] [--with VAR=VALUE]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import statistics
 import sys
 import tempfile
@@ -72,7 +78,16 @@ def main() -> None:
     parser.add_argument("--end", type=float, default=1200.0, help="simulated seconds (default 1200)")
     parser.add_argument("--delay", type=float, default=0.3, help="sensing delay θ (s, default 0.3)")
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument(
+        "--with", dest="setting", metavar="VAR=VALUE", help="run with this environment variable"
+    )
     args = parser.parse_args()
+    if args.setting:
+        key, sep, value = args.setting.partition("=")
+        if not sep or not key:
+            parser.error(f"--with {args.setting!r}: expected VAR=VALUE")
+        if os.environ.get(key) != value:  # restart with it: LD_PRELOAD and glibc tunables act at start-up
+            os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, key: value})
     with tempfile.TemporaryDirectory() as tmp:
         config = args.config or corridor_config(
             tmp, end=args.end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0
@@ -97,7 +112,7 @@ def main() -> None:
                 last[name] = result
     base = walls["SUMO alone"]
     print(f"{config if args.config else 'generated corridor'}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
-          f"{args.repeats} paired repeats")  # fmt: skip
+          f"{args.repeats} paired repeats" + (f", with {args.setting}" if args.setting else ""))  # fmt: skip
     head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s (at the road)",
             "mean travel (s)", "ACC law share", "mean vehicles in the network", "wall (s)", "in SUMO's steps (s)", "wall / SUMO alone",
             "plugin / SUMO's ACC", "plugin / SUMO's ACC per vehicle-step")  # fmt: skip
