@@ -17,20 +17,24 @@ target: <= 2.0), also divided by the ratio of their mean vehicles in the network
 vehicle-step, where the plugin's slower traffic holds more vehicles at a time). Not a timed
 test: a shared machine only changes the ratios' spread.
 
-``--with VAR=VALUE`` runs the whole benchmark with that environment variable (the script restarts
-itself with it), e.g. ``--with LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2``: with glibc's
-``malloc`` SUMO's own step costs about 1.5× more per vehicle in the plugin's run than in SUMO's ACC
-run, with jemalloc about the same (``benchmarks/sumo_step_cost.py``).
+Each run goes in a fresh Python process of its own (``--in-process``: all in this one, as before
+2026-12-20 evening), since a run's wall time depends on the heap it inherits: in one long process
+SUMO's step in the plugin's later runs cost more. ``--with VAR=VALUE`` gives every run that
+environment variable, e.g. ``--with LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2``
+(``benchmarks/sumo_step_cost.py`` measures what the allocator does to SUMO's step).
 
     python benchmarks/traffic.py [--config CFG] [--end S] [--delay S] [--repeats N] [--with VAR=VALUE]
+                                 [--in-process]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -72,6 +76,42 @@ def one(
     return time.perf_counter() - start, result
 
 
+#: The runs, in their order: name -> (driver, penetration).
+VARIANTS = {
+    "SUMO alone": ("sumo", 1.0),
+    "SUMO's ACC 30 %": ("sumo-acc", 0.3),
+    "plugin 30 %": ("plugin", 0.3),
+    "SUMO's ACC 100 %": ("sumo-acc", 1.0),
+    "plugin 100 %": ("plugin", 1.0),
+    "plugin 100 %, ka = 0": ("plugin", 1.0),
+}
+
+
+def measured(config: Path, name: str, delay: float, end: float) -> dict:
+    """Run the variant ``name`` in this process; its wall time, SUMO's part, collisions and KPIs."""
+    driver, penetration = VARIANTS[name]
+    params = STRING_STABLE if name.endswith("ka = 0") else EXAMPLE_CONTROLLER
+    wall, result = one(config, driver, penetration, delay, end, params)
+    return {
+        "wall": wall,
+        "sumo": result.sumo_step_time_s,
+        "collisions": len(result.collisions),
+        "traffic": json.loads(json.dumps(result.traffic, default=lambda o: o.item())),
+    }
+
+
+def in_fresh_process(config: Path, name: str, args: argparse.Namespace) -> dict:
+    """:func:`measured` in a new Python process (SUMO's warnings pass through to stderr)."""
+    command = [sys.executable, __file__, "--config", str(config), "--one", name,
+               "--delay", str(args.delay), "--end", str(args.end)]  # fmt: skip
+    env = dict(os.environ)
+    if args.setting:
+        key, _, value = args.setting.partition("=")
+        env[key] = value
+    out = subprocess.run(command, env=env, check=True, stdout=subprocess.PIPE, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", type=Path, help="a .sumocfg (default: the generated corridor)")
@@ -81,45 +121,44 @@ def main() -> None:
     parser.add_argument(
         "--with", dest="setting", metavar="VAR=VALUE", help="run with this environment variable"
     )
+    parser.add_argument(
+        "--in-process", action="store_true", help="every run in this one process (the old way)"
+    )
+    parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.one:
+        print(json.dumps(measured(args.config, args.one, args.delay, args.end)))
+        return
     if args.setting:
         key, sep, value = args.setting.partition("=")
         if not sep or not key:
             parser.error(f"--with {args.setting!r}: expected VAR=VALUE")
-        if os.environ.get(key) != value:  # restart with it: LD_PRELOAD and glibc tunables act at start-up
+        if args.in_process and os.environ.get(key) != value:  # LD_PRELOAD and glibc tunables act at start-up
             os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, key: value})
     with tempfile.TemporaryDirectory() as tmp:
         config = args.config or corridor_config(
             tmp, end=args.end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0
         )
-        variants = {
-            "SUMO alone": ("sumo", 1.0),
-            "SUMO's ACC 30 %": ("sumo-acc", 0.3),
-            "plugin 30 %": ("plugin", 0.3),
-            "SUMO's ACC 100 %": ("sumo-acc", 1.0),
-            "plugin 100 %": ("plugin", 1.0),
-            "plugin 100 %, ka = 0": ("plugin", 1.0),
-        }
-        walls: dict[str, list[float]] = {k: [] for k in variants}
-        sumo_walls: dict[str, list[float]] = {k: [] for k in variants}
-        last = {}
+        runs: dict[str, list[dict]] = {k: [] for k in VARIANTS}
         for _ in range(args.repeats):
-            for name, (driver, pen) in variants.items():
-                params = STRING_STABLE if name.endswith("ka = 0") else EXAMPLE_CONTROLLER
-                wall, result = one(config, driver, pen, args.delay, args.end, params)
-                walls[name].append(wall)
-                sumo_walls[name].append(result.sumo_step_time_s)
-                last[name] = result
+            for name in VARIANTS:
+                if args.in_process:
+                    runs[name].append(measured(config, name, args.delay, args.end))
+                else:
+                    runs[name].append(in_fresh_process(config, name, args))
+    walls = {name: [r["wall"] for r in rows] for name, rows in runs.items()}
     base = walls["SUMO alone"]
     print(f"{config if args.config else 'generated corridor'}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
-          f"{args.repeats} paired repeats" + (f", with {args.setting}" if args.setting else ""))  # fmt: skip
+          f"{args.repeats} paired repeats, " + ("all in one process" if args.in_process else "each run in a fresh process")
+          + (f", with {args.setting}" if args.setting else ""))  # fmt: skip
     head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s (at the road)",
             "mean travel (s)", "ACC law share", "mean vehicles in the network", "wall (s)", "in SUMO's steps (s)", "wall / SUMO alone",
             "plugin / SUMO's ACC", "plugin / SUMO's ACC per vehicle-step")  # fmt: skip
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
-    for name, result in last.items():
-        t = result.traffic
+    for name, rows in runs.items():
+        last = rows[-1]
+        t = last["traffic"]
         ratios = [w / b for w, b in zip(walls[name], base)]
         twin = name.replace("plugin", "SUMO's ACC").replace(", ka = 0", "")
         vs_native = per_vehicle = "-"
@@ -127,12 +166,13 @@ def main() -> None:
             paired = [w / b for w, b in zip(walls[name], walls[twin])]
             vs_native = f"{statistics.median(paired):.2f} ({min(paired):.2f}-{max(paired):.2f})"
             # the same ratio per vehicle-step: the plugin's traffic may hold more vehicles at a time
-            load = t["mean_vehicles_in_network"] / last[twin].traffic["mean_vehicles_in_network"]
+            load = t["mean_vehicles_in_network"] / runs[twin][-1]["traffic"]["mean_vehicles_in_network"]
             per_vehicle = f"{statistics.median(paired) / load:.2f}" if load > 0 else "-"
         share = t.get("acc_law_share")
-        cells = (name, t["departed"], t["arrived"], len(result.collisions), t["emergency_stops"], t["teleported"],
+        sumo = statistics.median(r["sumo"] for r in rows)
+        cells = (name, t["departed"], t["arrived"], last["collisions"], t["emergency_stops"], t["teleported"],
                  f"{t['stuck']} ({t['stuck_at_road']})", f"{t['mean_travel_time_s']:.1f}", "-" if share is None else f"{share:.3f}",
-                 f"{t['mean_vehicles_in_network']:.0f}", f"{statistics.median(walls[name]):.2f}", f"{statistics.median(sumo_walls[name]):.2f}",
+                 f"{t['mean_vehicles_in_network']:.0f}", f"{statistics.median(walls[name]):.2f}", f"{sumo:.2f}",
                  f"{statistics.median(ratios):.2f} ({min(ratios):.2f}-{max(ratios):.2f})", vs_native, per_vehicle)  # fmt: skip
         print("| " + " | ".join(str(c) for c in cells) + " |")
 
