@@ -41,12 +41,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from acc_controller.network_profile import NetworkProfile  # noqa: E402
-from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
-from runner.sumo.plug import run_plugged  # noqa: E402
+from traffic import one  # noqa: E402  (benchmarks/traffic.py: the same run_plugged settings)
+
+from acc_controller.parameters import EXAMPLE_CONTROLLER  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
 
-STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 #: The runs: key -> (label, driver, the example set's ka or None for the example set itself).
 RUNS = {
     "acc": ("SUMO's ACC", "sumo-acc", None),
@@ -76,23 +75,7 @@ def one_run(name: str, end: float, window: float, delay: float) -> dict:
     vehicles_in_network = libsumo.vehicle.getIDCount
     with tempfile.TemporaryDirectory() as tmp:
         config = corridor_config(tmp, end=end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0)
-        start = time.perf_counter()
-        result = run_plugged(
-            config,
-            vclasses=("passenger",),
-            penetration=1.0,
-            seed=1,
-            profile=NetworkProfile(),
-            params=params,
-            sensing=SensingParams(delay=delay),
-            response=ResponseParams(),
-            end=end,
-            sumo_args=STEP,
-            record_every=10,
-            driver=driver,
-            progress=progress,
-        )
-        wall = time.perf_counter() - start
+        wall, result = one(config, driver, 1.0, delay, end, params, progress)
     traffic = result.traffic
     vehicle_steps = traffic["mean_vehicles_in_network"] * end / 0.1
     return {

@@ -56,8 +56,15 @@ STRING_STABLE = dataclasses.replace(EXAMPLE_CONTROLLER, ka=0.0)
 
 
 def one(
-    config: Path, driver: str, penetration: float, delay: float, end: float | None, params=EXAMPLE_CONTROLLER
+    config: Path,
+    driver: str,
+    penetration: float,
+    delay: float,
+    end: float | None,
+    params=EXAMPLE_CONTROLLER,
+    progress=None,
 ):
+    """One ``run_plugged`` call with the benchmark's settings; returns its wall time (s) and result."""
     start = time.perf_counter()
     result = run_plugged(
         config,
@@ -72,6 +79,7 @@ def one(
         sumo_args=STEP,
         record_every=10,
         driver=driver,
+        progress=progress,
     )
     return time.perf_counter() - start, result
 
