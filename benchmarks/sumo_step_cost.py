@@ -31,9 +31,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -41,7 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from traffic import one  # noqa: E402  (benchmarks/traffic.py: the same run_plugged settings)
+from traffic import json_from_fresh_process, one  # noqa: E402  (benchmarks/traffic.py: the same settings)
 
 from acc_controller.parameters import EXAMPLE_CONTROLLER  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
@@ -90,14 +88,9 @@ def one_run(name: str, end: float, window: float, delay: float) -> dict:
 
 def spawn(name: str, args: argparse.Namespace, setting: str | None) -> dict:
     """``one_run`` in a fresh process (with the environment variable ``setting``, ``VAR=VALUE``, if given)."""
-    env = dict(os.environ)
-    if setting:
-        key, _, value = setting.partition("=")
-        env[key] = value
     command = [sys.executable, __file__, "--one", name, "--end", str(args.end), "--window", str(args.window),
                "--delay", str(args.delay)]  # fmt: skip
-    out = subprocess.run(command, env=env, check=True, capture_output=True, text=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    return json_from_fresh_process(command, setting)
 
 
 def main() -> None:

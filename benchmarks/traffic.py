@@ -108,16 +108,22 @@ def measured(config: Path, name: str, delay: float, end: float) -> dict:
     }
 
 
+def json_from_fresh_process(command: list[str], setting: str | None) -> dict:
+    """Run ``command`` (a Python process) with the environment variable ``setting`` (``VAR=VALUE``) if
+    given; returns the JSON object of its last line of output (stderr passes through)."""
+    env = dict(os.environ)
+    if setting:
+        key, _, value = setting.partition("=")
+        env[key] = value
+    out = subprocess.run(command, env=env, check=True, stdout=subprocess.PIPE, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
 def in_fresh_process(config: Path, name: str, args: argparse.Namespace) -> dict:
     """:func:`measured` in a new Python process (SUMO's warnings pass through to stderr)."""
     command = [sys.executable, __file__, "--config", str(config), "--one", name,
                "--delay", str(args.delay), "--end", str(args.end)]  # fmt: skip
-    env = dict(os.environ)
-    if args.setting:
-        key, _, value = args.setting.partition("=")
-        env[key] = value
-    out = subprocess.run(command, env=env, check=True, stdout=subprocess.PIPE, text=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    return json_from_fresh_process(command, args.setting)
 
 
 def main() -> None:
