@@ -1,7 +1,6 @@
 """Network profile in traffic: KPIs and wall time of the plugin beside SUMO alone, in one run.
 
-Runs a configuration (default: the generated corridor, :mod:`sumo_scenarios.corridor`, 20 simulated
-minutes at step 0.1 s, 6,000 vehicles/h offered: about 2,000 vehicles) six ways, alternating,
+Runs a configuration six ways, alternating,
 ``--repeats`` times: SUMO alone (its own driver model on every vehicle); SUMO's own ACC model
 (``carFollowModel="ACC"``) and ``cutin-acc``'s network ACC on the same seeded 30 % and on 100 %
 of the passenger cars; and the network ACC on 100 % with the example set's acceleration
@@ -17,14 +16,24 @@ target: <= 2.0), also divided by the ratio of their mean vehicles in the network
 vehicle-step, where the plugin's slower traffic holds more vehicles at a time). Not a timed
 test: a shared machine only changes the ratios' spread.
 
+Networks (``--network``): ``corridor`` (default), the generated corridor of
+:mod:`sumo_scenarios.corridor` at 6,000 vehicles/h offered, 20 simulated minutes at step 0.1 s:
+2,000 vehicles offered, but its traffic light lets through about 1,800 vehicles/h, so only about
+1,070 enter and the queue reaches back to the entry (a saturated network, where small
+differences in the drivers' flow become large differences in queues); ``highway``, the wheel's
+own ``highway/`` files (:func:`sumo_scenarios.shipped.shipped_highway_config`, a Bremen motorway
+with an on-ramp, 8,100 vehicles/h offered): about 2,600 vehicles enter in 20 minutes and 2,400
+arrive, with the same traffic under SUMO's ACC and the plugin's ``ka = 0`` set (the cost of the
+plugin itself). ``--config`` runs a configuration of your own.
+
 Each run goes in a fresh Python process of its own (``--in-process``: all in this one, as before
 2026-12-20 evening), since a run's wall time depends on the heap it inherits: in one long process
 SUMO's step in the plugin's later runs cost more. ``--with VAR=VALUE`` gives every run that
 environment variable, e.g. ``--with LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libjemalloc.so.2``
 (``benchmarks/sumo_step_cost.py`` measures what the allocator does to SUMO's step).
 
-    python benchmarks/traffic.py [--config CFG] [--end S] [--delay S] [--repeats N] [--with VAR=VALUE]
-                                 [--in-process]
+    python benchmarks/traffic.py [--network corridor|highway | --config CFG] [--end S] [--delay S]
+                                 [--repeats N] [--with VAR=VALUE] [--in-process]
 """
 
 from __future__ import annotations
@@ -46,6 +55,7 @@ from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
+from sumo_scenarios.shipped import shipped_highway_config  # noqa: E402
 
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 
@@ -128,7 +138,13 @@ def in_fresh_process(config: Path, name: str, args: argparse.Namespace) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", type=Path, help="a .sumocfg (default: the generated corridor)")
+    parser.add_argument(
+        "--network",
+        choices=("corridor", "highway"),
+        default="corridor",
+        help="corridor: the generated corridor (default); highway: the wheel's highway/ files",
+    )
+    parser.add_argument("--config", type=Path, help="a .sumocfg of your own (instead of --network)")
     parser.add_argument("--end", type=float, default=1200.0, help="simulated seconds (default 1200)")
     parser.add_argument("--delay", type=float, default=0.3, help="sensing delay θ (s, default 0.3)")
     parser.add_argument("--repeats", type=int, default=2)
@@ -150,9 +166,16 @@ def main() -> None:
         if args.in_process and os.environ.get(key) != value:  # LD_PRELOAD and glibc tunables act at start-up
             os.execve(sys.executable, [sys.executable, *sys.argv], {**os.environ, key: value})
     with tempfile.TemporaryDirectory() as tmp:
-        config = args.config or corridor_config(
-            tmp, end=args.end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0
-        )
+        if args.config:
+            config, label = args.config, str(args.config)
+        elif args.network == "highway":
+            config, label = (
+                shipped_highway_config(tmp, end=args.end),
+                "the wheel's highway/ (Bremen motorway)",
+            )
+        else:
+            config = corridor_config(tmp, end=args.end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0)
+            label = "generated corridor"
         runs: dict[str, list[dict]] = {k: [] for k in VARIANTS}
         for _ in range(args.repeats):
             for name in VARIANTS:
@@ -162,7 +185,7 @@ def main() -> None:
                     runs[name].append(in_fresh_process(config, name, args))
     walls = {name: [r["wall"] for r in rows] for name, rows in runs.items()}
     base = walls["SUMO alone"]
-    print(f"{config if args.config else 'generated corridor'}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
+    print(f"{label}: {args.end:g} s at step 0.1 s, θ = {args.delay} s, "
           f"{args.repeats} paired repeats, " + ("all in one process" if args.in_process else "each run in a fresh process")
           + (f", with {args.setting}" if args.setting else ""))  # fmt: skip
     head = ("run", "departed", "arrived", "collisions", "emerg. stops", "teleports", "waiting >60 s (at the road)",

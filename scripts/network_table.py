@@ -17,14 +17,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import sumo  # noqa: E402
-
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
+from sumo_scenarios.shipped import GAME_DIR, shipped_highway_config  # noqa: E402
 
-GAME = Path(sumo.SUMO_HOME) / "tools" / "game"
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 
 
@@ -35,18 +33,11 @@ def main() -> None:
     )
     only = parser.parse_args().only
     with tempfile.TemporaryDirectory() as tmp:
-        highway = Path(tmp) / "highway.sumocfg"
-        highway.write_text(
-            "<configuration>\n"
-            f'  <input><net-file value="{GAME / "highway" / "highway.net.xml"}"/>'
-            f'<route-files value="{GAME / "highway" / "highway.rou.xml"}"/></input>\n'
-            '  <time><end value="300"/></time>\n'
-            "</configuration>\n"
-        )
+        highway = shipped_highway_config(tmp, end=300.0)
         configs = {
-            "ramp.sumocfg (400 s)": (GAME / "ramp.sumocfg", None),
+            "ramp.sumocfg (400 s)": (GAME_DIR / "ramp.sumocfg", None),
             "highway/ (Bremen motorway and on-ramp, 7,500 veh/h, 300 s)": (highway, None),
-            "fkk_in.sumocfg (Ingolstadt, traffic lights, 180 s)": (GAME / "fkk_in.sumocfg", None),
+            "fkk_in.sumocfg (Ingolstadt, traffic lights, 180 s)": (GAME_DIR / "fkk_in.sumocfg", None),
             "corridor (generated, 600 s)": (corridor_config(tmp, end=600.0), None),
         }
         print("| network | run | arrived | collisions (rear/victim/junction/lateral) | emerg. stops | "
