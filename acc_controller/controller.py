@@ -419,7 +419,12 @@ class AccController:
         self.avoiding = np.concatenate([self.avoiding, np.zeros(m, dtype=bool)])
         self.taking_over = np.concatenate([self.taking_over, np.zeros(m, dtype=bool)])
         self._takeover_decel = np.concatenate([self._takeover_decel, takeover_decel])
-        self._last_delayed = None
+        if self._last_delayed is not None:  # new rows have no previous reading (no target)
+            last_speed, last_target = self._last_delayed
+            self._last_delayed = (
+                np.concatenate([last_speed, np.zeros(m)]),
+                np.concatenate([last_target, np.full(m, NO_TARGET, dtype=np.int64)]),
+            )
         self._braking_steps = np.concatenate([self._braking_steps, np.zeros(m, dtype=np.int64)])
         new = self.delay_line.append(m)
         if history is None:
@@ -462,7 +467,8 @@ class AccController:
         self._primed = self._primed[rows]
         self._all_primed = bool(self._primed.all())
         self.delay_line.select(rows)
-        self._last_delayed = None
+        if self._last_delayed is not None:  # the kept rows' previous readings stay theirs
+            self._last_delayed = tuple(a[rows] for a in self._last_delayed)
         self._refresh()
 
     def set_speed(self, rows: np.ndarray, speed: np.ndarray) -> None:

@@ -79,3 +79,49 @@ def test_takeover_needs_the_avoidance_and_a_positive_deceleration():
         AccController(0.1, takeover=True)
     with pytest.raises(ParameterError, match="takeover_decel"):
         NetworkProfile(takeover_decel=0.0)
+
+
+def test_rows_added_or_dropped_leave_the_others_avoidance_unchanged():
+    """The avoidance estimates the sensed vehicle's deceleration from its last two delayed speeds.
+    Reference: the same two vehicles in a controller whose rows never change; a third vehicle
+    joining and leaving must not reset the two's estimate (it did: the step after any change
+    assumed every sensed vehicle kept its speed)."""
+    profile = NetworkProfile()
+
+    def controller():
+        ctrl = AccController(
+            0.1, SensingParams(delay=0.3), demand_bounds=profile.demand_bounds, cap_at_desired_speed=True,
+            avoidance_spacing=profile.avoidance_spacing, takeover=True,
+        )  # fmt: skip
+        ctrl.add(np.array([SPEED, SPEED]), EXAMPLE_CONTROLLER, takeover_decel=9.0)
+        ctrl.set_desired_speed(np.array([30.0, 30.0]))
+        return ctrl
+
+    steady, changing = controller(), controller()
+    demands = {"steady": [], "changing": []}
+    for k in range(12):
+        # Both vehicles close on a leader braking at 4 m/s² from 15 m/s, 40 and 60 m ahead.
+        leader_speed = max(15.0 - 0.4 * k, 0.0)
+        spacing = np.array([40.0, 60.0]) - k * (SPEED - leader_speed) * 0.1
+        readings = SensorReadings(
+            spacing, np.full(2, leader_speed), np.array([7, 8]), np.zeros(2, dtype=np.int64)
+        )
+        if k == 4:
+            changing.add(np.array([10.0]), EXAMPLE_CONTROLLER, takeover_decel=9.0)
+            changing.set_desired_speed(np.array([30.0, 30.0, 30.0]))
+        if k == 8:
+            changing.keep(np.array([0, 1]))
+        extra = changing.speed.shape[0] - 2
+        steady.step(readings)
+        changing.step(
+            SensorReadings(
+                np.concatenate([readings.spacing, np.full(extra, 80.0)]),
+                np.concatenate([readings.target_speed, np.full(extra, 10.0)]),
+                np.concatenate([readings.target, np.full(extra, 9)]),
+                np.zeros(2 + extra, dtype=np.int64),
+            )
+        )
+        demands["steady"].append(steady.demand[:2].copy())
+        demands["changing"].append(changing.demand[:2].copy())
+    assert np.array(demands["steady"]).min() < profile.min_accel  # the avoidance acted
+    np.testing.assert_array_equal(demands["changing"], demands["steady"])
