@@ -171,7 +171,6 @@ def replay(
     substeps: int = 10,
     avoidance_spacing: float | np.ndarray | None = None,
     avoidance_onset: float = 0.2,
-    avoidance_accel_reset: np.ndarray | None = None,
 ) -> ReplayResult:
     """Replay E cut-in events of equal window length on a common step grid.
 
@@ -235,9 +234,6 @@ def replay(
         ``None`` (default): none.
     avoidance_onset : float
         A needed deceleration weaker than this (m/s², ``>= 0``) leaves the law alone.
-    avoidance_accel_reset : ndarray of bool, shape (E, n), optional
-        Steps on which the controller had no previous reading (its set of
-        vehicles changed): the target's acceleration estimate is 0 there.
 
     Returns
     -------
@@ -323,10 +319,6 @@ def replay(
         s_avoid = _per_event("avoidance_spacing", avoidance_spacing, n_e)
         if substeps % 2:
             raise ParameterError(f"substeps must be even with collision avoidance, got {substeps!r}")
-        reset = np.zeros((n_e, n), dtype=bool) if avoidance_accel_reset is None else avoidance_accel_reset
-        reset = np.asarray(reset, dtype=bool)
-        if reset.shape != (n_e, n):
-            raise ParameterError(f"avoidance_accel_reset must have shape ({n_e}, {n}), got {reset.shape}")
 
     # ---------------------------------------------------------------- grids
     q = int(substeps)
@@ -420,7 +412,7 @@ def replay(
                     euler[:, lead + i] = euler[:, lead + i - q] + h * (v[:, lead + i] - vf[:, lead + i])
             avoid = _avoidance(
                 i // q, steps_of_delay, switch, lead, q, h, (euler_a, va, euler_b, vb, vf), s_avoid, lag,
-                avoidance_onset, reset[:, i // q],
+                avoidance_onset,
             )  # fmt: skip
         r = i - big_j  # the interval read θ earlier
         d_target, d_cruise = _delayed_laws(
@@ -676,7 +668,7 @@ def _delayed_laws(
     return target, cruise
 
 
-def _avoidance(k, j, switch, lead, q, h, buffers, s_avoid, lag, onset, reset) -> np.ndarray:
+def _avoidance(k, j, switch, lead, q, h, buffers, s_avoid, lag, onset) -> np.ndarray:
     """The collision-avoidance demand held over step ``k`` (m/s², ``inf`` where it does not act), ``(E,)``.
 
     As :meth:`acc_controller.controller.AccController.step` computes it: the
@@ -702,7 +694,7 @@ def _avoidance(k, j, switch, lead, q, h, buffers, s_avoid, lag, onset, reset) ->
 
     spacing, target_speed, speed, on_b = reading(k)
     _, last_speed, _, last_on_b = reading(k - 1)
-    accel = np.where((on_b == last_on_b) & ~reset, (target_speed - last_speed) / h, 0.0)
+    accel = np.where(on_b == last_on_b, (target_speed - last_speed) / h, 0.0)
     need = avoidance_demand(spacing - s_avoid, speed, target_speed, accel, lag)
     acts = ((speed > target_speed) | (accel < 0)) & (need <= -onset)
     return np.where(acts, need, np.inf)

@@ -219,7 +219,6 @@ def replay_events(
         substeps=substeps,
         avoidance_spacing=avoidance_spacing,
         avoidance_onset=AVOIDANCE_ONSET,
-        avoidance_accel_reset=windows.roster_changed[rows, :n],
     )
     # SUMO's positions (Euler: x_k = x_{k-1} + v_k·h) of the replayed follower against the cut-in
     # vehicle where it was observed: the observed gap plus the integrated speed difference.

@@ -139,10 +139,6 @@ class EventWindows:
         Readings before ``t^l``, entry ``k`` taken ``k + 1`` steps earlier:
         spacing (m) and speed (m/s) of the vehicle sensed at ``t^l`` (NaN where it
         was another one), own speed (m/s) and acceleration (m/s²).
-    roster_changed : bool array
-        The set of recorded (controlled) vehicles differs from the previous
-        record's: a vehicle entered or left the controller on that step (which
-        then has no previous reading to estimate the target's acceleration from).
     """
 
     step: float
@@ -157,7 +153,6 @@ class EventWindows:
     is_cutin: np.ndarray
     cutin_own_speed: np.ndarray
     history: np.ndarray
-    roster_changed: np.ndarray
 
 
 #: Columns :func:`sumo_ssm_columns` returns.
@@ -669,26 +664,8 @@ def extract_events(
             ],
             axis=-1,
         )[order, ::-1],
-        roster_changed=_roster_changes(n, ok, n[rows][:, None] + offsets[None, :])[order],
     )
     return out, win
-
-
-def _roster_changes(n: np.ndarray, continued: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Whether a vehicle entered or left the records on each recording step ``at`` (any shape).
-
-    ``n`` is each row's step, rows sorted by (vehicle, step); ``continued``: the
-    row's vehicle was recorded on the step before.
-    """
-    n_min = int(n.min())
-    changed = np.zeros(int(n.max()) - n_min + 3, dtype=bool)  # steps n_min - 1 .. n_max + 1
-    changed[n[~continued] - n_min + 1] = True  # entries
-    ends = np.ones(n.size, dtype=bool)
-    ends[:-1] = ~continued[1:]
-    changed[n[ends] - n_min + 2] = True  # exits: the step after the vehicle's last record
-    idx = at - n_min + 1
-    inside = (idx >= 0) & (idx < changed.size)
-    return np.where(inside, changed[np.clip(idx, 0, changed.size - 1)], False)
 
 
 def _empty() -> pd.DataFrame:

@@ -140,15 +140,6 @@ def test_flags_name_what_breaks_the_studys_assumptions(change, flag):
     assert not ev.clean[0]
 
 
-def test_roster_changes_mark_the_steps_a_vehicle_enters_or_leaves():
-    """A second controlled vehicle recorded over [4.0, 6.0] s: the steps at 4.0 s and 6.1 s change the roster."""
-    t = np.round(np.arange(4.0, 6.0 + 1e-9, H), 1)
-    other = follower_states(t, vehicle="g", lane="e_2", target="x")
-    _, win = extract_events(pd.concat([simple_cutin(), other]), params("f", "g"), windows=True)
-    window_times = np.round(2.0 + H * np.arange(win.roster_changed.shape[1]), 1)
-    assert window_times[win.roster_changed[0]].tolist() == [4.0, 6.1]
-
-
 def test_a_second_cutin_ends_the_first_and_flags_it():
     s = simple_cutin()
     second = s.time >= 5.0 - 1e-9
