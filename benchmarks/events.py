@@ -30,7 +30,6 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import sumo  # noqa: E402
 
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
@@ -42,6 +41,7 @@ from runner.sumo.events import _sample, follower_parameters  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
 from sumo_scenarios.files import load_catalogue  # noqa: E402
+from sumo_scenarios.shipped import GAME_DIR  # noqa: E402
 
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 
@@ -56,7 +56,7 @@ def main() -> None:
     parts = []
     with tempfile.TemporaryDirectory() as tmp:
         for config in (
-            Path(sumo.SUMO_HOME) / "tools" / "game" / "ramp.sumocfg",
+            GAME_DIR / "ramp.sumocfg",
             corridor_config(tmp, end=600.0),
         ):
             r = run_plugged(config, vclasses=("passenger",), penetration=0.3, seed=1, profile=profile,

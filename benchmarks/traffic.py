@@ -138,13 +138,14 @@ def in_fresh_process(config: Path, name: str, args: argparse.Namespace) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
         "--network",
         choices=("corridor", "highway"),
         default="corridor",
         help="corridor: the generated corridor (default); highway: the wheel's highway/ files",
     )
-    parser.add_argument("--config", type=Path, help="a .sumocfg of your own (instead of --network)")
+    where.add_argument("--config", type=Path, help="a .sumocfg of your own (instead of --network)")
     parser.add_argument("--end", type=float, default=1200.0, help="simulated seconds (default 1200)")
     parser.add_argument("--delay", type=float, default=0.3, help="sensing delay θ (s, default 0.3)")
     parser.add_argument("--repeats", type=int, default=2)

@@ -22,15 +22,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import sumo  # noqa: E402
 
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
 from runner.sumo.events import EventSettings, analyse_run, read_ssm  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
+from sumo_scenarios.shipped import GAME_DIR  # noqa: E402
 
-RAMP = Path(sumo.SUMO_HOME) / "tools" / "game" / "ramp.sumocfg"
+RAMP = GAME_DIR / "ramp.sumocfg"
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 
 

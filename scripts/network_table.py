@@ -36,7 +36,7 @@ def main() -> None:
         highway = shipped_highway_config(tmp, end=300.0)
         configs = {
             "ramp.sumocfg (400 s)": (GAME_DIR / "ramp.sumocfg", None),
-            "highway/ (Bremen motorway and on-ramp, 7,500 veh/h, 300 s)": (highway, None),
+            "highway/ (Bremen motorway and on-ramp, 7,500 + 600 veh/h, 300 s)": (highway, None),
             "fkk_in.sumocfg (Ingolstadt, traffic lights, 180 s)": (GAME_DIR / "fkk_in.sumocfg", None),
             "corridor (generated, 600 s)": (corridor_config(tmp, end=600.0), None),
         }

@@ -26,9 +26,10 @@ from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
 from analysis.traffic.standstill import longest_free_standstill_s  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
-from scripts.network_table import GAME, STEP  # noqa: E402  (the same SUMO options as the table)
+from scripts.network_table import STEP  # noqa: E402  (the same SUMO options as the table)
+from sumo_scenarios.shipped import GAME_DIR  # noqa: E402
 
-RAMP = GAME / "ramp.sumocfg"
+RAMP = GAME_DIR / "ramp.sumocfg"
 STEP_S = float(STEP[STEP.index("--step-length") + 1])
 FIGURES = ("arrived", "stuck", "stuck_at_road", "teleported", "collisions")
 

@@ -23,7 +23,6 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-import sumo
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -32,10 +31,10 @@ from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, Sensin
 from analysis.spectrum.string_stability import string_stability  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
 from sumo_scenarios.corridor import corridor_config  # noqa: E402
+from sumo_scenarios.shipped import GAME_DIR  # noqa: E402
 
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn", "--no-warnings"]  # fmt: skip
 STRING_STABLE = dataclasses.replace(EXAMPLE_CONTROLLER, ka=0.0)
-GAME = Path(sumo.SUMO_HOME) / "tools" / "game"
 #: The signal's approach lanes and the stop-line loops' position (m from the lane's end).
 STOP_LINE_LANES = ("CD_0", "CD_1")
 #: Headways (s) up to this count as a queue discharging; warm-up (s) left out.
@@ -103,7 +102,7 @@ def main() -> None:
                     )
                     loop_output, end = with_stop_line_loops(config), args.end
                 else:
-                    config, loop_output, end = GAME / "ramp.sumocfg", None, None
+                    config, loop_output, end = GAME_DIR / "ramp.sumocfg", None, None
                 result = run_plugged(
                     config, vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(),
                     params=params, sensing=SensingParams(delay=delay), response=ResponseParams(),

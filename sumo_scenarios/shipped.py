@@ -8,6 +8,7 @@ a Bremen motorway with an on-ramp under ``highway/`` whose own configuration is 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import sumo
@@ -32,10 +33,20 @@ def shipped_highway_config(folder: Path | str, *, end: float = 300.0) -> Path:
     folder : path
         Where the configuration goes (created if needed).
     end : float
-        The configuration's end time (s, ``> 0``).
+        The configuration's end time (s, finite and ``> 0``).
+
+    Returns
+    -------
+    Path
+        The configuration, ``folder / "highway.sumocfg"``.
+
+    Raises
+    ------
+    ParameterError
+        If ``end`` is not a finite time above 0 (nothing is written).
     """
-    if not end > 0:
-        raise ParameterError(f"end must be > 0 s, got {end!r}")
+    if not (isinstance(end, (int, float)) and math.isfinite(end) and end > 0):
+        raise ParameterError(f"end must be a finite time > 0 s, got {end!r}")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     config = folder / "highway.sumocfg"
@@ -44,7 +55,7 @@ def shipped_highway_config(folder: Path | str, *, end: float = 300.0) -> Path:
         "<configuration>\n"
         f'  <input><net-file value="{files / "highway.net.xml"}"/>'
         f'<route-files value="{files / "highway.rou.xml"}"/></input>\n'
-        f'  <time><end value="{end!r}"/></time>\n'
+        f'  <time><end value="{float(end)!r}"/></time>\n'
         "</configuration>\n",
         encoding="utf-8",
     )

@@ -81,47 +81,60 @@ def test_takeover_needs_the_avoidance_and_a_positive_deceleration():
         NetworkProfile(takeover_decel=0.0)
 
 
-def test_rows_added_or_dropped_leave_the_others_avoidance_unchanged():
+def test_rows_added_reordered_or_dropped_keep_every_rows_avoidance():
     """The avoidance estimates the sensed vehicle's deceleration from its last two delayed speeds.
-    Reference: the same two vehicles in a controller whose rows never change; a third vehicle
-    joining and leaving must not reset the two's estimate (it did: the step after any change
-    assumed every sensed vehicle kept its speed)."""
+    Reference: each vehicle alone in a controller whose rows never change. Vehicles a and b close
+    on a leader braking at 4 m/s²; c joins at step 4 behind its own braking leader, the rows are
+    reordered (c, a, b) at step 8 and a leaves at step 10: every row's demand must stay its own
+    (a change of rows used to reset every row's estimate to 0 for one step)."""
     profile = NetworkProfile()
 
-    def controller():
+    def controller(speed):
         ctrl = AccController(
             0.1, SensingParams(delay=0.3), demand_bounds=profile.demand_bounds, cap_at_desired_speed=True,
             avoidance_spacing=profile.avoidance_spacing, takeover=True,
         )  # fmt: skip
-        ctrl.add(np.array([SPEED, SPEED]), EXAMPLE_CONTROLLER, takeover_decel=9.0)
-        ctrl.set_desired_speed(np.array([30.0, 30.0]))
+        ctrl.add(np.array([speed]), EXAMPLE_CONTROLLER, takeover_decel=9.0)
+        ctrl.set_desired_speed(np.array([30.0]))
         return ctrl
 
-    steady, changing = controller(), controller()
-    demands = {"steady": [], "changing": []}
-    for k in range(12):
-        # Both vehicles close on a leader braking at 4 m/s² from 15 m/s, 40 and 60 m ahead.
-        leader_speed = max(15.0 - 0.4 * k, 0.0)
-        spacing = np.array([40.0, 60.0]) - k * (SPEED - leader_speed) * 0.1
-        readings = SensorReadings(
-            spacing, np.full(2, leader_speed), np.array([7, 8]), np.zeros(2, dtype=np.int64)
-        )
+    def reading(vehicle, k):
+        start, code, gap = {"a": (0, 7, 40.0), "b": (0, 8, 60.0), "c": (4, 9, 35.0)}[vehicle]
+        leader_speed = max(15.0 - 0.4 * (k - start), 0.0)
+        return gap - (k - start) * (SPEED - leader_speed) * 0.1, leader_speed, code
+
+    alone = {v: controller(SPEED) for v in "abc"}
+    shared = controller(SPEED)
+    shared.add(np.array([SPEED]), EXAMPLE_CONTROLLER, takeover_decel=9.0)
+    order = ["a", "b"]
+    avoided = set()
+    for k in range(14):
         if k == 4:
-            changing.add(np.array([10.0]), EXAMPLE_CONTROLLER, takeover_decel=9.0)
-            changing.set_desired_speed(np.array([30.0, 30.0, 30.0]))
+            shared.add(np.array([SPEED]), EXAMPLE_CONTROLLER, takeover_decel=9.0)
+            order.append("c")
         if k == 8:
-            changing.keep(np.array([0, 1]))
-        extra = changing.speed.shape[0] - 2
-        steady.step(readings)
-        changing.step(
+            shared.keep(np.array([2, 0, 1]))
+            order = ["c", "a", "b"]
+        if k == 10:
+            shared.keep(np.array([0, 2]))
+            order = ["c", "b"]
+        shared.set_desired_speed(np.full(len(order), 30.0))
+        rows = [reading(v, k) for v in order]
+        shared.step(
             SensorReadings(
-                np.concatenate([readings.spacing, np.full(extra, 80.0)]),
-                np.concatenate([readings.target_speed, np.full(extra, 10.0)]),
-                np.concatenate([readings.target, np.full(extra, 9)]),
-                np.zeros(2 + extra, dtype=np.int64),
+                np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                np.array([r[2] for r in rows]), np.zeros(len(rows), dtype=np.int64),
             )
-        )
-        demands["steady"].append(steady.demand[:2].copy())
-        demands["changing"].append(changing.demand[:2].copy())
-    assert np.array(demands["steady"]).min() < profile.min_accel  # the avoidance acted
-    np.testing.assert_array_equal(demands["changing"], demands["steady"])
+        )  # fmt: skip
+        for i, v in enumerate(order):
+            spacing, speed, code = reading(v, k)
+            alone[v].step(
+                SensorReadings(
+                    np.array([spacing]), np.array([speed]), np.array([code]), np.zeros(1, dtype=np.int64)
+                )
+            )
+            # one row against a matrix-vector product of several: equal to round-off
+            assert shared.demand[i] == pytest.approx(alone[v].demand[0], rel=1e-12, abs=1e-12), (k, v)
+            if alone[v].avoiding[0]:
+                avoided.add(v)
+    assert avoided == {"a", "b", "c"}  # the avoidance set every vehicle's demand at some step

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -22,9 +21,9 @@ from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, Sensin
 from runner.cli import main
 from runner.sumo.events import analyse_run
 from runner.sumo.plug import run_plugged
+from sumo_scenarios.shipped import GAME_DIR
 
-SUMO_HOME = Path(__import__("sumo").SUMO_HOME)
-RAMP = SUMO_HOME / "tools" / "game" / "ramp.sumocfg"
+RAMP = GAME_DIR / "ramp.sumocfg"
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 END = 200.0
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,9 +22,9 @@ from analysis.traffic.standstill import longest_free_standstill_s
 from runner.sumo.fleet import FleetSelection
 from runner.sumo.plug import run_plugged
 from sumo_scenarios.corridor import corridor_config, corridor_network
+from sumo_scenarios.shipped import GAME_DIR
 
-SUMO_HOME = Path(__import__("sumo").SUMO_HOME)
-RAMP = SUMO_HOME / "tools" / "game" / "ramp.sumocfg"
+RAMP = GAME_DIR / "ramp.sumocfg"
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
 
 

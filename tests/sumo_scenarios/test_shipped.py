@@ -28,8 +28,8 @@ def test_the_highway_configuration_runs_the_shipped_files_until_its_end(tmp_path
     assert 42 <= result.traffic["departed"] <= 51
 
 
-@pytest.mark.parametrize("end", [0.0, -5.0, float("nan")])
+@pytest.mark.parametrize("end", [0.0, -5.0, float("nan"), float("inf"), "300"])
 def test_a_nonpositive_end_is_refused(tmp_path, end):
-    with pytest.raises(ParameterError, match="end must be > 0 s"):
+    with pytest.raises(ParameterError, match="end must be a finite time > 0 s"):
         shipped_highway_config(tmp_path, end=end)
     assert not (tmp_path / "highway.sumocfg").exists()
