@@ -8,6 +8,7 @@ speed and acceleration differences over 1,201 times, and which bounds were hit.
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from dataclasses import replace
@@ -59,5 +60,8 @@ def main(n_sets: int = 40, seed: int = 13) -> None:
 
 
 if __name__ == "__main__":
-    args = [int(a) for a in sys.argv[1:3]]
-    main(*args)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("n_sets", nargs="?", type=int, default=40, help="catalogue sets (default 40)")
+    parser.add_argument("seed", nargs="?", type=int, default=13, help="seed of the draw (default 13)")
+    args = parser.parse_args()
+    main(args.n_sets, args.seed)

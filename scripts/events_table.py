@@ -13,6 +13,7 @@ with the same seed gives identical events; the time each part takes.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import tempfile
@@ -62,7 +63,9 @@ def run(config, profile, end, ssm_file=None):
 
 
 def main() -> None:
-    quick = "--quick" in sys.argv
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="120 simulated seconds instead of 600")
+    quick = parser.parse_args().quick
     end = 120.0 if quick else 600.0
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
