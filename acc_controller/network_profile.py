@@ -32,6 +32,10 @@ makes it the standard ACC structure:
   ``(v² - v_poi²)/(2·b) + v·handover_time + handover_distance`` with ``b`` the
   comfort deceleration ``-min_accel``: where a comfortable ACC would begin to
   react to the constraint.
+* **The driver pulls out from a yield line**: a vehicle halted at the stop
+  line of a junction without priority is driven by SUMO's own driver until it
+  is across (``pull_out``): an ACC does not decide right of way, and a
+  full-speed-range ACC (ISO 22179) resumes from a stop only with the driver.
 
 Everything here is pure data; the SUMO side lives in :mod:`runner.sumo.road` and
 :mod:`runner.sumo.plugin`.
@@ -93,6 +97,15 @@ class NetworkProfile:
         Strongest take-over deceleration (m/s², ``> 0``); ``None`` (default):
         the vehicle's own ``emergencyDecel`` (SUMO's vType; 9 m/s² for a
         passenger car by default).
+    pull_out : bool
+        The driver pulls out from a yield line (default on): a vehicle halted
+        (at most 0.1 m/s) within 2 m of a link without priority ahead is
+        driven by SUMO's own driver (no speed command) until it reaches the
+        lane beyond the junction, counted per vehicle-step as set by the road
+        (kind ``pull_out``). The ACC's own start (lag and comfort bound) is
+        slower than the start SUMO's gap acceptance assumes: SUMO then closes
+        the gap it had granted, and each creep restarts the waiting time from
+        which its drivers grow impatient. ``False``: the ACC starts itself.
 
     Examples
     --------
@@ -114,6 +127,7 @@ class NetworkProfile:
     stop_gap: float = 2.0
     takeover: bool = True
     takeover_decel: float | None = None
+    pull_out: bool = True
 
     def __post_init__(self) -> None:
         if self.set_speed is not None:
@@ -137,6 +151,8 @@ class NetworkProfile:
         require_nonnegative("stop_gap", self.stop_gap, "m")
         if not isinstance(self.takeover, bool):
             raise ParameterError(f"takeover must be True or False, got {self.takeover!r}")
+        if not isinstance(self.pull_out, bool):
+            raise ParameterError(f"pull_out must be True or False, got {self.pull_out!r}")
         if self.takeover_decel is not None:
             decel = require_real("takeover_decel", self.takeover_decel)
             if not (decel > 0 and math.isfinite(decel)):

@@ -11,6 +11,7 @@ stable at θ = 0, :mod:`analysis.spectrum.string_stability`).
     python scripts/seed_spread.py                        # SUMO's ramp.sumocfg, seeds 1-6
     python scripts/seed_spread.py CFG --seeds 1,2,3 --lane edge_0
     python scripts/seed_spread.py --ka 0
+    python scripts/seed_spread.py --penetration 0.3 --no-pull-out
 """
 
 from __future__ import annotations
@@ -42,7 +43,14 @@ def main() -> None:
     parser.add_argument("--seeds", default="1,2,3,4,5,6", help="SUMO seeds, comma-separated")
     parser.add_argument("--lane", default="gneE7_0", help="lane of the standstill measure ('' for none)")
     parser.add_argument("--ka", type=float, help="the example set with this acceleration gain ka (1/s)")
+    parser.add_argument(
+        "--penetration", type=float, default=1.0, help="share of the passenger cars controlled (default 1)"
+    )
+    parser.add_argument(
+        "--no-pull-out", dest="pull_out", action="store_false", help="the ACC starts itself at yield lines"
+    )
     args = parser.parse_args()
+    profile = NetworkProfile(pull_out=args.pull_out)
     params = EXAMPLE_CONTROLLER if args.ka is None else dataclasses.replace(EXAMPLE_CONTROLLER, ka=args.ka)
     seeds = [int(s) for s in args.seeds.split(",")]
     columns = [*FIGURES, *(["free standstill (s)"] if args.lane else [])]
@@ -56,7 +64,7 @@ def main() -> None:
         rows = []
         for seed in seeds:
             result = run_plugged(
-                args.config, vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(),
+                args.config, vclasses=("passenger",), penetration=args.penetration, seed=1, profile=profile,
                 params=params, sensing=SensingParams(delay=delay), response=ResponseParams(),
                 end=None, sumo_args=[*STEP, "--seed", str(seed), "--no-warnings"], driver=driver,
             )  # fmt: skip

@@ -138,6 +138,14 @@ def add_parser(subparsers) -> None:
         help="network profile: strongest take-over deceleration (m/s², > 0; default the vType's emergencyDecel)",
     )
     parser.add_argument(
+        "--no-pull-out",
+        dest="pull_out",
+        action="store_false",
+        help="network profile: the ACC starts itself from a yield line (default: a vehicle halted at the "
+        "stop line of a junction without priority is driven by SUMO's own driver until it is across, "
+        "counted as set by the road, kind pull_out)",
+    )
+    parser.add_argument(
         "--baseline",
         action="store_true",
         help="also run the configuration with SUMO alone and with SUMO's own ACC model on the same "
@@ -180,6 +188,7 @@ def _profile(args: argparse.Namespace):
             ("--jerk-limit", args.jerk_limit, math.inf),
             ("--no-takeover", args.takeover, True),
             ("--takeover-decel", args.takeover_decel, None),
+            ("--no-pull-out", args.pull_out, True),
         ):
             if value != default:
                 raise UserError(f"{flag} belongs to the network profile; --profile study has no bounds")
@@ -194,6 +203,7 @@ def _profile(args: argparse.Namespace):
             jerk_limit=args.jerk_limit,
             takeover=args.takeover,
             takeover_decel=args.takeover_decel,
+            pull_out=args.pull_out,
         )
     except ParameterError as exc:
         raise UserError(str(exc)) from None

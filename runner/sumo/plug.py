@@ -118,7 +118,8 @@ class PlugResult:
         with the profile, the measured gap plus its reference length l') and
         its speed (m/s), the sensor's running count of cut-in events; then what
         the controller made of it: the demand (m/s², from the readings θ
-        earlier), the speed commanded for the next step (m/s), the set speed
+        earlier), the speed commanded for the next step (m/s; NaN while SUMO's
+        own driver pulls the vehicle out from a yield line), the set speed
         (m/s, ``inf`` for none), which law set the demand and ``road_set``;
         ``yielding``: the sensed vehicle is a merging vehicle the ACC yields to,
         still in the adjacent lane (network profile), not SUMO's leader.
@@ -388,6 +389,8 @@ def run_plugged(
                     )
                 continue
             commanded = plugin.step().copy()
+            if plugin.road is not None and plugin.road.released.any():
+                commanded[plugin.road.released] = math.nan  # SUMO's own driver: nothing commanded
             state_time = round(float(plugin.readings_time), 6)  # SUMO's times, without float noise
             ids = plugin.vehicle_ids
             if departed:  # attached by this step (departures are the only way in)

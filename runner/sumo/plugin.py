@@ -909,6 +909,11 @@ class AccPlugin:
         # SUMO keeps a commanded speed until the next setSpeed: only changed ones are sent (a
         # vehicle cruising at its set speed or standing in a queue needs no call).
         changed = speeds != self._sent
+        released = None
+        if self.road is not None and self.road.released.any():
+            # SUMO's own driver drives these (pulling out from a yield line): no command.
+            released = self.road.released
+            changed &= ~released
         k = np.count_nonzero(changed)
         if k == len(self._ids):
             # map() drives the calls from C, consumed by a zero-length deque: no bytecode per vehicle.
@@ -916,6 +921,8 @@ class AccPlugin:
         elif k:
             deque(map(self._set_speed, self._id_array[changed], speeds[changed].tolist()), 0)
         self._sent = speeds.copy()  # the controller changes its own array in place (overrides)
+        if released is not None:
+            self._sent[released] = np.nan  # the first command after the release is always sent
         return speeds
 
     def sensed_ids(self) -> np.ndarray:

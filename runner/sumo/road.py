@@ -23,6 +23,19 @@ driver starts to react to it:
 * ``speed_limit``: a lane or junction lane ahead whose allowed speed is
   lower than the current one (target: that speed).
 
+A row halted at the stop line of a ``junction`` point (a link without
+priority) is *released* (:attr:`RoadWatch.released`, profile ``pull_out``):
+no speed command (``setSpeed(v, -1)``), SUMO's own driver pulls out, until the
+row is on a normal lane again beyond the junction; every released
+vehicle-step counts as set by the road (kind ``pull_out``). SUMO's gap
+acceptance at a yield line assumes the vehicle's own start (its vType's
+``accel`` from the first step on); the ACC's start through its actuation lag
+and comfort bound is slower, so SUMO closed the gap it had granted after a
+step or two, and each such creep restarted the waiting time from which
+SUMO's drivers grow impatient (measured on the generated corridor's on-ramp:
+one vehicle in 370 s passed the yield line with every car controlled, the
+rest of the queue was teleported).
+
 A row is also handed over, whatever its zones, while SUMO reports its leader
 with a negative gap on another lane (:meth:`RoadWatch.hand_over_to_foes`):
 that is how ``getLeader`` names a foe already inside a junction whose lanes
@@ -73,10 +86,14 @@ FREE_SPEED_MODE = 32
 #: Speed mode inside a hand-over zone: SUMO's safe speed, right of way and red lights act.
 ZONE_SPEED_MODE = 25
 #: Kinds of points of interest, in the order of their codes (0 = none).
-ZONE_KINDS = ("", "lane_end", "junction", "traffic_light", "speed_limit", "internal")
-_LANE_END, _JUNCTION, _TLS, _LIMIT, _INTERNAL = range(1, 6)
+ZONE_KINDS = ("", "lane_end", "junction", "traffic_light", "speed_limit", "internal", "pull_out")
+_LANE_END, _JUNCTION, _TLS, _LIMIT, _INTERNAL, _PULL_OUT = range(1, 7)
 #: Points where an adjacent lane ends on the right / left (not zones: the ACC yields itself).
-_MERGE_RIGHT, _MERGE_LEFT = 6, 7
+_MERGE_RIGHT, _MERGE_LEFT = 7, 8
+#: Speed (m/s) at or below which a vehicle is halted (SUMO's ``SUMO_const_haltingSpeed``).
+_HALTING_SPEED = 0.1
+#: A halted row at most this far (m) before a ``junction`` point stands at its stop line.
+_STOP_LINE_DISTANCE = 2.0
 #: Points of interest kept per vehicle (the nearest ones along its route).
 _N_POI = 4
 #: How far ahead (m) points of interest are looked up.
@@ -194,6 +211,9 @@ class RoadWatch:
         self._merges: dict[str, bool] = {}
         # Rows handed over in the last step because of a foe inside a junction (kept one step).
         self._foe = np.zeros(0, dtype=bool)
+        #: Rows SUMO's own driver drives (no speed command): pulling out from a yield line
+        #: (profile ``pull_out``), until on a normal lane beyond the junction.
+        self.released = np.zeros(0, dtype=bool)
         #: Kind code (:data:`ZONE_KINDS`) of the zone each row is in (0: none).
         self.zone_kind = np.zeros(0, dtype=np.int64)
         #: Per row, the side of an adjacent lane that ends ahead within the hand-over range
@@ -235,6 +255,7 @@ class RoadWatch:
         self._internal = np.concatenate([self._internal, np.zeros(m, dtype=bool)])
         self._merging_internal = np.concatenate([self._merging_internal, np.zeros(m, dtype=bool)])
         self._foe = np.concatenate([self._foe, np.zeros(m, dtype=bool)])
+        self.released = np.concatenate([self.released, np.zeros(m, dtype=bool)])
         self.zone_kind = np.concatenate([self.zone_kind, np.zeros(m, dtype=np.int64)])
         self.road_set = np.concatenate([self.road_set, np.zeros(m, dtype=np.int64)])
         self.merge_side = np.concatenate([self.merge_side, np.zeros(m, dtype=np.int64)])
@@ -257,6 +278,7 @@ class RoadWatch:
             "_internal",
             "_merging_internal",
             "_foe",
+            "released",
         )
         for name in names:
             setattr(self, name, getattr(self, name)[rows])
@@ -316,6 +338,7 @@ class RoadWatch:
             map(self._get_speed, [ids[i] for i in zone_rows.tolist()]), dtype=float, count=zone_rows.size
         )
         lowered = realised < commanded[zone_rows] - _OVERRIDE_TOLERANCE
+        lowered |= self.released[zone_rows]  # SUMO's driver set the speed, whatever it was
         rows = zone_rows[lowered]
         if rows.size:
             kinds = self.zone_kind[rows]
@@ -345,6 +368,12 @@ class RoadWatch:
             zone |= sticky
             entered = self.zone_kind[sticky]
             kind[sticky] = np.where(entered > 0, entered, _INTERNAL)
+        if self.profile.pull_out:
+            self._pull_out(ids, speed, kind)
+            released = self.released
+            if np.count_nonzero(released):
+                zone |= released
+                kind[released] = _PULL_OUT
         changed = (zone != previous).nonzero()[0]
         if changed.size:
             set_mode = self._vehicle.setSpeedMode
@@ -357,6 +386,28 @@ class RoadWatch:
         if self.profile.set_speed is not None:
             set_speed = np.minimum(set_speed, self.profile.set_speed)
         return set_speed
+
+    def _pull_out(self, ids: Sequence[str], speed: np.ndarray, kind: np.ndarray) -> None:
+        """Release the rows halted at the stop line of a ``junction`` point to SUMO's own driver.
+
+        A row in a ``junction`` zone (``kind``), at most :data:`_HALTING_SPEED`, with a
+        ``junction`` point at most :data:`_STOP_LINE_DISTANCE` ahead. Its speed command is
+        withdrawn (``setSpeed(v, -1)``) until :meth:`_new_lanes` sees it on a normal lane.
+        """
+        halted = kind == _JUNCTION
+        halted &= speed <= _HALTING_SPEED
+        halted &= ~self.released
+        if not np.count_nonzero(halted):
+            return
+        rows = halted.nonzero()[0]
+        ahead = self._poi_offset[rows] - self.position[rows, None]
+        at_line = ((self._poi_kind[rows] == _JUNCTION) & (ahead <= _STOP_LINE_DISTANCE)).any(axis=1)
+        rows = rows[at_line]
+        if rows.size:
+            self.released[rows] = True
+            set_speed = self._vehicle.setSpeed
+            for i in rows.tolist():
+                set_speed(ids[i], -1)
 
     def hand_over_to_foes(self, ids: Sequence[str], rows: np.ndarray) -> None:
         """Hand ``rows`` over to SUMO's safe speed now, for a foe inside a junction.
@@ -381,6 +432,8 @@ class RoadWatch:
             new = lanes[i]
             self._look_ahead(i, ids[i], new)
             self._internal[i] = new[:1] == ":"
+            if not self._internal[i]:  # beyond the junction (or another lane): the ACC drives again
+                self.released[i] = False
             self._merging_internal[i] = self._internal[i] and self._merges_inside(new)
             self._pos[i] = np.nan
         self.lanes = lanes

@@ -38,6 +38,7 @@ STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.a
         ({"jerk_limit": 0.0}, "jerk_limit must be"),
         ({"handover_time": -1.0}, "handover_time"),
         ({"reference_length": 0.0}, "reference_length"),
+        ({"pull_out": 1}, "pull_out must be True or False"),
     ],
 )
 def test_profile_refuses_impossible_values(kwargs, message):
@@ -417,3 +418,89 @@ def test_junction_lanes_that_merge_inside_the_junction_are_handed_over():
         response=ResponseParams(), end=380.0, sumo_args=[*STEP, "--seed", "2", "--no-warnings"],
     )  # fmt: skip
     assert len(result.collisions) == 0
+
+
+def _yield_line_scenario(folder):
+    """The corridor with one car on the on-ramp and a priority stream with one gap.
+
+    An uncontrolled stream (vClass ``delivery``, ``sigma = 0``: deterministic) on the main
+    road's two through lanes, one vehicle every 1.5 s until 69 s and again from 76 s: the car
+    that leaves the on-ramp at 60 s stops at the yield line of ``B`` and can go only in the gap.
+    """
+    config = corridor_config(folder, main_flow=0.0, ramp_flow=0.0, cross_flow=0.0, end=160.0)
+    departures = [k * 1.5 for k in range(47)] + [76.0 + k * 1.5 for k in range(20)]
+    stream = "".join(
+        f'<vehicle id="m{k}" type="stream" route="m" depart="{t:.1f}" departLane="{1 + k % 2}" '
+        'departSpeed="max"/>'
+        for k, t in enumerate(departures)
+    )
+    extra = folder / "stream.add.xml"
+    extra.write_text(
+        '<additional><vType id="stream" vClass="delivery" sigma="0" speedDev="0" maxSpeed="25"/>'
+        '<route id="m" edges="AB BC CD DE"/><route id="r" edges="RB BC CD DE"/>'
+        f'<vehicle id="car" route="r" depart="60" departSpeed="max"/>{stream}</additional>'
+    )
+    return config, [*STEP, "--additional-files", str(extra)]
+
+
+def test_the_driver_pulls_out_from_a_yield_line_as_sumos_own_driver_does(tmp_path):
+    """Halted at the yield line, the car is SUMO's driver's until it is across; then the ACC's again.
+
+    Reference: SUMO alone on the same scenario (its own driver all the way, read from SUMO's
+    ``--fcd-output``): from the standstill at the line the controlled car enters the junction at
+    the same step and at the same speeds, and every such step is counted as the road's
+    (``pull_out``). On the corridor's saturated on-ramp the ACC's own start (actuation lag,
+    comfort bound) lost gaps SUMO had granted; every creep restarted the waiting time from
+    which SUMO's drivers grow impatient, and the queue behind was teleported (docs/network.md).
+    """
+    import xml.etree.ElementTree as ET
+
+    config, args = _yield_line_scenario(tmp_path)
+    fcd = tmp_path / "fcd.xml"
+    run_plugged(
+        config, params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),
+        sumo_args=[*args, "--fcd-output", str(fcd), "--device.fcd.explicit", "car",
+                   "--device.fcd.probability", "0", "--precision", "6"], driver="sumo",
+    )  # fmt: skip
+    alone = {
+        round(float(state.get("time")), 1): (state[0].get("lane"), float(state[0].get("speed")))
+        for state in ET.parse(fcd).getroot()
+        if len(state)
+    }
+    entered_alone = min(t for t, (lane, _) in alone.items() if lane.startswith(":B_"))
+
+    def plugged(profile):
+        result = run_plugged(
+            config, vclasses=("passenger",), profile=profile, params=EXAMPLE_CONTROLLER,
+            sensing=SensingParams(delay=0.0), response=ResponseParams(), sumo_args=args,
+        )  # fmt: skip
+        states = result.states[result.states.vehicle == "car"].reset_index(drop=True)
+        entered = float(states.time[states.lane.str.startswith(":B_")].min())
+        return result.traffic, states, entered
+
+    traffic, states, entered = plugged(NetworkProfile())
+    released = states[states.road_set == "pull_out"]
+    assert traffic["road_vehicle_steps"]["pull_out"] == len(released) > 0
+    # Released at a standstill at the line (at most 2 m before the on-ramp's end) ...
+    first = released.iloc[0]
+    assert first.lane == "RB_0" and first.speed_mps <= 0.1
+    assert states.time[states.road_set == "junction"].max() < first.time  # held by SUMO before
+    # ... the same start as SUMO's driver: the junction at the same step, the same speeds ...
+    assert entered == pytest.approx(entered_alone)
+    # No command while SUMO's driver drives; on the lane beyond, the ACC commands the next step.
+    assert released.commanded_speed_mps.iloc[:-1].isna().all()
+    assert released.lane.iloc[-1] == "BC_0" and released.commanded_speed_mps.iloc[-1] > 0
+    start = released[released.time >= entered]
+    assert len(start) > 20
+    reference = np.array([alone[round(t, 1)][1] for t in start.time])
+    np.testing.assert_allclose(start.speed_mps.to_numpy(), reference, atol=1e-5)
+    # ... and released until the first step on the lane beyond the junction: the ACC drives on.
+    assert set(released.lane) == {"RB_0", ":B_0_0", "BC_0"}
+    beyond = states[states.lane == "BC_0"]
+    assert (beyond.road_set.iloc[1:] != "pull_out").all() and len(beyond) > 50
+    assert (beyond.commanded_speed_mps.iloc[1:] > 0).all()
+
+    # Without it the ACC starts itself, slower than SUMO's driver (actuation lag, comfort bound).
+    traffic, states, entered = plugged(NetworkProfile(pull_out=False))
+    assert traffic["road_vehicle_steps"]["pull_out"] == 0
+    assert entered > entered_alone

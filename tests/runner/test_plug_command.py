@@ -100,6 +100,7 @@ def test_record_every_thins_the_states(config, tmp_path, capsys):
         (["--min-accel", "1"], "min_accel must be"),
         (["--profile", "study", "--min-accel", "-5"], "--min-accel belongs to the network profile"),
         (["--profile", "study", "--no-takeover"], "--no-takeover belongs to the network profile"),
+        (["--profile", "study", "--no-pull-out"], "--no-pull-out belongs to the network profile"),
         (["--takeover-decel", "0"], "takeover_decel must be"),
         (["--", "--no-such-sumo-option", "1"], "SUMO did not start"),
         (["--set", "sensing.delay=0.05"], "-- --step-length"),
