@@ -6,9 +6,14 @@ Built with netconvert (cached by content, :func:`~sumo_scenarios.network.build_c
     A ══ 3 lanes, 33.3 m/s ══ B ══ 3 lanes ══ C ══ 2 lanes (lane drop) ══ D ╪ signal ══ E
                    1,000 m            800 m            600 m                       400 m, 13.9 m/s
 
-* ``B``: the on-ramp joins without priority (vehicles from the ramp yield);
-* ``C``: the motorway loses its leftmost lane: vehicles on it must change
-  lanes before the lane ends (a strategic lane change, SUMO's lane-end wait);
+* ``B``: the on-ramp joins without priority (vehicles from the ramp yield):
+  it leads into the motorway's right lane ``BC_0``, and netconvert makes its
+  link a foe of all three main-road links, so a ramp vehicle needs a gap in
+  every lane at once (the main flows, which depart on the lanes that continue
+  past ``C``, use ``AB_1`` and ``AB_2``);
+* ``C``: the motorway loses its rightmost lane (``BC_0`` has no connection
+  onward): vehicles on it, the ramp's among them, must change lanes before the
+  lane ends (a strategic lane change, SUMO's lane-end wait);
 * ``D``: a traffic light with netconvert's default programme, then an arterial
   with a lower speed limit.
 
