@@ -42,7 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from traffic import json_from_fresh_process, one  # noqa: E402  (benchmarks/traffic.py: the same settings)
 
 from acc_controller.parameters import EXAMPLE_CONTROLLER  # noqa: E402
-from sumo_scenarios.corridor import corridor_config  # noqa: E402
+from sumo_scenarios.corridor import SATURATED_FLOWS, corridor_config  # noqa: E402
 
 #: The runs: key -> (label, driver, the example set's ka or None for the example set itself).
 RUNS = {
@@ -72,7 +72,7 @@ def one_run(name: str, end: float, window: float, delay: float) -> dict:
 
     vehicles_in_network = libsumo.vehicle.getIDCount
     with tempfile.TemporaryDirectory() as tmp:
-        config = corridor_config(tmp, end=end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0)
+        config = corridor_config(tmp, end=end, **SATURATED_FLOWS)
         wall, result = one(config, driver, 1.0, delay, end, params, progress)
     traffic = result.traffic
     vehicle_steps = traffic["mean_vehicles_in_network"] * end / 0.1

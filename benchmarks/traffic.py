@@ -54,7 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
-from sumo_scenarios.corridor import corridor_config  # noqa: E402
+from sumo_scenarios.corridor import SATURATED_FLOWS, corridor_config  # noqa: E402
 from sumo_scenarios.shipped import shipped_highway_config  # noqa: E402
 
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn"]
@@ -175,7 +175,7 @@ def main() -> None:
                 "the wheel's highway/ (Bremen motorway)",
             )
         else:
-            config = corridor_config(tmp, end=args.end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0)
+            config = corridor_config(tmp, end=args.end, **SATURATED_FLOWS)
             label = "generated corridor"
         runs: dict[str, list[dict]] = {k: [] for k in VARIANTS}
         for _ in range(args.repeats):

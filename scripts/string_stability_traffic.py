@@ -30,7 +30,7 @@ from acc_controller.network_profile import NetworkProfile  # noqa: E402
 from acc_controller.parameters import EXAMPLE_CONTROLLER, ResponseParams, SensingParams  # noqa: E402
 from analysis.spectrum.string_stability import string_stability  # noqa: E402
 from runner.sumo.plug import run_plugged  # noqa: E402
-from sumo_scenarios.corridor import corridor_config  # noqa: E402
+from sumo_scenarios.corridor import SATURATED_FLOWS, corridor_config  # noqa: E402
 from sumo_scenarios.shipped import GAME_DIR  # noqa: E402
 
 STEP = ["--step-length", "0.1", "--collision.mingap-factor", "0", "--collision.action", "warn", "--no-warnings"]  # fmt: skip
@@ -97,9 +97,7 @@ def main() -> None:
         for name, driver, params, delay in runs:
             with tempfile.TemporaryDirectory() as tmp:
                 if network == "corridor":
-                    config = corridor_config(
-                        tmp, end=args.end, main_flow=4500.0, ramp_flow=900.0, cross_flow=600.0
-                    )
+                    config = corridor_config(tmp, end=args.end, **SATURATED_FLOWS)
                     loop_output, end = with_stop_line_loops(config), args.end
                 else:
                     config, loop_output, end = GAME_DIR / "ramp.sumocfg", None, None

@@ -28,7 +28,7 @@ from pathlib import Path
 from acc_controller.validation import ParameterError
 from sumo_scenarios.network import build_cached_network
 
-__all__ = ["corridor_network", "corridor_config"]
+__all__ = ["corridor_network", "corridor_config", "SATURATED_FLOWS"]
 
 _NODES = """<nodes>
     <node id="A" x="0" y="0"/>
@@ -52,6 +52,12 @@ _EDGES = """<edges>
     <edge id="DG" from="D" to="G" numLanes="1" speed="13.89" priority="2"/>
 </edges>
 """
+
+
+#: The traffic benchmark's flows (vehicles/h for :func:`corridor_config`): 6,000 offered, more than
+#: the corridor passes (its on-ramp, lane drop and signal saturate; about 1,100 of 2,000 enter in
+#: 20 minutes).
+SATURATED_FLOWS = {"main_flow": 4500.0, "ramp_flow": 900.0, "cross_flow": 600.0}
 
 
 def corridor_network(cache_dir: Path | str | None = None) -> Path:
