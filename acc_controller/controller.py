@@ -471,13 +471,23 @@ class AccController:
             self._last_delayed = tuple(a[rows] for a in self._last_delayed)
         self._refresh()
 
-    def set_speed(self, rows: np.ndarray, speed: np.ndarray) -> None:
-        """Overwrite the speed of some rows (after the simulator moved a vehicle); resets ``a_f`` to 0."""
+    def set_speed(self, rows: np.ndarray, speed: np.ndarray, accel: np.ndarray | None = None) -> None:
+        """Overwrite the speed of some rows (after the simulator moved a vehicle).
+
+        Parameters
+        ----------
+        rows : ndarray of int
+        speed : ndarray
+            The speeds (m/s, ``>= 0``) the simulator realised.
+        accel : ndarray, optional
+            The accelerations (m/s²) it realised, from which the lag's state ``a_f`` continues,
+            clipped to the demand bounds; ``None`` (default): ``a_f`` is reset to 0.
+        """
         speed = np.asarray(speed, dtype=float)
         if speed.size and not speed.min() >= 0:  # NaN fails too
             raise ParameterError(f"speed must be >= 0 m/s, got {speed!r}")
         self.speed[rows] = speed
-        self.accel[rows] = 0.0
+        self.accel[rows] = 0.0 if accel is None else np.clip(accel, *self.demand_bounds)
 
     def set_desired_speed(self, desired_speed: np.ndarray) -> None:
         """Replace every row's cruise set speed (m/s, shape ``(n,)``, ``>= 0``; ``inf``: none).

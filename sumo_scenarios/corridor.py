@@ -24,6 +24,7 @@ passenger cars and trucks, for tests and benchmarks of ``cutin-acc plug``.
 from __future__ import annotations
 
 from pathlib import Path
+from types import MappingProxyType
 
 from acc_controller.validation import ParameterError
 from sumo_scenarios.network import build_cached_network
@@ -57,7 +58,7 @@ _EDGES = """<edges>
 #: The traffic benchmark's flows (vehicles/h for :func:`corridor_config`): 6,000 offered, more than
 #: the corridor passes (its on-ramp, lane drop and signal saturate; about 1,100 of 2,000 enter in
 #: 20 minutes).
-SATURATED_FLOWS = {"main_flow": 4500.0, "ramp_flow": 900.0, "cross_flow": 600.0}
+SATURATED_FLOWS = MappingProxyType({"main_flow": 4500.0, "ramp_flow": 900.0, "cross_flow": 600.0})
 
 
 def corridor_network(cache_dir: Path | str | None = None) -> Path:

@@ -54,7 +54,8 @@ STATE_COLUMNS = (
 )
 #: What set a recorded speed (column ``law``): the gap law, speed control, collision avoidance,
 #: a demand bound or jerk limit; ``road_set`` names the hand-over zone whose SUMO safe speed
-#: lowered the command instead ("" where the ACC's own law set it).
+#: lowered the command instead, or ``pull_out`` where SUMO's own driver drove ("" where the
+#: ACC's own law set it).
 LAWS = ("gap", "cruise", "avoid", "bound", "takeover")
 #: Columns of :attr:`PlugResult.collisions`.
 COLLISION_COLUMNS = (
@@ -388,9 +389,7 @@ def run_plugged(
                         float(sim.getTime()), sum(1 for v in conn.vehicle.getIDList() if v in controlled)
                     )
                 continue
-            commanded = plugin.step().copy()
-            if plugin.road is not None and plugin.road.released.any():
-                commanded[plugin.road.released] = math.nan  # SUMO's own driver: nothing commanded
+            commanded = plugin.step().copy()  # NaN where SUMO's own driver drives (pull-out)
             state_time = round(float(plugin.readings_time), 6)  # SUMO's times, without float noise
             ids = plugin.vehicle_ids
             if departed:  # attached by this step (departures are the only way in)

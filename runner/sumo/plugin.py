@@ -706,7 +706,9 @@ class AccPlugin:
         """
         vehicle, road = self._vehicle, self.road
         sides = road.merge_side
-        rows = sides.nonzero()[0]
+        rows = (sides != 0).nonzero()[0]
+        if road.released.any():
+            rows = rows[~road.released[rows]]  # SUMO's own driver drives these
         lanes = road.merge_lane[rows]
         # Per ending lane: its vehicles as (front position (m), back position (m), id), in lane order.
         on_lane: dict[int, list[tuple[float, float, str]]] = {}
@@ -882,9 +884,9 @@ class AccPlugin:
     def _follow_road(self, ids: list[str]) -> None:
         """Network profile: take SUMO's speed where its safe speed overrode a command, then look ahead."""
         road, controller = self.road, self.controller
-        rows, realised = road.overrides(ids, controller.speed)
+        rows, realised, accels = road.overrides(ids, controller.speed)
         if rows.size:
-            controller.set_speed(rows, realised)
+            controller.set_speed(rows, realised, accels)
         set_speed = road.update(ids, controller.speed)
         if road.set_speed_changed:  # else the controller holds these set speeds already
             controller.set_desired_speed(set_speed)
@@ -897,22 +899,26 @@ class AccPlugin:
         -------
         ndarray, shape (n,)
             The speeds (m/s) commanded for the next step, in the order of
-            :attr:`vehicle_ids`.
+            :attr:`vehicle_ids`; NaN (nothing sent) for the rows SUMO's own
+            driver pulls out from a yield line (``road.released``, network profile).
         """
         readings, self.readings_time = self.read()
         self.readings = readings
         if not self._ids:
             return np.zeros(0)
         speeds = self.controller.step(readings)
+        released = None
         if self.road is not None:
-            self.road.count_takeovers(self.controller.taking_over)
+            taking_over = self.controller.taking_over
+            if self.road.released.any():
+                # SUMO's own driver drives these (pulling out from a yield line): no command.
+                released = self.road.released
+                taking_over = taking_over & ~released
+            self.road.count_takeovers(taking_over)
         # SUMO keeps a commanded speed until the next setSpeed: only changed ones are sent (a
         # vehicle cruising at its set speed or standing in a queue needs no call).
         changed = speeds != self._sent
-        released = None
-        if self.road is not None and self.road.released.any():
-            # SUMO's own driver drives these (pulling out from a yield line): no command.
-            released = self.road.released
+        if released is not None:
             changed &= ~released
         k = np.count_nonzero(changed)
         if k == len(self._ids):
@@ -923,6 +929,7 @@ class AccPlugin:
         self._sent = speeds.copy()  # the controller changes its own array in place (overrides)
         if released is not None:
             self._sent[released] = np.nan  # the first command after the release is always sent
+            return self._sent.copy()  # NaN: not commanded
         return speeds
 
     def sensed_ids(self) -> np.ndarray:

@@ -45,8 +45,9 @@ act on, and SUMO's safe speed, which knows the junction's geometry, decides.
 Inside a zone, and on a junction's internal lane entered from one, SUMO's
 vSafe caps the ACC's command; every step in which it did (the speed SUMO
 realised is below the command) is counted per vehicle with the zone's kind,
-and the controller is resynchronised to SUMO's speed. Outside the zones the
-ACC's command is realised exactly.
+and the controller is resynchronised to SUMO's speed (after a pull-out also to
+the acceleration SUMO's driver realised, within the demand bounds, so the ACC
+continues from it). Outside the zones the ACC's command is realised exactly.
 
 Where an adjacent lane ends ahead (an acceleration lane, a lane drop), the
 ACC itself lets its vehicles in (:attr:`RoadWatch.merge_side`, used by
@@ -119,7 +120,8 @@ class RoadCounts:
         Of those, inside a hand-over zone (SUMO's safe speed could act).
     road_vehicle_steps : dict
         Vehicle-steps in which SUMO's safe speed lowered the ACC's command,
-        by the zone's kind (:data:`ZONE_KINDS`).
+        by the zone's kind (:data:`ZONE_KINDS`), and (``pull_out``) in which
+        SUMO's own driver drove a vehicle out from a yield line.
     road_steps : int
         Simulation steps with at least one such vehicle.
     takeover_vehicle_steps : int
@@ -312,8 +314,13 @@ class RoadWatch:
             self.counts.takeover_vehicle_steps += k
             self.counts.takeover_steps += 1
 
-    def overrides(self, ids: Sequence[str], commanded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rows whose last command SUMO lowered (inside a zone), and the speeds SUMO realised.
+    def overrides(
+        self, ids: Sequence[str], commanded: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Rows whose speed SUMO set in the last step, the speeds it realised, and the accelerations.
+
+        SUMO set the speed where its safe speed lowered the command (inside a zone) and where its
+        own driver drove (:attr:`released`).
 
         Parameters
         ----------
@@ -326,20 +333,30 @@ class RoadWatch:
         -------
         rows : ndarray of int
         speeds : ndarray, shape (len(rows),)
+        accels : ndarray, shape (len(rows),), or None
+            Where a row was released, the acceleration (m/s²) SUMO's driver realised (the ACC
+            continues from it); 0 elsewhere. ``None`` when no row was released.
         """
         n = len(ids)
         self.counts.vehicle_steps += n
         road_set = self.road_set = np.zeros(n, dtype=np.int64)
         zone_rows = self.zone.nonzero()[0]
         if not zone_rows.size:
-            return zone_rows, np.zeros(0)
+            return zone_rows, np.zeros(0), None
         self.counts.zone_vehicle_steps += int(zone_rows.size)
         realised = np.fromiter(
             map(self._get_speed, [ids[i] for i in zone_rows.tolist()]), dtype=float, count=zone_rows.size
         )
         lowered = realised < commanded[zone_rows] - _OVERRIDE_TOLERANCE
-        lowered |= self.released[zone_rows]  # SUMO's driver set the speed, whatever it was
+        released = self.released[zone_rows]
+        lowered |= released  # SUMO's driver set the speed, whatever it was
         rows = zone_rows[lowered]
+        accels = None
+        if released.any():
+            released = released[lowered]
+            get_accel = self._vehicle.getAcceleration
+            accels = np.zeros(rows.size)
+            accels[released] = [get_accel(ids[i]) for i in rows[released].tolist()]
         if rows.size:
             kinds = self.zone_kind[rows]
             road_set[rows] = kinds
@@ -347,7 +364,7 @@ class RoadWatch:
             for k in kinds.tolist():
                 by_kind[ZONE_KINDS[k]] += 1
             self.counts.road_steps += 1
-        return rows, realised[lowered]
+        return rows, realised[lowered], accels
 
     def update(self, ids: Sequence[str], speed: np.ndarray) -> np.ndarray:
         """Look at the road ahead of every row; returns the set speeds (m/s, shape ``(n,)``).
@@ -367,6 +384,7 @@ class RoadWatch:
         if np.count_nonzero(sticky):
             zone |= sticky
             entered = self.zone_kind[sticky]
+            entered[entered == _PULL_OUT] = _JUNCTION  # released no longer: SUMO's safe speed only
             kind[sticky] = np.where(entered > 0, entered, _INTERNAL)
         if self.profile.pull_out:
             self._pull_out(ids, speed, kind)
@@ -390,11 +408,11 @@ class RoadWatch:
     def _pull_out(self, ids: Sequence[str], speed: np.ndarray, kind: np.ndarray) -> None:
         """Release the rows halted at the stop line of a ``junction`` point to SUMO's own driver.
 
-        A row in a ``junction`` zone (``kind``), at most :data:`_HALTING_SPEED`, with a
-        ``junction`` point at most :data:`_STOP_LINE_DISTANCE` ahead. Its speed command is
-        withdrawn (``setSpeed(v, -1)``) until :meth:`_new_lanes` sees it on a normal lane.
+        A row in a zone (``kind``, whatever its nearest point), at most :data:`_HALTING_SPEED`,
+        with a ``junction`` point at most :data:`_STOP_LINE_DISTANCE` ahead. Its speed command
+        is withdrawn (``setSpeed(v, -1)``) until :meth:`_new_lanes` sees it on a normal lane.
         """
-        halted = kind == _JUNCTION
+        halted = kind > 0
         halted &= speed <= _HALTING_SPEED
         halted &= ~self.released
         if not np.count_nonzero(halted):

@@ -424,8 +424,9 @@ def _yield_line_scenario(folder):
     """The corridor with one car on the on-ramp and a priority stream with one gap.
 
     An uncontrolled stream (vClass ``delivery``, ``sigma = 0``: deterministic) on the main
-    road's two through lanes, one vehicle every 1.5 s until 69 s and again from 76 s: the car
-    that leaves the on-ramp at 60 s stops at the yield line of ``B`` and can go only in the gap.
+    road's two through lanes, departing one vehicle every 1.5 s until 69 s and again from 76 s
+    (about 40 s later at ``B``): the car that departs onto the on-ramp at 60 s stops at the
+    yield line of ``B`` and can go only in the gap.
     """
     config = corridor_config(folder, main_flow=0.0, ramp_flow=0.0, cross_flow=0.0, end=160.0)
     departures = [k * 1.5 for k in range(47)] + [76.0 + k * 1.5 for k in range(20)]
@@ -498,7 +499,17 @@ def test_the_driver_pulls_out_from_a_yield_line_as_sumos_own_driver_does(tmp_pat
     assert set(released.lane) == {"RB_0", ":B_0_0", "BC_0"}
     beyond = states[states.lane == "BC_0"]
     assert (beyond.road_set.iloc[1:] != "pull_out").all() and len(beyond) > 50
-    assert (beyond.commanded_speed_mps.iloc[1:] > 0).all()
+    # The ACC's commands are sent and realised again (outside zones, exactly) ...
+    free = beyond.road_set.to_numpy()[1:] == ""  # SUMO did not lower the next speed
+    assert free[0]  # the hand-back's own command among them
+    np.testing.assert_array_equal(
+        beyond.speed_mps.to_numpy()[1:][free], beyond.commanded_speed_mps.to_numpy()[:-1][free]
+    )
+    # ... continuing from the acceleration SUMO's driver left it with, within the ACC's bound.
+    hand_back = released.iloc[-1]
+    assert hand_back.accel_mps2 == pytest.approx(NetworkProfile().max_accel)  # SUMO's 2.6, clipped
+    next_accel = (beyond.speed_mps.iloc[1] - beyond.speed_mps.iloc[0]) / 0.1
+    assert 1.5 < next_accel <= NetworkProfile().max_accel + 1e-9
 
     # Without it the ACC starts itself, slower than SUMO's driver (actuation lag, comfort bound).
     traffic, states, entered = plugged(NetworkProfile(pull_out=False))
