@@ -51,7 +51,9 @@ def main() -> None:
     )
     where.add_argument("--corridor", action="store_true", help="the traffic benchmark's saturated corridor")
     parser.add_argument("--seeds", default="1,2,3,4,5,6", help="SUMO seeds, comma-separated")
-    parser.add_argument("--lane", default="gneE7_0", help="lane of the standstill measure ('' for none; not with --corridor)")
+    parser.add_argument(
+        "--lane", default="gneE7_0", help="lane of the standstill measure ('' for none; not with --corridor)"
+    )
     parser.add_argument("--ka", type=float, help="the example set with this acceleration gain ka (1/s)")
     parser.add_argument(
         "--penetration", type=float, default=1.0, help="share of the passenger cars controlled (default 1)"
