@@ -706,7 +706,7 @@ class AccPlugin:
         """
         vehicle, road = self._vehicle, self.road
         sides = road.merge_side
-        rows = (sides != 0).nonzero()[0]
+        rows = sides.nonzero()[0]
         if road.released.any():
             rows = rows[~road.released[rows]]  # SUMO's own driver drives these
         lanes = road.merge_lane[rows]

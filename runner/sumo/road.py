@@ -32,9 +32,9 @@ acceptance at a yield line assumes the vehicle's own start (its vType's
 ``accel`` from the first step on); the ACC's start through its actuation lag
 and comfort bound is slower, so SUMO closed the gap it had granted after a
 step or two, and each such creep restarted the waiting time from which
-SUMO's drivers grow impatient (measured on the generated corridor's on-ramp:
-one vehicle in 370 s passed the yield line with every car controlled, the
-rest of the queue was teleported).
+SUMO's drivers grow impatient (measured on the generated corridor's on-ramp,
+every car controlled, SUMO seed 2: no vehicle passed the yield line from 226 s
+to 596 s, and the 38 queued behind its head were teleported).
 
 A row is also handed over, whatever its zones, while SUMO reports its leader
 with a negative gap on another lane (:meth:`RoadWatch.hand_over_to_foes`):
