@@ -437,7 +437,9 @@ def test_a_used_vtype_passes_the_check(spare_config, tmp_path, capsys):
 @pytest.mark.parametrize("argv, pull_out", [([], True), (["--no-pull-out"], False)])
 def test_the_pull_out_choice_is_in_the_summary(config, tmp_path, capsys, argv, pull_out):
     """The network profile's settings as run, in summary.json (the default and ``--no-pull-out``)."""
-    code = main(["plug", str(config), "--vtype", "acc", "--out", str(tmp_path), "--end", "2", "--json", *argv])
+    code = main(
+        ["plug", str(config), "--vtype", "acc", "--out", str(tmp_path), "--end", "2", "--json", *argv]
+    )
     summary = json.loads(capsys.readouterr().out)
     assert code == 0
     assert summary["profile"] == "network"
