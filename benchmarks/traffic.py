@@ -1,17 +1,19 @@
 """Network profile in traffic: KPIs and wall time of the plugin beside SUMO alone, in one run.
 
-Runs a configuration six ways, alternating,
+Runs a configuration seven ways, alternating,
 ``--repeats`` times: SUMO alone (its own driver model on every vehicle); SUMO's own ACC model
 (``carFollowModel="ACC"``) and ``cutin-acc``'s network ACC on the same seeded 30 % and on 100 %
-of the passenger cars; and the network ACC on 100 % with the example set's acceleration
+of the passenger cars; the network ACC on 100 % with the example set's acceleration
 feedback removed (``ka = 0``: string stable at θ = 0, the same time gap), whose traffic is close
 to SUMO's ACC's, so that its ratio measures the plugin's cost at comparable traffic (the example
 set is string unstable; its stop-and-go waves jam the corridor, and SUMO's own step costs more on
-the jammed network). Prints per run the KPIs (arrivals, collisions, emergency stops,
+the jammed network); and the floor (:func:`floor`): SUMO's ACC at 100 % plus the calls any
+external controller of the network profile must make per vehicle and step, without computing
+anything. Prints per run the KPIs (arrivals, collisions, emergency stops,
 teleports, vehicles waiting over 60 s and of those the ones the road itself held, mean travel
 time, the share of controlled vehicle-steps the ACC's own law set, the mean number of vehicles in
 the network), the wall time and the part of it inside SUMO's steps, and the wall-time ratios (whole ``run_plugged`` calls, medians of the paired
-repeats): to SUMO alone, and the plugin's to SUMO's ACC on the same vehicles (the issue's
+repeats): to SUMO alone, and the plugin's (and the floor's) to SUMO's ACC on the same vehicles (the issue's
 target: <= 2.0), also divided by the ratio of their mean vehicles in the network (the cost per
 vehicle-step, where the plugin's slower traffic holds more vehicles at a time). Not a timed
 test: a shared machine only changes the ratios' spread.
@@ -47,6 +49,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import deque
+from itertools import repeat
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -102,17 +106,78 @@ VARIANTS = {
     "SUMO's ACC 100 %": ("sumo-acc", 1.0),
     "plugin 100 %": ("plugin", 1.0),
     "plugin 100 %, ka = 0": ("plugin", 1.0),
+    "floor 100 %": ("sumo-acc", 1.0),
 }
 
 
 def measured(config: Path, name: str, delay: float, end: float) -> dict:
     """Run the variant ``name`` in this process; its wall time, SUMO's part, collisions and KPIs."""
     driver, penetration = VARIANTS[name]
+    if name.startswith("floor"):
+        return floor(config, penetration, end)
     params = STRING_STABLE if name.endswith("ka = 0") else EXAMPLE_CONTROLLER
     wall, result = one(config, driver, penetration, delay, end, params)
     return {
         "wall": wall,
         "sumo": result.sumo_step_time_s,
+        "collisions": len(result.collisions),
+        "traffic": json.loads(json.dumps(result.traffic, default=lambda o: o.item())),
+    }
+
+
+def floor(config: Path, penetration: float, end: float) -> dict:
+    """SUMO's ACC run, plus the network plugin's unavoidable calls per chosen vehicle: its floor.
+
+    The run of ``SUMO's ACC`` at ``penetration`` with, after every step, for every chosen vehicle
+    in the network, what any external controller of the network profile must ask and tell SUMO,
+    called as the plugin calls them (libsumo's SWIG functions driven by ``map()``): its leader
+    (``getLeader``), its lane (``getLaneID``: the road's constraints change with it) and one speed
+    write. The write is ``setSpeed(v, -1)``, a command that leaves SUMO's ACC driving, so the
+    traffic stays that of SUMO's ACC and the difference to its run is what the calls cost, SUMO's
+    steps made dearer by them included. No computation. Only in a process of its own (it replaces
+    ``runner.sumo.plug.step_function``).
+    """
+    from libsumo import _libsumo
+
+    import runner.sumo.plug as plug
+    from runner.sumo.native_acc import TWIN_PREFIX
+
+    get_leader, get_lane, set_speed = (
+        _libsumo.vehicle_getLeader, _libsumo.vehicle_getLaneID, _libsumo.vehicle_setSpeed
+    )  # fmt: skip
+    get_type = _libsumo.vehicle_getTypeID
+    sumo_time = [0.0]
+    controlled: dict[str, None] = {}
+    last_departed: list[tuple[str, ...]] = [()]
+
+    def step_with_calls(conn):
+        sim_step = _libsumo.simulation_step
+        clock = time.perf_counter
+
+        def step() -> None:
+            before = clock()
+            sim_step(0.0)
+            sumo_time[0] += clock() - before
+            for v in last_departed[0]:  # run_plugged switched its chosen ones to their ACC twin
+                if get_type(v).startswith(TWIN_PREFIX):
+                    controlled[v] = None
+            for v in _libsumo.simulation_getArrivedIDList():
+                controlled.pop(v, None)
+            last_departed[0] = _libsumo.simulation_getDepartedIDList()
+            ids = list(controlled)
+            n = len(ids)
+            leaders = list(map(get_leader, ids, repeat(200.0, n)))
+            lanes = list(map(get_lane, ids))
+            deque(map(set_speed, ids, repeat(-1.0, n)), 0)
+            del leaders, lanes
+
+        return step
+
+    plug.step_function = step_with_calls
+    wall, result = one(config, "sumo-acc", penetration, 0.0, end)
+    return {
+        "wall": wall,
+        "sumo": sumo_time[0],
         "collisions": len(result.collisions),
         "traffic": json.loads(json.dumps(result.traffic, default=lambda o: o.item())),
     }
@@ -198,9 +263,9 @@ def main() -> None:
         last = rows[-1]
         t = last["traffic"]
         ratios = [w / b for w, b in zip(walls[name], base)]
-        twin = name.replace("plugin", "SUMO's ACC").replace(", ka = 0", "")
+        twin = name.replace("plugin", "SUMO's ACC").replace("floor", "SUMO's ACC").replace(", ka = 0", "")
         vs_native = per_vehicle = "-"
-        if name.startswith("plugin"):
+        if name.startswith(("plugin", "floor")):
             paired = [w / b for w, b in zip(walls[name], walls[twin])]
             vs_native = f"{statistics.median(paired):.2f} ({min(paired):.2f}-{max(paired):.2f})"
             # the same ratio per vehicle-step: the plugin's traffic may hold more vehicles at a time
