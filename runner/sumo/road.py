@@ -190,6 +190,9 @@ class RoadWatch:
         self.lanes: list[str] = []
         self.allowed = np.zeros(0)
         self._poi_offset = np.zeros((0, _N_POI))
+        # Per row and point: a merge point that came within the hand-over range, kept until the
+        # row passes it (or changes lanes), so that a row slowing for a merging vehicle keeps it.
+        self._merge_latched = np.zeros((0, _N_POI), dtype=bool)
         self._poi_speed = np.zeros((0, _N_POI))
         self._poi_kind = np.zeros((0, _N_POI), dtype=np.int64)
         # Merge points: the ending lane (an index into merge_lanes, -1 elsewhere) and the offset
@@ -251,6 +254,7 @@ class RoadWatch:
         self._poi_kind = np.concatenate([self._poi_kind, np.zeros((m, _N_POI), dtype=np.int64)])
         self._poi_lane = np.concatenate([self._poi_lane, np.full((m, _N_POI), -1, dtype=np.int64)])
         self._poi_start = np.concatenate([self._poi_start, np.zeros((m, _N_POI))])
+        self._merge_latched = np.concatenate([self._merge_latched, np.zeros((m, _N_POI), dtype=bool)])
         self._factor = np.concatenate([self._factor, [vehicle.getSpeedFactor(v) for v in ids]])
         self._max_speed = np.concatenate([self._max_speed, [vehicle.getMaxSpeed(v) for v in ids]])
         self.zone = np.concatenate([self.zone, np.zeros(m, dtype=bool)])
@@ -274,6 +278,7 @@ class RoadWatch:
             "_poi_kind",
             "_poi_lane",
             "_poi_start",
+            "_merge_latched",
             "_factor",
             "_max_speed",
             "zone",
@@ -301,6 +306,7 @@ class RoadWatch:
         #: Whether a point has a target speed above 0 (a lower speed limit ahead).
         self._any_limit = bool(np.count_nonzero(self._poi_speed))
         self._not_merge = ~merge
+        self._merge_points = merge
         self._merge_right = kinds == _MERGE_RIGHT
         self._merge_left = kinds == _MERGE_LEFT
         self._row_index = np.arange(kinds.shape[0])
@@ -454,6 +460,7 @@ class RoadWatch:
                 self.released[i] = False
             self._merging_internal[i] = self._internal[i] and self._merges_inside(new)
             self._pos[i] = np.nan
+            self._merge_latched[i] = False  # new points
         self.lanes = lanes
         self._refresh_pois()
 
@@ -497,6 +504,13 @@ class RoadWatch:
             reach = (v * v) * self._c2 + v * self._handover_time + self._handover_distance
         inside = (self._poi_offset - pos[:, None]) < reach
         if self._any_merge:
+            # A merge point stays in range from the step it came within it until the row passes
+            # it: the range shrinks with the speed, and a row slowing down to let a vehicle in
+            # would otherwise drop it (and accelerate past the vehicle it was letting in).
+            latched = self._merge_latched
+            latched &= self._poi_offset > pos[:, None]
+            latched |= inside & self._merge_points
+            inside |= latched
             inside_right = inside & self._merge_right
             inside_left = inside & self._merge_left
             right = inside_right.any(axis=1)

@@ -375,6 +375,27 @@ def test_the_acceleration_lane_of_an_edge_ahead_is_announced_and_its_vehicles_ar
     assert watch.merge_lanes[watch._poi_lane[0][merge][0]] == "gneE7_0"
 
 
+def test_a_car_slowing_to_let_a_merging_vehicle_in_keeps_letting_it_in():
+    """SUMO seed 4 of ``ramp.sumocfg``, every car controlled: nobody stands a minute at the lane's end.
+
+    A slow wave passes the end of the acceleration lane ``gneE7_0`` at 1-4 m/s while a car stands
+    there. The range in which a controlled car on ``gneE7_1`` looks for merging vehicles shrinks
+    with its speed (the hand-over range of the merge point, 15 m at 2.6 m/s): before the merge
+    point stayed in range until the car passed it, each car came within range, began to yield,
+    slowed, dropped out of range, followed its own leader again and drove past (scratch trace:
+    ``highway1.158`` yielding at 93.6 m, not at 94.4 m, yielding at 95.2 m, then past), and the
+    car stood at the lane's end for 77 s (seed spread of the ramp, θ = 0, before: 14.9-77.1 s over
+    SUMO seeds 1-6; after: 3.4-8.8 s). The bound is the one that counts a vehicle as stuck (60 s).
+    """
+    result = run_plugged(
+        RAMP, vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(),
+        params=EXAMPLE_CONTROLLER, sensing=SensingParams(delay=0.0), response=ResponseParams(),
+        end=360.0, sumo_args=[*STEP, "--seed", "4"],
+    )  # fmt: skip
+    assert longest_free_standstill_s(result.states, "gneE7_0", step_s=0.1) < 60.0
+    assert result.traffic["yield_vehicle_steps"] > 0
+
+
 def test_junction_lanes_that_merge_inside_the_junction_are_handed_over():
     """Two junction lanes leading into one lane: a controlled vehicle on either is handed over to SUMO.
 
