@@ -493,7 +493,8 @@ class RoadWatch:
         A row is inside the zone of a point of interest when its distance to the point is below
         :meth:`~acc_controller.network_profile.NetworkProfile.handover_range` at its speed; the
         zone's kind is that of the nearest such point. Rows without a point ahead (offset
-        ``inf``) are in none.
+        ``inf``) are in none. A merge point, once within that range, stays in it until the row
+        passes it or changes lanes (it sets :attr:`merge_side`, never a zone).
         """
         pos = self.position = self._positions(ids, speed)
         v = speed[:, None]
