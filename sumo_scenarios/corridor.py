@@ -17,6 +17,13 @@ Built with netconvert (cached by content, :func:`~sumo_scenarios.network.build_c
 * ``D``: a traffic light with netconvert's default programme, then an arterial
   with a lower speed limit.
 
+``on_ramp="acceleration-lane"`` builds the on-ramp as motorways usually have
+it instead: ``B`` has no conflict (the ramp's link leads onto lane 0 of a
+4-lane edge ``BB2``, 250 m, the main road's onto lanes 1-3), and ``BB2_0``
+ends at ``B2`` without a connection onward, an acceleration lane from which
+the ramp's vehicles merge by a lane change (``BB2`` then ``BC`` from ``B2``,
+550 m; the rest as above).
+
 :func:`corridor_config` writes a configuration with flows on both entries,
 passenger cars and trucks, for tests and benchmarks of ``cutin-acc plug``.
 """
@@ -29,7 +36,7 @@ from types import MappingProxyType
 from acc_controller.validation import ParameterError
 from sumo_scenarios.network import build_cached_network
 
-__all__ = ["corridor_network", "corridor_config", "SATURATED_FLOWS"]
+__all__ = ["corridor_network", "corridor_config", "ON_RAMPS", "SATURATED_FLOWS"]
 
 _NODES = """<nodes>
     <node id="A" x="0" y="0"/>
@@ -55,15 +62,46 @@ _EDGES = """<edges>
 """
 
 
+_NODES_ACCELERATION_LANE = _NODES.replace(
+    '    <node id="C" x="1800" y="0" type="priority"/>\n',
+    '    <node id="B2" x="1250" y="0" type="priority"/>\n    <node id="C" x="1800" y="0" type="priority"/>\n',
+)
+
+_EDGES_ACCELERATION_LANE = _EDGES.replace(
+    '    <edge id="BC" from="B" to="C" numLanes="3" speed="33.33" priority="3"/>\n',
+    '    <edge id="BB2" from="B" to="B2" numLanes="4" speed="33.33" priority="3"/>\n'
+    '    <edge id="BC" from="B2" to="C" numLanes="3" speed="33.33" priority="3"/>\n',
+)
+
+#: The ways the on-ramp may join at ``B``: its name -> (network name, nodes, edges, the edges from B).
+ON_RAMPS = MappingProxyType(
+    {
+        "yield": ("corridor", _NODES, _EDGES, "BC"),
+        "acceleration-lane": (
+            "corridor-acceleration-lane",
+            _NODES_ACCELERATION_LANE,
+            _EDGES_ACCELERATION_LANE,
+            "BB2 BC",
+        ),
+    }
+)
+
 #: The traffic benchmark's flows (vehicles/h for :func:`corridor_config`): 6,000 offered, more than
 #: the corridor passes (its on-ramp, lane drop and signal saturate; about 1,100 of 2,000 enter in
 #: 20 minutes).
 SATURATED_FLOWS = MappingProxyType({"main_flow": 4500.0, "ramp_flow": 900.0, "cross_flow": 600.0})
 
 
-def corridor_network(cache_dir: Path | str | None = None) -> Path:
-    """The corridor's ``.net.xml`` (built once per SUMO version, then cached)."""
-    return build_cached_network("corridor", _NODES, _EDGES, cache_dir)
+def corridor_network(cache_dir: Path | str | None = None, on_ramp: str = "yield") -> Path:
+    """The corridor's ``.net.xml`` (built once per SUMO version, then cached).
+
+    ``on_ramp``: ``"yield"`` (default, a yield line in conflict with all three lanes) or
+    ``"acceleration-lane"`` (see the module notes).
+    """
+    if on_ramp not in ON_RAMPS:
+        raise ParameterError(f"on_ramp must be one of {', '.join(ON_RAMPS)}, got {on_ramp!r}")
+    name, nodes, edges, _ = ON_RAMPS[on_ramp]
+    return build_cached_network(name, nodes, edges, cache_dir)
 
 
 def corridor_config(
@@ -76,6 +114,7 @@ def corridor_config(
     end: float = 600.0,
     step: float = 0.1,
     seed: int = 42,
+    on_ramp: str = "yield",
 ) -> Path:
     """Write ``corridor.sumocfg`` with its routes into ``folder``; returns the configuration's path.
 
@@ -91,6 +130,8 @@ def corridor_config(
         The configuration's end time and step (s).
     seed : int
         SUMO's random seed.
+    on_ramp : {"yield", "acceleration-lane"}
+        How the on-ramp joins (:func:`corridor_network`).
     """
     for name, value in (("main_flow", main_flow), ("ramp_flow", ramp_flow), ("cross_flow", cross_flow)):
         if not value >= 0:
@@ -99,7 +140,8 @@ def corridor_config(
         raise ParameterError(f"truck_share must be in [0, 1), got {truck_share!r}")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    net = corridor_network()
+    net = corridor_network(on_ramp=on_ramp)
+    from_b = ON_RAMPS[on_ramp][3]
     flows = []
     for name, rate in (("main", main_flow), ("ramp", ramp_flow), ("cross", cross_flow)):
         if rate > 0:
@@ -115,8 +157,8 @@ def corridor_config(
         f'        <vType id="truck" vClass="truck" probability="{truck_share}" length="12" minGap="2.5" '
         'maxSpeed="25" speedDev="0.05"/>\n'
         "    </vTypeDistribution>\n"
-        '    <route id="main" edges="AB BC CD DE"/>\n'
-        '    <route id="ramp" edges="RB BC CD DE"/>\n'
+        f'    <route id="main" edges="AB {from_b} CD DE"/>\n'
+        f'    <route id="ramp" edges="RB {from_b} CD DE"/>\n'
         '    <route id="cross" edges="FD DG"/>\n' + "\n".join(flows) + "\n</routes>\n"
     )
     config = folder / "corridor.sumocfg"
