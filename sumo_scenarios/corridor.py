@@ -19,10 +19,10 @@ Built with netconvert (cached by content, :func:`~sumo_scenarios.network.build_c
 
 ``on_ramp="acceleration-lane"`` builds the on-ramp as motorways usually have
 it instead: ``B`` has no conflict (the ramp's link leads onto lane 0 of a
-4-lane edge ``BB2``, 250 m, the main road's onto lanes 1-3), and ``BB2_0``
-ends at ``B2`` without a connection onward, an acceleration lane from which
-the ramp's vehicles merge by a lane change (``BB2`` then ``BC`` from ``B2``,
-550 m; the rest as above).
+4-lane edge ``BB2``, its lanes 270 m long, the main road's onto lanes 1-3),
+and ``BB2_0`` ends at ``B2`` without a connection onward: an acceleration
+lane (netconvert marks it so) from which the ramp's vehicles merge by a lane
+change (then ``BC`` from ``B2``, 542 m; the rest as above).
 
 :func:`corridor_config` writes a configuration with flows on both entries,
 passenger cars and trucks, for tests and benchmarks of ``cutin-acc plug``.
