@@ -396,6 +396,31 @@ def test_a_car_slowing_to_let_a_merging_vehicle_in_keeps_letting_it_in():
     assert result.traffic["yield_vehicle_steps"] > 0
 
 
+def test_an_acceleration_lane_on_ramp_loses_nobody(tmp_path):
+    """The corridor with its on-ramp as an acceleration lane, every car controlled, θ = 0.
+
+    Reference: SUMO alone on the same configuration. Nobody is teleported or waits over 60 s
+    that SUMO alone does not have, nobody stands a minute at the acceleration lane's end, the
+    ACC lets the ramp's vehicles in, no collision. (With the default yield on-ramp, whose link
+    conflicts with all three lanes, the queue on the ramp is what SUMO teleports: 11 vehicles in
+    SUMO seed 3 of 4 at 600 s; with the acceleration lane none in seeds 1-4, seed spread.)
+    """
+    config = corridor_config(tmp_path, end=300.0, on_ramp="acceleration-lane")
+    kwargs = dict(
+        vclasses=("passenger",), penetration=1.0, seed=1, profile=NetworkProfile(), params=EXAMPLE_CONTROLLER,
+        sensing=SensingParams(delay=0.0), response=ResponseParams(), sumo_args=STEP,
+    )  # fmt: skip
+    alone = run_plugged(config, driver="sumo", **kwargs)
+    result = run_plugged(config, **kwargs)
+    traffic = result.traffic
+    assert traffic["teleported"] <= alone.traffic["teleported"] == 0
+    assert traffic["stuck"] <= alone.traffic["stuck"]
+    assert traffic["emergency_stops"] <= alone.traffic["emergency_stops"]
+    assert len(result.collisions) == 0
+    assert traffic["yield_vehicle_steps"] > 0
+    assert longest_free_standstill_s(result.states, "BB2_0", step_s=0.1) < 60.0
+
+
 def test_junction_lanes_that_merge_inside_the_junction_are_handed_over():
     """Two junction lanes leading into one lane: a controlled vehicle on either is handed over to SUMO.
 
