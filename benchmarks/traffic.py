@@ -117,9 +117,14 @@ def measured(config: Path, name: str, delay: float, end: float) -> dict:
         return floor(config, penetration, end)
     params = STRING_STABLE if name.endswith("ka = 0") else EXAMPLE_CONTROLLER
     wall, result = one(config, driver, penetration, delay, end, params)
+    return figures(wall, result.sumo_step_time_s, result)
+
+
+def figures(wall: float, sumo_s: float, result) -> dict:
+    """One run's printed figures: wall time, the time in SUMO's steps (s), collisions and KPIs."""
     return {
         "wall": wall,
-        "sumo": result.sumo_step_time_s,
+        "sumo": sumo_s,
         "collisions": len(result.collisions),
         "traffic": json.loads(json.dumps(result.traffic, default=lambda o: o.item())),
     }
@@ -166,21 +171,16 @@ def floor(config: Path, penetration: float, end: float) -> dict:
             last_departed[0] = _libsumo.simulation_getDepartedIDList()
             ids = list(controlled)
             n = len(ids)
-            leaders = list(map(get_leader, ids, repeat(200.0, n)))
-            lanes = list(map(get_lane, ids))
+            # read as the plugin reads (into lists), then discarded: nothing is computed
+            list(map(get_leader, ids, repeat(200.0, n)))
+            list(map(get_lane, ids))
             deque(map(set_speed, ids, repeat(-1.0, n)), 0)
-            del leaders, lanes
 
         return step
 
     plug.step_function = step_with_calls
     wall, result = one(config, "sumo-acc", penetration, 0.0, end)
-    return {
-        "wall": wall,
-        "sumo": sumo_time[0],
-        "collisions": len(result.collisions),
-        "traffic": json.loads(json.dumps(result.traffic, default=lambda o: o.item())),
-    }
+    return figures(wall, sumo_time[0], result)
 
 
 def json_from_fresh_process(command: list[str], setting: str | None) -> dict:
